@@ -1,0 +1,375 @@
+//! The robot controller: Algorithm 1 (the auction) and eq. (4) (the hybrid leave/stay law).
+//!
+//! Per control tick the controller gets its own `Sample` and the bids its cell's bus delivered
+//! this tick, and returns the `Command` to hold over the next control period plus, on auction
+//! ticks, the `Bid` to post to its current cell. The auction's semantics (see
+//! `cellbus::local`): a bid posted at round r's tick is decided on at the next tick, with the
+//! round-r bids of the cell bid for, own bid included. Every member of a cell sees the same
+//! set, ranks it the same way (distance to the boundary, ties by robot id) and so agrees on
+//! who leaves, with no coordinator.
+
+use std::sync::Arc;
+
+use cellbus::{Bid, CellId, Command, Mode, RobotId, Sample};
+use cellmap::{CellMap, Point};
+
+use crate::config::{ControllerConfig, Policy, Schedule, ScheduleError};
+
+/// What one step produces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    /// The control to hold until the next tick.
+    pub command: Command,
+    /// The bid to post to the robot's current cell, on auction ticks.
+    pub bid: Option<Bid>,
+}
+
+/// One robot's controller. A closed set of policies: the world and the transports drive any
+/// of them the same way.
+#[derive(Debug, Clone)]
+pub enum Controller {
+    Auction(Auction),
+    Passive(Passive),
+}
+
+impl Controller {
+    /// The controller for `robot`, for a control period of `control_dt` time units.
+    pub fn new(
+        robot: RobotId,
+        config: &ControllerConfig,
+        control_dt: f64,
+        map: Arc<CellMap>,
+        desired: Arc<[u32]>,
+    ) -> Result<Controller, ScheduleError> {
+        Ok(match config.policy {
+            Policy::Auction => {
+                let schedule = Schedule::new(config.t_a, config.t_c, control_dt)?;
+                Controller::Auction(Auction {
+                    robot,
+                    c: config.c,
+                    d_min: config.d_min,
+                    flow_floor: config.flow_floor,
+                    schedule,
+                    map,
+                    desired,
+                    task: Task::Stay,
+                    pending: None,
+                })
+            }
+            Policy::Passive => Controller::Passive(Passive { robot }),
+        })
+    }
+
+    /// One control tick: decide with the delivered `bids` and the robot's own `sample`.
+    pub fn step(&mut self, sample: &Sample, bids: &[Bid]) -> Output {
+        match self {
+            Controller::Auction(a) => a.step(sample, bids),
+            Controller::Passive(p) => p.step(sample),
+        }
+    }
+
+    /// The robot this controller drives.
+    pub fn robot(&self) -> RobotId {
+        match self {
+            Controller::Auction(a) => a.robot,
+            Controller::Passive(p) => p.robot,
+        }
+    }
+}
+
+/// A drifter: never actuates, never bids.
+#[derive(Debug, Clone)]
+pub struct Passive {
+    robot: RobotId,
+}
+
+impl Passive {
+    fn step(&mut self, sample: &Sample) -> Output {
+        let command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: Mode::Passive as u32, u: [0.0; 2] };
+        Output { command, bid: None }
+    }
+}
+
+/// The task an auction assigned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Task {
+    Stay,
+    /// Leave `from`; held until the robot is no longer in it.
+    Leave { from: CellId },
+}
+
+/// The paper's distributed auction controller.
+#[derive(Debug, Clone)]
+pub struct Auction {
+    robot: RobotId,
+    c: f64,
+    d_min: f64,
+    flow_floor: f64,
+    schedule: Schedule,
+    map: Arc<CellMap>,
+    desired: Arc<[u32]>,
+    task: Task,
+    /// Our own bid of the last auction tick, awaiting that round's bids.
+    pending: Option<Bid>,
+}
+
+impl Auction {
+    fn step(&mut self, sample: &Sample, bids: &[Bid]) -> Output {
+        let pos = Point::new(sample.pos[0], sample.pos[1]);
+        let flow = Point::new(sample.flow[0], sample.flow[1]);
+        let cell = self.map.locate(pos);
+
+        if let Some(own) = self.pending.take() {
+            self.task = self.decide(&own, bids);
+        }
+        if let Task::Leave { from } = self.task {
+            if cell != Some(from) {
+                self.task = Task::Stay;
+            }
+        }
+
+        let mut command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: Mode::Outside as u32, u: [0.0; 2] };
+        let Some(cell) = cell else {
+            // Outside the workspace (open walls): no cell to bid in or to be kept in.
+            return Output { command, bid: None };
+        };
+        let distance = self.map.distance_to_boundary(pos, cell);
+
+        let bid = self.schedule.is_auction(sample.tick).then(|| Bid {
+            tick: sample.tick,
+            sent_ns: 0,
+            robot: self.robot.0,
+            cell: cell.0,
+            round: self.schedule.round(sample.tick),
+            distance,
+        });
+        self.pending = bid;
+
+        let (mode, sign) = match self.task {
+            Task::Leave { .. } => (Mode::Leave, 1.0),
+            Task::Stay if distance < self.d_min => (Mode::StayActive, -1.0),
+            Task::Stay => (Mode::StayPassive, 0.0),
+        };
+        command.mode = mode as u32;
+        if sign != 0.0 && self.schedule.is_active(sample.tick) {
+            let n = outward_normal(pos, flow, self.map.centroid(cell), self.flow_floor);
+            let u = n * (sign * self.c);
+            command.u = [u.x, u.y];
+        }
+        Output { command, bid }
+    }
+
+    /// Algorithm 1 for our own cell at the round of `own`: rank the round's bids of that cell
+    /// by distance to the boundary (nearest first, ties by robot id); if the cell holds more
+    /// robots than desired, the first `N_i - N-bar_i` leave and the rest stay.
+    ///
+    /// Bids of another round or cell (stale, misrouted) are ignored and a robot's duplicate
+    /// bids count once; our own bid counts even if the bus did not hand it back.
+    fn decide(&self, own: &Bid, bids: &[Bid]) -> Task {
+        let mut ranked: Vec<(f64, u32)> = bids
+            .iter()
+            .filter(|b| b.round == own.round && b.cell == own.cell && b.robot != own.robot && b.distance.is_finite())
+            .map(|b| (b.distance, b.robot))
+            .collect();
+        ranked.push((own.distance, own.robot));
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // A robot that sent several bids counts once, with its first (nearest) claim.
+        let mut seen = std::collections::HashSet::with_capacity(ranked.len());
+        ranked.retain(|r| seen.insert(r.1));
+
+        let desired = self.desired.get(own.cell as usize).copied().unwrap_or(0) as usize;
+        let surplus = ranked.len().saturating_sub(desired);
+        let rank = ranked.iter().position(|r| r.1 == own.robot).unwrap_or(usize::MAX);
+        if rank < surplus { Task::Leave { from: own.cell_id() } } else { Task::Stay }
+    }
+}
+
+/// The unit vector n of eq. (4): perpendicular to the measured flow, on the side pointing away
+/// from the cell's centroid.
+///
+/// Read literally, eq. (4a) is omega_i x c F/|F| with omega_i = +z, which rotates F by +90
+/// degrees: for a clockwise gyre that points away from the centroid, but for a
+/// counter-clockwise gyre it points toward it. The text says U_L pushes the robot toward the
+/// cell boundary and U_SA away from it, so we follow the text: the sign is chosen per robot
+/// so that n points away from the centroid, and U_L = c n, U_SA = -c n.
+///
+/// Where the measured flow is slower than `flow_floor` its direction means nothing, so n falls
+/// back to the radial direction from the centroid (and +x at the centroid itself): never NaN.
+pub fn outward_normal(pos: Point, flow: Point, centroid: Point, flow_floor: f64) -> Point {
+    let radial = pos - centroid;
+    let speed = flow.norm();
+    if speed > flow_floor && speed.is_finite() {
+        let perp = Point::new(-flow.y, flow.x) / speed;
+        return if perp.dot(&radial) < 0.0 { -perp } else { perp };
+    }
+    let r = radial.norm();
+    if r > 0.0 && r.is_finite() { radial / r } else { Point::new(1.0, 0.0) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cellmap::Rect;
+
+    const DT: f64 = 0.1;
+
+    fn map() -> Arc<CellMap> {
+        Arc::new(CellMap::grid(4, 4, Rect { x0: 0.0, y0: 0.0, x1: 80.0, y1: 80.0 }).expect("grid"))
+    }
+
+    fn controller(robot: u32, desired: Vec<u32>) -> Controller {
+        let config = ControllerConfig::default();
+        Controller::new(RobotId(robot), &config, DT, map(), desired.into()).expect("schedule fits")
+    }
+
+    fn sample(robot: u32, tick: u64, pos: [f64; 2], flow: [f64; 2]) -> Sample {
+        Sample { tick, sent_ns: 0, robot, _pad: 0, t: tick as f64 * DT, pos, flow }
+    }
+
+    fn u(out: &Output) -> Point {
+        Point::new(out.command.u[0], out.command.u[1])
+    }
+
+    /// Run one auction in cell 5 ([20,40)^2) with robots at the given positions; returns each
+    /// robot's command at the decision tick (tick 1).
+    fn auction_in_cell_5(positions: &[[f64; 2]], desired_in_cell: u32) -> Vec<Output> {
+        let mut desired = vec![0; 16];
+        desired[5] = desired_in_cell;
+        let mut robots: Vec<Controller> = (0..positions.len() as u32).map(|r| controller(r, desired.clone())).collect();
+        let flow = [0.0, 1.0];
+        let bids: Vec<Bid> = robots
+            .iter_mut()
+            .zip(positions)
+            .map(|(c, p)| c.step(&sample(c.robot().0, 0, *p, flow), &[]).bid.expect("tick 0 is an auction"))
+            .collect();
+        robots.iter_mut().zip(positions).map(|(c, p)| c.step(&sample(c.robot().0, 1, *p, flow), &bids)).collect()
+    }
+
+    #[test]
+    fn leave_is_perpendicular_to_the_flow_and_points_away_from_the_centroid() {
+        // One robot in cell 5, which wants none: it must leave.
+        let pos = [36.0, 31.0]; // right of the centroid (30, 30)
+        for flow in [[0.0, 1.0], [0.0, -1.0], [0.3, 0.9], [-0.5, -0.2]] {
+            let mut desired = vec![0; 16];
+            desired[0] = 1;
+            let mut c = controller(0, desired);
+            let bid = c.step(&sample(0, 0, pos, flow), &[]).bid.expect("auction tick");
+            let out = c.step(&sample(0, 1, pos, flow), &[bid]);
+            assert_eq!(out.command.mode(), Some(Mode::Leave));
+            let u = u(&out);
+            let f = Point::new(flow[0], flow[1]);
+            assert!(u.dot(&f).abs() < 1e-12, "u {u:?} not perpendicular to {f:?}");
+            assert!((u.norm() - 2.0).abs() < 1e-12);
+            assert!(u.dot(&(Point::new(pos[0], pos[1]) - Point::new(30.0, 30.0))) > 0.0);
+        }
+    }
+
+    #[test]
+    fn stay_active_pushes_toward_the_centroid_and_stay_passive_does_nothing() {
+        let mut desired = vec![0; 16];
+        desired[5] = 5;
+        let mut c = controller(0, desired.clone());
+        let near_edge = [38.0, 30.0]; // 2 from the right edge, d_min = 8
+        let out = c.step(&sample(0, 0, near_edge, [0.0, 1.0]), &[]);
+        assert_eq!(out.command.mode(), Some(Mode::StayActive));
+        let u = u(&out);
+        assert!(u.x < 0.0 && u.y.abs() < 1e-12, "u {u:?} should point left, toward the centre");
+
+        let mut c = controller(0, desired);
+        let out = c.step(&sample(0, 0, [30.0, 31.0], [1.0, 0.0]), &[]);
+        assert_eq!(out.command.mode(), Some(Mode::StayPassive));
+        assert_eq!(out.command.u, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn nothing_is_actuated_outside_the_actuation_window() {
+        let mut desired = vec![0; 16];
+        desired[5] = 5;
+        let mut c = controller(0, desired);
+        let near_edge = [38.0, 30.0];
+        for tick in 0..300 {
+            let out = c.step(&sample(0, tick, near_edge, [0.0, 1.0]), &[]);
+            let active = tick % 100 < 80; // T_a = 10, T_c = 8, control period 0.1
+            assert_eq!(out.command.u != [0.0, 0.0], active, "tick {tick}");
+            assert_eq!(out.command.mode(), Some(Mode::StayActive));
+        }
+    }
+
+    #[test]
+    fn the_nearest_to_the_boundary_leave_first_and_ties_go_by_robot_id() {
+        // Five robots, two wanted: the three nearest the boundary leave.
+        let positions = [[30.0, 30.0], [21.0, 30.0], [30.0, 38.0], [22.0, 30.0], [30.0, 22.0]];
+        // distances:     10             1             2             2             2
+        let outs = auction_in_cell_5(&positions, 2);
+        let modes: Vec<Mode> = outs.iter().map(|o| o.command.mode().expect("mode")).collect();
+        // Robot 1 (d=1) leaves, then the tie at d=2 goes to robots 2 and 3; robot 4 stays.
+        assert_eq!(modes[1], Mode::Leave);
+        assert_eq!(modes[2], Mode::Leave);
+        assert_eq!(modes[3], Mode::Leave);
+        assert_ne!(modes[4], Mode::Leave);
+        assert_ne!(modes[0], Mode::Leave);
+    }
+
+    #[test]
+    fn nobody_leaves_a_cell_without_a_surplus() {
+        let positions = [[30.0, 30.0], [21.0, 30.0], [30.0, 38.0]];
+        let outs = auction_in_cell_5(&positions, 3);
+        assert!(outs.iter().all(|o| o.command.mode() != Some(Mode::Leave)));
+    }
+
+    #[test]
+    fn stale_and_duplicate_bids_do_not_change_the_count() {
+        let mut desired = vec![0; 16];
+        desired[5] = 1;
+        let mut c = controller(0, desired);
+        let own = c.step(&sample(0, 0, [30.0, 30.0], [0.0, 1.0]), &[]).bid.expect("auction tick");
+        let other = Bid { robot: 7, distance: 3.0, ..own };
+        let stale = Bid { robot: 8, round: 5, distance: 1.0, ..own };
+        let elsewhere = Bid { robot: 9, cell: 6, distance: 1.0, ..own };
+        // Two robots in the cell (us at d=10, robot 7 at d=3), one wanted: robot 7 leaves, we stay.
+        let out = c.step(&sample(0, 1, [30.0, 30.0], [0.0, 1.0]), &[other, other, stale, elsewhere]);
+        assert_eq!(out.command.mode(), Some(Mode::StayPassive));
+    }
+
+    #[test]
+    fn a_leaving_robot_stays_once_it_has_left_its_cell() {
+        let mut desired = vec![0; 16];
+        desired[4] = 1;
+        let mut c = controller(0, desired);
+        let bid = c.step(&sample(0, 0, [39.0, 30.0], [0.0, 1.0]), &[]).bid.expect("auction tick");
+        let out = c.step(&sample(0, 1, [39.0, 30.0], [0.0, 1.0]), &[bid]);
+        assert_eq!(out.command.mode(), Some(Mode::Leave));
+        let out = c.step(&sample(0, 2, [41.0, 30.0], [0.0, 1.0]), &[]);
+        assert_ne!(out.command.mode(), Some(Mode::Leave));
+    }
+
+    #[test]
+    fn a_still_flow_falls_back_to_the_radial_direction_and_never_gives_nan() {
+        let n = outward_normal(Point::new(35.0, 30.0), Point::new(0.0, 0.0), Point::new(30.0, 30.0), 1e-9);
+        assert_eq!(n, Point::new(1.0, 0.0));
+        let n = outward_normal(Point::new(30.0, 30.0), Point::new(0.0, 0.0), Point::new(30.0, 30.0), 1e-9);
+        assert_eq!(n, Point::new(1.0, 0.0));
+        let n = outward_normal(Point::new(30.0, 34.0), Point::new(f64::NAN, 0.0), Point::new(30.0, 30.0), 1e-9);
+        assert_eq!(n, Point::new(0.0, 1.0));
+    }
+
+    #[test]
+    fn a_robot_outside_the_workspace_neither_bids_nor_actuates() {
+        let mut c = controller(0, vec![1; 16]);
+        let out = c.step(&sample(0, 0, [-5.0, 30.0], [0.0, 1.0]), &[]);
+        assert_eq!(out.bid, None);
+        assert_eq!(out.command.mode(), Some(Mode::Outside));
+        assert_eq!(out.command.u, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_passive_drifter_never_actuates_or_bids() {
+        let config = ControllerConfig { policy: Policy::Passive, ..ControllerConfig::default() };
+        let mut c = Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into()).expect("passive");
+        for tick in 0..200 {
+            let out = c.step(&sample(3, tick, [39.0, 39.0], [1.0, 0.0]), &[]);
+            assert_eq!(out.command.u, [0.0, 0.0]);
+            assert_eq!(out.bid, None);
+        }
+    }
+}

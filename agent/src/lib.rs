@@ -1,0 +1,10 @@
+//! One robot. `controller` is the robot's decision making as a pure, transport-free state
+//! machine: it takes the robot's own sample and the bids of its cell's peers and returns a
+//! command and a bid. It never sees the flow model, another robot's position, a clock or a
+//! socket; the in-process run and the robot process drive the very same code.
+
+pub mod config;
+pub mod controller;
+
+pub use config::{ControllerConfig, Policy, Schedule, ScheduleError};
+pub use controller::{Controller, Output};

@@ -1,0 +1,315 @@
+//! Cells, their shapes and adjacency, point location and the distance to a cell's boundary.
+//!
+//! Cells are rectangles today (the gyre grid of Case I and II); `Shape` is an enum so polygonal
+//! cells traced from FTLE ridges can be added without changing any caller. Point location uses
+//! the grid's arithmetic when the map is a grid and falls back to a scan of the shapes otherwise.
+
+use serde::{Deserialize, Serialize};
+
+/// A position in the workspace, in the flow's length units.
+pub type Point = nalgebra::Vector2<f64>;
+
+/// Index of a cell in its map, `0..map.len()`. For a grid, `row * cols + col`, with row 0 at the
+/// bottom (smallest y) and column 0 at the left (smallest x).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct CellId(pub u32);
+
+impl CellId {
+    /// The id as an index into per-cell vectors.
+    pub fn index(self) -> usize {
+        self.0 as usize
+    }
+}
+
+impl std::fmt::Display for CellId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+/// An axis-aligned rectangle `[x0, x1) x [y0, y1)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Rect {
+    pub x0: f64,
+    pub y0: f64,
+    pub x1: f64,
+    pub y1: f64,
+}
+
+impl Rect {
+    pub fn width(&self) -> f64 {
+        self.x1 - self.x0
+    }
+
+    pub fn height(&self) -> f64 {
+        self.y1 - self.y0
+    }
+
+    pub fn centre(&self) -> Point {
+        Point::new(0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1))
+    }
+
+    /// Closed containment: points on any edge count as inside.
+    pub fn contains_closed(&self, p: Point) -> bool {
+        p.x >= self.x0 && p.x <= self.x1 && p.y >= self.y0 && p.y <= self.y1
+    }
+
+    /// Signed distance to the nearest edge: positive inside, negative outside (then it is the
+    /// distance to the nearest edge line, which is what ranking needs near a boundary).
+    fn signed_distance(&self, p: Point) -> f64 {
+        (p.x - self.x0).min(self.x1 - p.x).min(p.y - self.y0).min(self.y1 - p.y)
+    }
+}
+
+/// The shape of one cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Shape {
+    Rect(Rect),
+}
+
+/// One cell of the map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    pub id: CellId,
+    pub shape: Shape,
+    /// The centroid; the controller's "away from the centroid" direction is taken from it.
+    pub centroid: Point,
+}
+
+/// How a map was built, kept for fast point location.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct Grid {
+    cols: u32,
+    rows: u32,
+}
+
+/// The workspace's cells and their adjacency graph.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CellMap {
+    bounds: Rect,
+    cells: Vec<Cell>,
+    neighbours: Vec<Vec<CellId>>,
+    grid: Option<Grid>,
+}
+
+/// Why a cell map could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MapError {
+    /// The grid has no columns or no rows.
+    #[error("a cell grid needs at least one column and one row (got {cols} x {rows})")]
+    EmptyGrid { cols: u32, rows: u32 },
+    /// The workspace rectangle has no area or a non-finite corner.
+    #[error("the workspace [{x0}, {x1}] x [{y0}, {y1}] must be finite with x1 > x0 and y1 > y0")]
+    BadBounds { x0: f64, y0: f64, x1: f64, y1: f64 },
+}
+
+impl CellMap {
+    /// A `cols x rows` grid of equal rectangles over `bounds`, adjacent by 4-neighbourhood (the
+    /// tessellation of the paper's Fig. 2a, one cell per gyre).
+    pub fn grid(cols: u32, rows: u32, bounds: Rect) -> Result<CellMap, MapError> {
+        if cols == 0 || rows == 0 {
+            return Err(MapError::EmptyGrid { cols, rows });
+        }
+        let finite = [bounds.x0, bounds.y0, bounds.x1, bounds.y1].iter().all(|v| v.is_finite());
+        if !finite || bounds.x1 <= bounds.x0 || bounds.y1 <= bounds.y0 {
+            let Rect { x0, y0, x1, y1 } = bounds;
+            return Err(MapError::BadBounds { x0, y0, x1, y1 });
+        }
+        let w = bounds.width() / f64::from(cols);
+        let h = bounds.height() / f64::from(rows);
+        let mut cells = Vec::with_capacity((cols * rows) as usize);
+        let mut neighbours = Vec::with_capacity(cells.capacity());
+        for row in 0..rows {
+            for col in 0..cols {
+                let id = CellId(row * cols + col);
+                // Edges are computed from the bounds, not by accumulating widths, so shared
+                // edges of neighbouring cells are the same floating-point number.
+                let rect = Rect {
+                    x0: bounds.x0 + w * f64::from(col),
+                    y0: bounds.y0 + h * f64::from(row),
+                    x1: if col + 1 == cols { bounds.x1 } else { bounds.x0 + w * f64::from(col + 1) },
+                    y1: if row + 1 == rows { bounds.y1 } else { bounds.y0 + h * f64::from(row + 1) },
+                };
+                cells.push(Cell { id, shape: Shape::Rect(rect), centroid: rect.centre() });
+                let mut near = Vec::with_capacity(4);
+                if row > 0 {
+                    near.push(CellId(id.0 - cols));
+                }
+                if col > 0 {
+                    near.push(CellId(id.0 - 1));
+                }
+                if col + 1 < cols {
+                    near.push(CellId(id.0 + 1));
+                }
+                if row + 1 < rows {
+                    near.push(CellId(id.0 + cols));
+                }
+                neighbours.push(near);
+            }
+        }
+        Ok(CellMap { bounds, cells, neighbours, grid: Some(Grid { cols, rows }) })
+    }
+
+    /// Number of cells.
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    /// A map always has at least one cell; provided for API completeness.
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// The workspace rectangle.
+    pub fn bounds(&self) -> Rect {
+        self.bounds
+    }
+
+    /// Grid dimensions `(cols, rows)` if this map is a regular grid.
+    pub fn grid_dims(&self) -> Option<(u32, u32)> {
+        self.grid.map(|g| (g.cols, g.rows))
+    }
+
+    pub fn cells(&self) -> &[Cell] {
+        &self.cells
+    }
+
+    pub fn cell(&self, id: CellId) -> &Cell {
+        &self.cells[id.index()]
+    }
+
+    pub fn centroid(&self, id: CellId) -> Point {
+        self.cells[id.index()].centroid
+    }
+
+    /// The cells sharing a boundary with `id` (edges of the graph G).
+    pub fn neighbours(&self, id: CellId) -> &[CellId] {
+        &self.neighbours[id.index()]
+    }
+
+    /// The cell containing `p`, or `None` outside the workspace (or for a non-finite point).
+    ///
+    /// Cells are half-open `[x0, x1) x [y0, y1)`, so a point on a shared edge belongs to the
+    /// cell on its right or above; the workspace's own top and right edges belong to the last
+    /// row and column, so the closed workspace is covered exactly once.
+    pub fn locate(&self, p: Point) -> Option<CellId> {
+        if !self.bounds.contains_closed(p) {
+            return None;
+        }
+        match self.grid {
+            Some(Grid { cols, rows }) => {
+                let fx = (p.x - self.bounds.x0) / self.bounds.width() * f64::from(cols);
+                let fy = (p.y - self.bounds.y0) / self.bounds.height() * f64::from(rows);
+                let mut col = (fx.floor() as u32).min(cols - 1);
+                let mut row = (fy.floor() as u32).min(rows - 1);
+                // The division above may round across an edge; the cell rectangles are the
+                // truth, so step to the neighbour when it disagrees.
+                let rect = |c: u32, r: u32| match self.cells[(r * cols + c) as usize].shape {
+                    Shape::Rect(rect) => rect,
+                };
+                if p.x < rect(col, row).x0 && col > 0 {
+                    col -= 1;
+                } else if p.x >= rect(col, row).x1 && col + 1 < cols {
+                    col += 1;
+                }
+                if p.y < rect(col, row).y0 && row > 0 {
+                    row -= 1;
+                } else if p.y >= rect(col, row).y1 && row + 1 < rows {
+                    row += 1;
+                }
+                Some(CellId(row * cols + col))
+            }
+            None => self.cells.iter().find(|c| c.contains(p)).map(|c| c.id),
+        }
+    }
+
+    /// The distance from `p` to the boundary of cell `id`: positive inside the cell, zero on
+    /// it, negative outside. The paper's d(q_k, dV_i), used to rank bids and for d_min.
+    pub fn distance_to_boundary(&self, p: Point, id: CellId) -> f64 {
+        match &self.cells[id.index()].shape {
+            Shape::Rect(rect) => rect.signed_distance(p),
+        }
+    }
+}
+
+impl Cell {
+    fn contains(&self, p: Point) -> bool {
+        match &self.shape {
+            Shape::Rect(r) => r.contains_closed(p),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn four_by_four() -> CellMap {
+        CellMap::grid(4, 4, Rect { x0: 0.0, y0: 0.0, x1: 80.0, y1: 80.0 }).expect("valid grid")
+    }
+
+    #[test]
+    fn grid_cells_are_numbered_row_major_from_the_bottom_left() {
+        let map = four_by_four();
+        assert_eq!(map.len(), 16);
+        assert_eq!(map.locate(Point::new(10.0, 10.0)), Some(CellId(0)));
+        assert_eq!(map.locate(Point::new(70.0, 10.0)), Some(CellId(3)));
+        assert_eq!(map.locate(Point::new(10.0, 30.0)), Some(CellId(4)));
+        assert_eq!(map.locate(Point::new(79.0, 79.0)), Some(CellId(15)));
+        assert_eq!(map.centroid(CellId(5)), Point::new(30.0, 30.0));
+    }
+
+    #[test]
+    fn points_on_shared_edges_belong_to_the_cell_right_or_above() {
+        let map = four_by_four();
+        assert_eq!(map.locate(Point::new(20.0, 10.0)), Some(CellId(1)));
+        assert_eq!(map.locate(Point::new(10.0, 20.0)), Some(CellId(4)));
+        assert_eq!(map.locate(Point::new(20.0, 20.0)), Some(CellId(5)));
+    }
+
+    #[test]
+    fn the_closed_workspace_is_covered_and_nothing_outside_it() {
+        let map = four_by_four();
+        assert_eq!(map.locate(Point::new(0.0, 0.0)), Some(CellId(0)));
+        assert_eq!(map.locate(Point::new(80.0, 80.0)), Some(CellId(15)));
+        assert_eq!(map.locate(Point::new(80.0, 0.0)), Some(CellId(3)));
+        assert_eq!(map.locate(Point::new(-1e-12, 5.0)), None);
+        assert_eq!(map.locate(Point::new(5.0, 80.000001)), None);
+        assert_eq!(map.locate(Point::new(f64::NAN, 5.0)), None);
+    }
+
+    #[test]
+    fn boundary_distance_at_centre_edges_and_corners() {
+        let map = four_by_four();
+        let c = CellId(5); // [20, 40) x [20, 40)
+        assert_eq!(map.distance_to_boundary(Point::new(30.0, 30.0), c), 10.0);
+        assert_eq!(map.distance_to_boundary(Point::new(21.0, 30.0), c), 1.0);
+        assert_eq!(map.distance_to_boundary(Point::new(30.0, 39.5), c), 0.5);
+        assert_eq!(map.distance_to_boundary(Point::new(20.0, 20.0), c), 0.0);
+        assert_eq!(map.distance_to_boundary(Point::new(22.0, 23.0), c), 2.0);
+        assert_eq!(map.distance_to_boundary(Point::new(18.0, 30.0), c), -2.0);
+    }
+
+    #[test]
+    fn adjacency_is_the_four_neighbourhood() {
+        let map = four_by_four();
+        assert_eq!(map.neighbours(CellId(0)), &[CellId(1), CellId(4)]);
+        assert_eq!(map.neighbours(CellId(5)), &[CellId(1), CellId(4), CellId(6), CellId(9)]);
+        assert_eq!(map.neighbours(CellId(15)), &[CellId(11), CellId(14)]);
+        // Undirected: every edge appears from both ends.
+        for cell in map.cells() {
+            for &n in map.neighbours(cell.id) {
+                assert!(map.neighbours(n).contains(&cell.id));
+            }
+        }
+    }
+
+    #[test]
+    fn a_degenerate_grid_is_an_error() {
+        let b = Rect { x0: 0.0, y0: 0.0, x1: 1.0, y1: 1.0 };
+        assert!(matches!(CellMap::grid(0, 4, b), Err(MapError::EmptyGrid { .. })));
+        let flat = Rect { x0: 0.0, y0: 0.0, x1: 1.0, y1: 0.0 };
+        assert!(matches!(CellMap::grid(2, 2, flat), Err(MapError::BadBounds { .. })));
+    }
+}

@@ -1,0 +1,19 @@
+//! The world: everything the robots do not know. It owns the flow model (`flow`), the
+//! stochastic integrator (`physics`), the ground-truth state of every vehicle (`world`), the
+//! random streams (`rng`) and the swarm metrics (`metrics`).
+//!
+//! It is a pure core: no files, threads, clocks or transports. A driver (the in-process run in
+//! the harness, or the world process) asks it for each robot's sample, hands it the robots'
+//! commands, and advances it one control period at a time.
+
+pub mod flow;
+pub mod metrics;
+pub mod physics;
+pub mod rng;
+pub mod world;
+
+pub use cellmap as map;
+pub use flow::{Flow, FlowConfig, MultiGyre};
+pub use metrics::{Population, RunMetrics, Transition, effort_stats, percentile, rmse, transitions};
+pub use physics::{Boundary, NoiseConfig, NoiseScheme, PhysicsConfig};
+pub use world::{BuildWorldError, Initial, InitialKind, Quarantine, QuarantineReason, RobotStatus, Vehicle, World, WorldState};

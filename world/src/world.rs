@@ -1,0 +1,288 @@
+//! The world's ground truth and its step.
+//!
+//! `WorldState` is the one serialisable value that says where everything is: the tick, every
+//! vehicle's position, status, accumulated effort and random streams. `World` adds what is
+//! rebuilt from the scenario (the flow, the map, parameters) and never saved. One control
+//! period is `advance`: each live vehicle integrates `substeps` physics steps of the flow
+//! plus its held command plus the noise, then walls apply.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use cellbus::{CellId, RobotId, Sample};
+use cellmap::{CellMap, Point};
+use rand::RngExt;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::flow::Flow;
+use crate::physics::{self, Boundary, NoiseConfig, PhysicsConfig};
+use crate::rng::{self, Purpose, Stream};
+
+/// Where the robots start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, expecting = "`uniform` or a table `{ cells = [ids..] }`")]
+pub enum Initial {
+    /// `"uniform"`: uniformly over the whole workspace (the paper's Cases I and II).
+    Named(InitialKind),
+    /// `{ cells = [..] }`: uniformly over the listed cells, each cell equally likely.
+    Cells { cells: Vec<u32> },
+}
+
+/// The named initial distributions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitialKind {
+    Uniform,
+}
+
+impl Default for Initial {
+    fn default() -> Initial {
+        Initial::Named(InitialKind::Uniform)
+    }
+}
+
+/// Why a vehicle was taken out of the simulation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QuarantineReason {
+    /// Its command was not finite.
+    NonFiniteCommand,
+    /// The flow at its position was not finite.
+    NonFiniteFlow,
+    /// Its integrated position was not finite.
+    NonFinitePosition,
+}
+
+/// A vehicle's status.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "status")]
+pub enum RobotStatus {
+    Live,
+    /// Frozen at its last finite position, counted in no cell, given no more samples.
+    Quarantined { tick: u64, reason: QuarantineReason },
+}
+
+/// A quarantine event, for the report.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Quarantine {
+    pub robot: RobotId,
+    pub tick: u64,
+    pub t: f64,
+    pub reason: QuarantineReason,
+}
+
+/// One vehicle's ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Vehicle {
+    pub pos: [f64; 2],
+    pub status: RobotStatus,
+    /// The cell it is in, `None` outside the workspace or when quarantined.
+    pub cell: Option<CellId>,
+    /// Accumulated control effort, the integral of |u| dt.
+    pub effort: f64,
+    noise: Stream,
+    measurement: Stream,
+}
+
+/// The world's ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldState {
+    pub seed: u64,
+    /// Control ticks completed; the time is `tick * control_dt`.
+    pub tick: u64,
+    pub vehicles: Vec<Vehicle>,
+    /// Robot moves between cells, `(from, to) -> count`, `None` = outside.
+    pub transitions: BTreeMap<(Option<CellId>, Option<CellId>), u64>,
+    pub quarantines: Vec<Quarantine>,
+}
+
+/// Why a world could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BuildWorldError {
+    /// An initial-distribution cell id is not in the map.
+    #[error("initial cell {cell} does not exist: the map has cells 0..{cells}")]
+    NoSuchCell { cell: u32, cells: usize },
+    /// The initial-distribution cell list is empty.
+    #[error("the initial cell list is empty")]
+    NoInitialCells,
+}
+
+/// The world: ground truth plus what is rebuilt from the scenario.
+#[derive(Debug)]
+pub struct World {
+    flow: Box<dyn Flow>,
+    map: Arc<CellMap>,
+    noise: NoiseConfig,
+    physics: PhysicsConfig,
+    state: WorldState,
+}
+
+impl World {
+    /// A world of `robots` vehicles placed by `initial`, each from its own `Initial` stream.
+    pub fn new(
+        flow: Box<dyn Flow>,
+        map: Arc<CellMap>,
+        noise: NoiseConfig,
+        physics: PhysicsConfig,
+        robots: u32,
+        seed: u64,
+        initial: &Initial,
+    ) -> Result<World, BuildWorldError> {
+        let areas: Vec<cellmap::Rect> = match initial {
+            Initial::Named(InitialKind::Uniform) => vec![map.bounds()],
+            Initial::Cells { cells } => {
+                if cells.is_empty() {
+                    return Err(BuildWorldError::NoInitialCells);
+                }
+                let mut rects = Vec::with_capacity(cells.len());
+                for &c in cells {
+                    if c as usize >= map.len() {
+                        return Err(BuildWorldError::NoSuchCell { cell: c, cells: map.len() });
+                    }
+                    match map.cell(CellId(c)).shape {
+                        cellmap::Shape::Rect(r) => rects.push(r),
+                    }
+                }
+                rects
+            }
+        };
+        let vehicles = (0..robots)
+            .map(|r| {
+                let id = RobotId(r);
+                let mut init = rng::stream(seed, id, Purpose::Initial);
+                let area = if areas.len() == 1 { areas[0] } else { areas[init.random_range(0..areas.len())] };
+                let x = area.x0 + init.random::<f64>() * area.width();
+                let y = area.y0 + init.random::<f64>() * area.height();
+                let pos = [x, y];
+                Vehicle {
+                    pos,
+                    status: RobotStatus::Live,
+                    cell: map.locate(Point::new(x, y)),
+                    effort: 0.0,
+                    noise: rng::stream(seed, id, Purpose::FlowNoise),
+                    measurement: rng::stream(seed, id, Purpose::Measurement),
+                }
+            })
+            .collect();
+        let state = WorldState { seed, tick: 0, vehicles, transitions: BTreeMap::new(), quarantines: Vec::new() };
+        Ok(World { flow, map, noise, physics, state })
+    }
+
+    pub fn state(&self) -> &WorldState {
+        &self.state
+    }
+
+    pub fn map(&self) -> &CellMap {
+        &self.map
+    }
+
+    pub fn robots(&self) -> usize {
+        self.state.vehicles.len()
+    }
+
+    pub fn tick(&self) -> u64 {
+        self.state.tick
+    }
+
+    pub fn control_dt(&self) -> f64 {
+        self.physics.control_dt()
+    }
+
+    /// The simulation time, computed from the tick so it never drifts.
+    pub fn time(&self) -> f64 {
+        self.state.tick as f64 * self.control_dt()
+    }
+
+    /// Robot `robot`'s sample for this tick: its own position and the fluid velocity it
+    /// measures there. `None` for a quarantined vehicle.
+    pub fn sample(&mut self, robot: RobotId) -> Option<Sample> {
+        let t = self.time();
+        let tick = self.state.tick;
+        let v = self.state.vehicles.get_mut(robot.index())?;
+        if v.status != RobotStatus::Live {
+            return None;
+        }
+        let mut flow = self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t);
+        if self.noise.measurement_std > 0.0 {
+            let nx: f64 = StandardNormal.sample(&mut v.measurement);
+            let ny: f64 = StandardNormal.sample(&mut v.measurement);
+            flow += Point::new(nx, ny) * self.noise.measurement_std;
+        }
+        Some(Sample { tick, sent_ns: 0, robot: robot.0, _pad: 0, t, pos: v.pos, flow: [flow.x, flow.y] })
+    }
+
+    /// Advance one control period with `commands[robot]` held by each robot (quarantined
+    /// robots' entries are ignored). Returns the vehicles quarantined during this period.
+    pub fn advance(&mut self, commands: &[[f64; 2]]) -> Vec<Quarantine> {
+        let dt = self.physics.dt_s;
+        let control_dt = self.control_dt();
+        let t0 = self.time();
+        let k = self.noise.step_scale(dt);
+        let noisy = k > 0.0;
+        let bounds = self.map.bounds();
+        let reflect = self.physics.boundary == Boundary::Reflect;
+        let tick = self.state.tick;
+        let mut quarantined = Vec::new();
+
+        for (i, v) in self.state.vehicles.iter_mut().enumerate() {
+            if v.status != RobotStatus::Live {
+                continue;
+            }
+            let cmd = commands.get(i).copied().unwrap_or([0.0; 2]);
+            let u = Point::new(cmd[0], cmd[1]);
+            let mut reason = None;
+            if u.iter().all(|c| c.is_finite()) {
+                let mut p = Point::new(v.pos[0], v.pos[1]);
+                for s in 0..self.physics.substeps {
+                    let t = t0 + f64::from(s) * dt;
+                    let f = self.flow.velocity(p, t);
+                    if !(f.x.is_finite() && f.y.is_finite()) {
+                        reason = Some(QuarantineReason::NonFiniteFlow);
+                        break;
+                    }
+                    let mut next = p + (f + u) * dt;
+                    if noisy {
+                        let nx: f64 = StandardNormal.sample(&mut v.noise);
+                        let ny: f64 = StandardNormal.sample(&mut v.noise);
+                        next += Point::new(nx, ny) * k;
+                    }
+                    if reflect {
+                        next = physics::reflect(next, bounds);
+                    }
+                    if !(next.x.is_finite() && next.y.is_finite()) {
+                        reason = Some(QuarantineReason::NonFinitePosition);
+                        break;
+                    }
+                    p = next;
+                }
+                // On a failure the vehicle keeps its last finite position.
+                v.pos = [p.x, p.y];
+                if reason.is_none() {
+                    v.effort += u.norm() * control_dt;
+                }
+            } else {
+                reason = Some(QuarantineReason::NonFiniteCommand);
+            }
+            if let Some(reason) = reason {
+                v.status = RobotStatus::Quarantined { tick, reason };
+                quarantined.push(Quarantine { robot: RobotId(i as u32), tick, t: t0, reason });
+            }
+        }
+
+        self.state.tick += 1;
+        for v in &mut self.state.vehicles {
+            // A quarantined vehicle leaves the count without moving: not a transition.
+            let live = v.status == RobotStatus::Live;
+            let cell = if live { self.map.locate(Point::new(v.pos[0], v.pos[1])) } else { None };
+            if cell != v.cell {
+                if live {
+                    *self.state.transitions.entry((v.cell, cell)).or_insert(0) += 1;
+                }
+                v.cell = cell;
+            }
+        }
+        self.state.quarantines.extend_from_slice(&quarantined);
+        quarantined
+    }
+}
