@@ -286,3 +286,135 @@ impl World {
         quarantined
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flow::{FlowConfig, MultiGyre};
+    use cellmap::Rect;
+
+    fn grid() -> Arc<CellMap> {
+        Arc::new(CellMap::grid(4, 4, FlowConfig::default().bounds()).expect("grid"))
+    }
+
+    fn world(robots: u32, seed: u64, physics: PhysicsConfig) -> World {
+        let flow = Box::new(MultiGyre::new(FlowConfig::default()));
+        World::new(flow, grid(), NoiseConfig::default(), physics, robots, seed, &Initial::default()).expect("world")
+    }
+
+    /// A flow that is NaN left of x = 10 and still elsewhere.
+    #[derive(Debug)]
+    struct Poisoned;
+
+    impl Flow for Poisoned {
+        fn velocity(&self, p: Point, _t: f64) -> Point {
+            if p.x < 10.0 { Point::new(f64::NAN, 0.0) } else { Point::new(0.0, 0.0) }
+        }
+        fn bounds(&self) -> Rect {
+            FlowConfig::default().bounds()
+        }
+    }
+
+    #[test]
+    fn a_robot_is_the_same_whatever_the_swarm_around_it() {
+        // Streams depend on (seed, robot, purpose) only, so robot 3 moves identically in a
+        // swarm of 5 and of 50, and processing order cannot matter.
+        let mut small = world(5, 42, PhysicsConfig::default());
+        let mut large = world(50, 42, PhysicsConfig::default());
+        for _ in 0..50 {
+            small.advance(&[[0.1, -0.2]; 5]);
+            large.advance(&[[0.1, -0.2]; 50]);
+        }
+        let a = small.state().vehicles[3].pos;
+        let b = large.state().vehicles[3].pos;
+        assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_state_bit_for_bit() {
+        let mut a = world(20, 7, PhysicsConfig::default());
+        let mut b = world(20, 7, PhysicsConfig::default());
+        for _ in 0..30 {
+            a.advance(&[[0.5, 0.5]; 20]);
+            b.advance(&[[0.5, 0.5]; 20]);
+        }
+        assert_eq!(a.state(), b.state());
+        let mut c = world(20, 8, PhysicsConfig::default());
+        c.advance(&[[0.5, 0.5]; 20]);
+        assert_ne!(a.state().vehicles[0].pos, c.state().vehicles[0].pos);
+    }
+
+    #[test]
+    fn reflecting_walls_keep_every_robot_in_the_workspace() {
+        let mut w = world(300, 3, PhysicsConfig::default());
+        for _ in 0..200 {
+            w.advance(&[[3.0, -3.0]; 300]);
+        }
+        let pop = crate::metrics::Population::of(&w);
+        assert_eq!(pop.outside, 0);
+        assert_eq!(pop.per_cell.iter().sum::<u32>(), 300);
+    }
+
+    #[test]
+    fn open_walls_let_robots_leave_and_they_are_still_counted() {
+        let physics = PhysicsConfig { boundary: Boundary::Open, ..PhysicsConfig::default() };
+        let mut w = world(300, 3, physics);
+        for _ in 0..200 {
+            w.advance(&[[-3.0, -3.0]; 300]);
+        }
+        let pop = crate::metrics::Population::of(&w);
+        assert!(pop.outside > 0, "a strong push toward the origin corner must take some robots out");
+        assert_eq!(pop.total(), 300);
+        assert!(w.state().transitions.keys().any(|(_, to)| to.is_none()));
+    }
+
+    #[test]
+    fn non_finite_values_quarantine_the_robot_and_nothing_else() {
+        let mut w = World::new(Box::new(Poisoned), grid(), NoiseConfig { intensity: 0.0, ..NoiseConfig::default() }, PhysicsConfig::default(), 40, 5, &Initial::default())
+            .expect("world");
+        let left: Vec<usize> = w.state().vehicles.iter().enumerate().filter(|(_, v)| v.pos[0] < 10.0).map(|(i, _)| i).collect();
+        assert!(!left.is_empty());
+        let mut commands = vec![[0.0, 0.0]; 40];
+        commands[39] = [f64::INFINITY, 0.0];
+        let q = w.advance(&commands);
+        for v in &w.state().vehicles {
+            assert!(v.pos.iter().all(|c| c.is_finite()));
+        }
+        let hit: Vec<usize> = q.iter().map(|q| q.robot.index()).collect();
+        for i in &left {
+            assert!(hit.contains(i), "robot {i} in the NaN region was not quarantined");
+        }
+        assert!(q.iter().any(|q| q.robot.0 == 39 && q.reason == QuarantineReason::NonFiniteCommand));
+        assert_eq!(w.sample(RobotId(hit[0] as u32)), None);
+        let pop = crate::metrics::Population::of(&w);
+        assert_eq!(pop.quarantined as usize, hit.len());
+        assert_eq!(pop.total(), 40);
+        // Quarantined robots stay put.
+        let before = w.state().vehicles[hit[0]].pos;
+        w.advance(&commands);
+        assert_eq!(w.state().vehicles[hit[0]].pos, before);
+    }
+
+    #[test]
+    fn initial_cells_place_robots_only_in_those_cells() {
+        let flow = Box::new(MultiGyre::new(FlowConfig::default()));
+        let w = World::new(flow, grid(), NoiseConfig::default(), PhysicsConfig::default(), 200, 1, &Initial::Cells { cells: vec![5, 6] }).expect("world");
+        let pop = crate::metrics::Population::of(&w);
+        assert_eq!(pop.per_cell[5] + pop.per_cell[6], 200);
+        assert!(pop.per_cell[5] > 50 && pop.per_cell[6] > 50);
+        let flow = Box::new(MultiGyre::new(FlowConfig::default()));
+        let e = World::new(flow, grid(), NoiseConfig::default(), PhysicsConfig::default(), 1, 1, &Initial::Cells { cells: vec![16] });
+        assert!(matches!(e, Err(BuildWorldError::NoSuchCell { cell: 16, .. })));
+    }
+
+    #[test]
+    fn effort_is_the_integral_of_the_command_speed() {
+        let mut w = world(2, 1, PhysicsConfig::default());
+        for _ in 0..10 {
+            w.advance(&[[3.0, 4.0], [0.0, 0.0]]);
+        }
+        // |u| = 5 over 10 control periods of 0.1.
+        assert!((w.state().vehicles[0].effort - 5.0).abs() < 1e-12);
+        assert_eq!(w.state().vehicles[1].effort, 0.0);
+    }
+}

@@ -1,0 +1,47 @@
+//! The command line (clap derive). Each subcommand's arguments live with its module under
+//! `command/`; what several share is here.
+
+use clap::{Parser, Subcommand};
+
+use crate::command;
+use crate::scenario::Overrides;
+
+/// Launch and study swarms of mobile sensors holding a distribution in a gyre flow.
+#[derive(Debug, Parser)]
+#[command(name = "harness", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run a swarm on a scenario and write its results.
+    Run(command::run::Args),
+    /// Print a scenario fully resolved (defaults, file and overrides), as TOML.
+    Show(command::show::Args),
+    /// Time the in-process run of a scenario (default: Case I Ring, N=500, t=450).
+    Bench(command::bench::Args),
+}
+
+/// Which scenario, and what the command line changes in it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ScenarioArgs {
+    /// A built-in scenario (ring, block, l-shape, passive) or a TOML file. Default: ring.
+    pub scenario: Option<String>,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Override the number of robots N (built-in patterns are rescaled to it).
+    #[arg(long)]
+    pub robots: Option<u32>,
+    /// Set any scenario field, dotted for nested tables: --set t_end=60 --set controller.T_c=5.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl ScenarioArgs {
+    pub fn overrides(&self) -> Overrides {
+        Overrides { seed: self.seed, robots: self.robots, set: self.set.clone() }
+    }
+}

@@ -1,0 +1,5 @@
+//! One module per subcommand: its arguments and its `run`.
+
+pub mod bench;
+pub mod run;
+pub mod show;

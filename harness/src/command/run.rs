@@ -1,0 +1,79 @@
+//! `harness run`: resolve the scenario, run the swarm, write the run directory and print a
+//! short human summary. SIGINT or SIGTERM stop the run cleanly: the results so far are kept
+//! and the exit code is 130.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+
+use crate::cli::ScenarioArgs;
+use crate::inproc::{self, Status, Summary};
+use crate::output::{self, RunDir};
+use crate::{exit, scenario};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Run world and controllers in this one process over the in-memory cell bus (the
+    /// reference mode; today the only mode).
+    #[arg(long)]
+    pub in_process: bool,
+    /// Output directory. Default: runs/<scenario>-<UTC time>/.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
+    let s = &resolved.scenario;
+    let dir = args.out.clone().unwrap_or_else(|| output::default_dir(&s.name));
+    let cells = s.cell_map().len();
+    let mut sink = RunDir::create(&dir, s, cells)?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
+    }
+    let summary = inproc::run_in_process(s, &resolved.source, &mut sink, &stop)
+        .with_context(|| format!("run of scenario `{}` into `{}` failed", resolved.source, dir.display()))?;
+    if !args.quiet {
+        print_summary(&summary, s.flow.cols, sink.path());
+    }
+    Ok(match summary.status {
+        Status::Interrupted => {
+            eprintln!("harness: interrupted at t = {}; results so far are in {}", summary.t_reached, dir.display());
+            ExitCode::from(exit::INTERRUPTED)
+        }
+        _ => ExitCode::SUCCESS,
+    })
+}
+
+/// The human summary: headline figures and the final population over the grid, top row first,
+/// as `achieved/desired`.
+fn print_summary(s: &Summary, cols: u32, dir: &std::path::Path) {
+    println!("{} ({}): {} robots, seed {}, t = {} in {} ticks, {:.2} s wall", s.scenario, s.mode, s.robots, s.seed, s.t_reached, s.ticks, s.wall_s);
+    println!("  RMSE final {:.2}, mean over the last 10% {:.2}", s.rmse_final, s.rmse_mean);
+    println!("  effort per robot: mean {:.2}, p50 {:.2}, p90 {:.2}", s.effort_mean, s.effort_p50, s.effort_p90);
+    if s.outside_final > 0 || !s.quarantined.is_empty() {
+        println!("  outside the workspace {}, quarantined {}", s.outside_final, s.quarantined.len());
+    }
+    println!("  final population, achieved/desired (top row first):");
+    let cols = cols.max(1) as usize;
+    let rows: Vec<String> = s
+        .population_final
+        .chunks(cols)
+        .zip(s.desired.chunks(cols))
+        .map(|(got, want)| got.iter().zip(want).map(|(g, w)| format!("{:>9}", format!("{g}/{w}"))).collect::<String>())
+        .collect();
+    for line in rows.iter().rev() {
+        println!("   {line}");
+    }
+    println!("  results in {}", dir.display());
+}

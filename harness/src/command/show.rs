@@ -1,0 +1,18 @@
+//! `harness show`: the effective scenario, every default filled in, as the run would use it.
+
+use std::process::ExitCode;
+
+use crate::cli::ScenarioArgs;
+use crate::scenario;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
+    print!("# resolved from {}\n{}", resolved.source, resolved.scenario.to_toml());
+    Ok(ExitCode::SUCCESS)
+}

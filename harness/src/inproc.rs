@@ -1,0 +1,330 @@
+//! The in-process reference run: the world's physics and N controllers in one process, with
+//! the in-memory cell bus (`cellbus::local`) in between.
+//!
+//! Per control tick: every live robot gets its own sample and the bids its cell's bus
+//! delivered, steps its controller, posts its bid (on auction ticks) and hands back its
+//! command; the bus then turns this tick's bids into next tick's deliveries and the world
+//! integrates one control period. Results go to a `Sink` as the run goes.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use agent::Controller;
+use cellbus::local::LocalBus;
+use cellbus::{CellId, Mode, RobotId};
+use serde::Serialize;
+use world::{MultiGyre, Population, Quarantine, RunMetrics, Transition, World};
+
+use crate::scenario::Scenario;
+
+/// One row of `population.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    pub tick: u64,
+    pub t: f64,
+    pub rmse: f64,
+    pub effort_mean: f64,
+    /// Robots whose controller is in LEAVE.
+    pub leaving: u32,
+    pub population: Population,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    /// Still going: a checkpoint written during the run.
+    Running,
+    Completed,
+    /// Stopped early by SIGINT or SIGTERM; everything up to then is kept.
+    Interrupted,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub source: String,
+    pub seed: u64,
+    pub robots: u32,
+    pub mode: &'static str,
+    pub status: Status,
+    pub t_end: f64,
+    /// Simulated time reached (t_end unless interrupted).
+    pub t_reached: f64,
+    pub ticks: u64,
+    /// RMSE at the last tick.
+    pub rmse_final: f64,
+    /// Mean RMSE over the control ticks of the last 10% of the run (null if not reached).
+    pub rmse_mean: f64,
+    /// Control effort per robot, the integral of |u| dt: mean, median and 90th percentile.
+    pub effort_mean: f64,
+    pub effort_p50: f64,
+    pub effort_p90: f64,
+    pub population_final: Vec<u32>,
+    pub outside_final: u32,
+    pub desired: Vec<u32>,
+    pub transitions: Vec<Transition>,
+    pub quarantined: Vec<Quarantine>,
+    /// Wall-clock seconds of the simulation loop (the only field that varies between
+    /// identical runs).
+    pub wall_s: f64,
+}
+
+/// Where a run's results go as they are produced.
+pub trait Sink {
+    /// A row of the population record.
+    fn row(&mut self, row: &Row) -> std::io::Result<()>;
+    /// A summary of the run so far (status `running`), written now and then.
+    fn checkpoint(&mut self, summary: &Summary) -> std::io::Result<()>;
+    /// The final summary and the world's final state.
+    fn finish(&mut self, summary: &Summary, world: &World) -> std::io::Result<()>;
+}
+
+/// A sink that keeps nothing, for benchmarks.
+#[derive(Debug, Default)]
+pub struct NullSink;
+
+impl Sink for NullSink {
+    fn row(&mut self, _: &Row) -> std::io::Result<()> {
+        Ok(())
+    }
+    fn checkpoint(&mut self, _: &Summary) -> std::io::Result<()> {
+        Ok(())
+    }
+    fn finish(&mut self, _: &Summary, _: &World) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Why an in-process run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("cannot build the world: {0}")]
+    World(#[from] world::BuildWorldError),
+    #[error("cannot build the controllers: {0}")]
+    Controller(#[from] agent::ScheduleError),
+    #[error("cannot write results: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Run `scenario` (already validated) in one process, reporting to `sink`; stops early,
+/// keeping what it has, when `stop` becomes true. `source` names the scenario's origin.
+pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, stop: &AtomicBool) -> Result<Summary, RunError> {
+    let map = Arc::new(scenario.cell_map());
+    let desired = scenario.desired_counts(&map);
+    let flow = Box::new(MultiGyre::new(scenario.flow.clone()));
+    let mut world = World::new(
+        flow,
+        Arc::clone(&map),
+        scenario.noise.clone(),
+        scenario.physics.clone(),
+        scenario.robots,
+        scenario.seed,
+        &scenario.initial,
+    )?;
+    let n = scenario.robots as usize;
+    let control_dt = scenario.physics.control_dt();
+    let mut controllers = (0..scenario.robots)
+        .map(|r| Controller::new(RobotId(r), &scenario.controller, control_dt, Arc::clone(&map), Arc::clone(&desired)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut bus = LocalBus::new(map.len());
+    // The cell each robot bid to at the previous tick: where its deliveries come from.
+    let mut bid_cell: Vec<Option<CellId>> = vec![None; n];
+    let mut commands = vec![[0.0; 2]; n];
+    let mut leaving = 0u32;
+
+    let ticks = scenario.ticks();
+    let record_every = scenario.record_every_ticks();
+    let checkpoint_every = (ticks / 10).max(1);
+    let mut metrics = RunMetrics::new(desired.to_vec(), ticks);
+    let started = Instant::now();
+    let mut pop = metrics.observe(&world);
+    sink.row(&row(&world, &metrics, &pop, 0))?;
+    let mut status = Status::Completed;
+
+    while world.tick() < ticks {
+        if stop.load(Ordering::Relaxed) {
+            status = Status::Interrupted;
+            break;
+        }
+        leaving = 0;
+        for (i, controller) in controllers.iter_mut().enumerate() {
+            let Some(sample) = world.sample(RobotId(i as u32)) else {
+                commands[i] = [0.0; 2];
+                bid_cell[i] = None;
+                continue;
+            };
+            let bids = bid_cell[i].map_or(&[][..], |c| bus.delivered(c));
+            let out = controller.step(&sample, bids);
+            bid_cell[i] = out.bid.map(|b| b.cell_id());
+            if let Some(bid) = out.bid {
+                bus.post(bid);
+            }
+            commands[i] = out.command.u;
+            leaving += u32::from(out.command.mode() == Some(Mode::Leave));
+        }
+        bus.advance();
+        for q in world.advance(&commands) {
+            tracing::warn!(robot = q.robot.0, tick = q.tick, reason = ?q.reason, "robot quarantined: a non-finite value stopped its integration");
+        }
+        pop = metrics.observe(&world);
+        let tick = world.tick();
+        if tick % record_every == 0 || tick == ticks {
+            sink.row(&row(&world, &metrics, &pop, leaving))?;
+        }
+        if tick % checkpoint_every == 0 && tick < ticks {
+            sink.checkpoint(&summary(scenario, source, &world, &metrics, &pop, Status::Running, started))?;
+        }
+    }
+    if status == Status::Interrupted && world.tick() % record_every != 0 {
+        sink.row(&row(&world, &metrics, &pop, leaving))?;
+    }
+    let summary = summary(scenario, source, &world, &metrics, &pop, status, started);
+    sink.finish(&summary, &world)?;
+    Ok(summary)
+}
+
+fn row(world: &World, metrics: &RunMetrics, pop: &Population, leaving: u32) -> Row {
+    Row {
+        tick: world.tick(),
+        t: world.time(),
+        rmse: metrics.rmse,
+        effort_mean: world::effort_stats(world).0,
+        leaving,
+        population: pop.clone(),
+    }
+}
+
+fn summary(scenario: &Scenario, source: &str, world: &World, metrics: &RunMetrics, pop: &Population, status: Status, started: Instant) -> Summary {
+    let (effort_mean, effort_p50, effort_p90) = world::effort_stats(world);
+    Summary {
+        scenario: scenario.name.clone(),
+        source: source.to_string(),
+        seed: scenario.seed,
+        robots: scenario.robots,
+        mode: "in-process",
+        status,
+        t_end: scenario.t_end,
+        t_reached: world.time(),
+        ticks: world.tick(),
+        rmse_final: metrics.rmse,
+        rmse_mean: metrics.rmse_tail_mean(),
+        effort_mean,
+        effort_p50,
+        effort_p90,
+        population_final: pop.per_cell.clone(),
+        outside_final: pop.outside,
+        desired: metrics.desired().to_vec(),
+        transitions: world::transitions(world),
+        quarantined: world.state().quarantines.clone(),
+        wall_s: started.elapsed().as_secs_f64(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::{Overrides, resolve};
+
+    /// Keeps every row and the final summary in memory.
+    #[derive(Debug, Default)]
+    struct Memory {
+        rows: Vec<Row>,
+        finished: Option<Summary>,
+        checkpoints: usize,
+    }
+
+    impl Sink for Memory {
+        fn row(&mut self, row: &Row) -> std::io::Result<()> {
+            self.rows.push(row.clone());
+            Ok(())
+        }
+        fn checkpoint(&mut self, _: &Summary) -> std::io::Result<()> {
+            self.checkpoints += 1;
+            Ok(())
+        }
+        fn finish(&mut self, summary: &Summary, _: &World) -> std::io::Result<()> {
+            self.finished = Some(summary.clone());
+            Ok(())
+        }
+    }
+
+    fn run(name: &str, robots: u32, set: &[&str]) -> (Summary, Memory) {
+        let overrides = Overrides { robots: Some(robots), set: set.iter().map(|s| (*s).to_string()).collect(), ..Overrides::default() };
+        let r = resolve(Some(name), &overrides).expect("valid scenario");
+        let mut sink = Memory::default();
+        let summary = run_in_process(&r.scenario, &r.source, &mut sink, &AtomicBool::new(false)).expect("run");
+        (summary, sink)
+    }
+
+    #[test]
+    fn robots_are_conserved_at_every_recorded_tick() {
+        for boundary in ["reflect", "open"] {
+            let (_, sink) = run("ring", 120, &["t_end=60", &format!("physics.boundary=\"{boundary}\"")]);
+            assert_eq!(sink.rows.len(), 61);
+            for row in &sink.rows {
+                assert_eq!(row.population.total(), 120, "{boundary} at t = {}", row.t);
+            }
+        }
+    }
+
+    #[test]
+    fn a_passive_swarm_in_a_divergence_free_flow_stays_uniform() {
+        // mu = 0: the flow is divergence-free and tangential on every wall, and reflecting
+        // walls keep the noise from changing that, so a uniform density stays uniform. Pearson's
+        // chi-square over the 16 cells (15 degrees of freedom) must stay below its 99.9%
+        // critical value, 37.70, at every recorded time (fixed seed: deterministic).
+        let (_, sink) = run("passive", 1600, &["t_end=40", "record_every_s=10", "flow.mu=0"]);
+        for row in &sink.rows {
+            let expected = 100.0;
+            let chi2: f64 = row.population.per_cell.iter().map(|&n| (f64::from(n) - expected).powi(2) / expected).sum();
+            assert!(chi2 < 37.70, "chi-square {chi2:.1} at t = {}: {:?}", row.t, row.population.per_cell);
+        }
+    }
+
+    #[test]
+    fn a_controlled_ring_ends_far_below_the_passive_swarm() {
+        let (controlled, _) = run("ring", 200, &["t_end=200"]);
+        let (passive, _) = run("passive", 200, &["t_end=200"]);
+        assert!(
+            controlled.rmse_final < 0.4 * passive.rmse_final,
+            "controlled RMSE {} is not far below passive RMSE {}",
+            controlled.rmse_final,
+            passive.rmse_final
+        );
+        assert!(controlled.effort_mean > 0.0);
+        assert_eq!(passive.effort_mean, 0.0);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_results_bit_for_bit() {
+        let (a, rows_a) = run("ring", 80, &["t_end=40"]);
+        let (b, rows_b) = run("ring", 80, &["t_end=40"]);
+        assert_eq!(rows_a.rows, rows_b.rows);
+        assert_eq!(Summary { wall_s: 0.0, ..a.clone() }, Summary { wall_s: 0.0, ..b });
+        assert_eq!(a.rmse_final.to_bits(), rows_a.rows.last().expect("rows").rmse.to_bits());
+    }
+
+    #[test]
+    fn results_are_reported_as_the_run_goes() {
+        let (summary, sink) = run("ring", 30, &["t_end=20"]);
+        assert_eq!(summary.status, Status::Completed);
+        assert_eq!(sink.checkpoints, 9);
+        assert_eq!(sink.finished.as_ref(), Some(&summary));
+        assert!(summary.rmse_mean.is_finite());
+        assert_eq!(summary.population_final.iter().sum::<u32>(), 30);
+        assert_eq!(summary.desired.iter().sum::<u32>(), 30);
+    }
+
+    #[test]
+    fn a_stop_request_ends_the_run_early_and_keeps_the_summary() {
+        let r = resolve(Some("ring"), &Overrides { robots: Some(10), ..Overrides::default() }).expect("valid");
+        let mut sink = Memory::default();
+        let summary = run_in_process(&r.scenario, &r.source, &mut sink, &AtomicBool::new(true)).expect("run");
+        assert_eq!(summary.status, Status::Interrupted);
+        assert_eq!(summary.ticks, 0);
+        assert_eq!(sink.rows.len(), 1);
+    }
+}

@@ -1,0 +1,35 @@
+//! The `harness` binary's library: scenario resolution, the in-process run, output files and
+//! one module per subcommand under `command/`. `main.rs` only parses arguments, sets up
+//! logging and calls `run`, which tests can call too.
+
+pub mod bench;
+pub mod cli;
+pub mod command;
+pub mod inproc;
+pub mod output;
+pub mod scenario;
+
+use std::process::ExitCode;
+
+pub use cli::Cli;
+
+/// Exit codes, documented in the README.
+pub mod exit {
+    /// The command did what was asked.
+    pub const OK: u8 = 0;
+    /// Bad input (scenario, flags) or a failure while running; the message says which.
+    pub const ERROR: u8 = 1;
+    /// Command-line usage error (clap's own code).
+    pub const USAGE: u8 = 2;
+    /// The run was stopped by SIGINT or SIGTERM; the results so far are kept.
+    pub const INTERRUPTED: u8 = 130;
+}
+
+/// Run a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        cli::Command::Run(args) => command::run::run(&args),
+        cli::Command::Show(args) => command::show::run(&args),
+        cli::Command::Bench(args) => command::bench::run(&args),
+    }
+}

@@ -1,0 +1,380 @@
+//! Scenarios: the one TOML file that describes a run, the built-in ones, command-line
+//! overrides, and validation. A scenario is resolved completely (file or built-in, then
+//! `--seed`, `--robots`, `--set`) and checked before anything runs.
+//!
+//! Every field and its unit and default is documented on the structs below and in the README's
+//! scenario reference; unknown keys are errors.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use agent::{ControllerConfig, Schedule};
+use cellmap::{CellMap, Pattern};
+use serde::{Deserialize, Serialize};
+use world::{FlowConfig, Initial, NoiseConfig, PhysicsConfig};
+
+/// A run's complete description.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// A short name, used for the output directory. Default `custom`.
+    pub name: String,
+    /// The seed every random stream is derived from. Default 1.
+    pub seed: u64,
+    /// Number of robots N. Default 500.
+    pub robots: u32,
+    /// Simulated time to run, in time units. Default 450.
+    pub t_end: f64,
+    /// Interval between rows of `population.csv`, in time units; a whole number of control
+    /// periods. Default 1.
+    pub record_every_s: f64,
+    /// The desired distribution N-bar: a pattern name (`ring`, `block`, `l-shape`,
+    /// `uniform`), scaled to N, or an explicit list of counts, one per cell, summing to N.
+    /// Default `ring`.
+    pub desired: Desired,
+    /// Where the robots start: `uniform` over the workspace (default) or `{ cells = [..] }`.
+    pub initial: Initial,
+    pub flow: FlowConfig,
+    pub noise: NoiseConfig,
+    pub physics: PhysicsConfig,
+    pub controller: ControllerConfig,
+}
+
+/// The desired distribution as written in a scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, expecting = "a pattern name (ring, block, l-shape, uniform) or a list of counts, one per cell")]
+pub enum Desired {
+    Pattern(Pattern),
+    Counts(Vec<u32>),
+}
+
+impl Default for Scenario {
+    fn default() -> Scenario {
+        Scenario {
+            name: "custom".into(),
+            seed: 1,
+            robots: 500,
+            t_end: 450.0,
+            record_every_s: 1.0,
+            desired: Desired::Pattern(Pattern::Ring),
+            initial: Initial::default(),
+            flow: FlowConfig::default(),
+            noise: NoiseConfig::default(),
+            physics: PhysicsConfig::default(),
+            controller: ControllerConfig::default(),
+        }
+    }
+}
+
+/// The built-in scenarios, embedded from `harness/scenarios/`.
+pub const BUILTIN: [(&str, &str); 4] = [
+    ("ring", include_str!("../scenarios/ring.toml")),
+    ("block", include_str!("../scenarios/block.toml")),
+    ("l-shape", include_str!("../scenarios/l-shape.toml")),
+    ("passive", include_str!("../scenarios/passive.toml")),
+];
+
+/// The scenario run when none is named.
+pub const DEFAULT: &str = "ring";
+
+/// Why a scenario could not be resolved. Every message names the source, the key and the fix.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The scenario file could not be read.
+    #[error("cannot read scenario file `{path}`: {source}")]
+    Read { path: String, source: std::io::Error },
+    /// The name is neither a built-in nor an existing file.
+    #[error("`{0}` is neither a built-in scenario ({builtins}) nor a scenario file", builtins = builtin_names())]
+    Unknown(String),
+    /// The file is not valid TOML.
+    #[error("scenario `{source_name}` is not valid TOML: {message}")]
+    Syntax { source_name: String, message: String },
+    /// A `--set` argument is not `key=value`.
+    #[error("--set `{0}`: expected key=value, for example --set controller.T_c=5")]
+    SetSyntax(String),
+    /// A `--set` key walks through a value that is not a table.
+    #[error("--set `{key}`: `{parent}` is not a table, so it has no field `{field}`")]
+    SetPath { key: String, parent: String, field: String },
+    /// A field has the wrong type, an unknown name or a value out of its set.
+    #[error("scenario `{source_name}`: field `{path}`: {message}")]
+    Field { source_name: String, path: String, message: String },
+    /// A value is well-typed but not allowed.
+    #[error("scenario `{source_name}`: `{path}` = {value}: {allowed}")]
+    Invalid { source_name: String, path: String, value: String, allowed: String },
+}
+
+fn builtin_names() -> String {
+    BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+}
+
+/// A scenario and where it came from.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    pub scenario: Scenario,
+    /// The built-in name or the file path, for messages.
+    pub source: String,
+}
+
+/// What the command line adds to a scenario.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    pub seed: Option<u64>,
+    pub robots: Option<u32>,
+    /// `key=value` pairs, keys dotted for nested tables.
+    pub set: Vec<String>,
+}
+
+/// Resolve `name` (a built-in, a TOML file, or the default when `None`) with `overrides`,
+/// and validate the result.
+pub fn resolve(name: Option<&str>, overrides: &Overrides) -> Result<Resolved, ScenarioError> {
+    let name = name.unwrap_or(DEFAULT);
+    let (source, text) = match BUILTIN.iter().find(|(n, _)| *n == name) {
+        Some((n, text)) => ((*n).to_string(), (*text).to_string()),
+        None => {
+            let path = Path::new(name);
+            if !path.exists() {
+                return Err(ScenarioError::Unknown(name.to_string()));
+            }
+            let text = std::fs::read_to_string(path)
+                .map_err(|source| ScenarioError::Read { path: path.display().to_string(), source })?;
+            (path.display().to_string(), text)
+        }
+    };
+    let scenario = parse(&source, &text, overrides)?;
+    validate(&source, &scenario)?;
+    Ok(Resolved { scenario, source })
+}
+
+/// Parse scenario text and apply the overrides, without validation.
+pub fn parse(source: &str, text: &str, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| ScenarioError::Syntax { source_name: source.to_string(), message: e.to_string() })?;
+    if let Some(seed) = overrides.seed {
+        // TOML integers are i64; seeds above i64::MAX are kept as their two's complement.
+        table.insert("seed".into(), toml::Value::Integer(seed as i64));
+    }
+    if let Some(robots) = overrides.robots {
+        table.insert("robots".into(), toml::Value::Integer(i64::from(robots)));
+    }
+    for kv in &overrides.set {
+        apply_set(&mut table, kv)?;
+    }
+    let value = toml::Value::Table(table);
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        ScenarioError::Field { source_name: source.to_string(), path, message: e.inner().to_string() }
+    })
+}
+
+/// Apply one `key=value`: the value is read as a TOML value (`5`, `0.5`, `true`, `[1, 2]`),
+/// and taken as a plain string when it is not one (`--set desired=block`).
+fn apply_set(table: &mut toml::Table, kv: &str) -> Result<(), ScenarioError> {
+    let (key, raw) = kv.split_once('=').ok_or_else(|| ScenarioError::SetSyntax(kv.to_string()))?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err(ScenarioError::SetSyntax(kv.to_string()));
+    }
+    let value = format!("v = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.trim().to_string()));
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut here = table;
+    for (i, part) in parts.iter().enumerate() {
+        if i + 1 == parts.len() {
+            here.insert((*part).to_string(), value);
+            break;
+        }
+        let entry = here.entry((*part).to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        here = match entry {
+            toml::Value::Table(t) => t,
+            _ => {
+                return Err(ScenarioError::SetPath {
+                    key: key.to_string(),
+                    parent: parts[..=i].join("."),
+                    field: parts[i + 1].to_string(),
+                });
+            }
+        };
+    }
+    Ok(())
+}
+
+impl Scenario {
+    /// The cell map: one cell per gyre.
+    pub fn cell_map(&self) -> CellMap {
+        // Validation has checked the grid and the bounds.
+        CellMap::grid(self.flow.cols, self.flow.rows, self.flow.bounds()).unwrap_or_else(|e| unreachable!("validated: {e}"))
+    }
+
+    /// N-bar per cell.
+    pub fn desired_counts(&self, map: &CellMap) -> Arc<[u32]> {
+        match &self.desired {
+            Desired::Pattern(p) => cellmap::desired_counts(*p, map, self.robots).unwrap_or_else(|e| unreachable!("validated: {e}")).into(),
+            Desired::Counts(c) => c.clone().into(),
+        }
+    }
+
+    /// Number of control ticks in the run.
+    pub fn ticks(&self) -> u64 {
+        (self.t_end / self.physics.control_dt()).round() as u64
+    }
+
+    /// Control ticks between rows of `population.csv`.
+    pub fn record_every_ticks(&self) -> u64 {
+        ((self.record_every_s / self.physics.control_dt()).round() as u64).max(1)
+    }
+
+    /// The resolved scenario as TOML, as written to `scenario.toml`.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# cannot render the scenario: {e}\n"))
+    }
+}
+
+/// Check everything a run relies on; the error names the key and what is allowed.
+pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
+    let bad = |path: &str, value: &dyn std::fmt::Display, allowed: &str| ScenarioError::Invalid {
+        source_name: source.to_string(),
+        path: path.to_string(),
+        value: value.to_string(),
+        allowed: allowed.to_string(),
+    };
+    let positive = |path: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(bad(path, &v, "must be a finite number > 0")) };
+    let non_negative = |path: &str, v: f64| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(bad(path, &v, "must be a finite number >= 0")) };
+    let finite = |path: &str, v: f64| if v.is_finite() { Ok(()) } else { Err(bad(path, &v, "must be a finite number")) };
+
+    if s.robots == 0 {
+        return Err(bad("robots", &0, "a swarm needs at least 1 robot"));
+    }
+    positive("t_end", s.t_end)?;
+    positive("physics.dt_s", s.physics.dt_s)?;
+    if s.physics.substeps == 0 {
+        return Err(bad("physics.substeps", &0, "must be at least 1"));
+    }
+    let control_dt = s.physics.control_dt();
+    if s.ticks() == 0 {
+        return Err(bad("t_end", &s.t_end, &format!("is shorter than one control period ({control_dt})")));
+    }
+    positive("record_every_s", s.record_every_s)?;
+    let per = s.record_every_s / control_dt;
+    if per.round() < 1.0 || (per - per.round()).abs() > 1e-6 * per.max(1.0) {
+        return Err(bad("record_every_s", &s.record_every_s, &format!("must be a whole number of control periods (physics.dt_s * physics.substeps = {control_dt})")));
+    }
+
+    positive("flow.s", s.flow.s)?;
+    if s.flow.cols == 0 || s.flow.rows == 0 {
+        return Err(bad("flow.cols/flow.rows", &format!("{} x {}", s.flow.cols, s.flow.rows), "the gyre grid needs at least 1 column and 1 row"));
+    }
+    for (path, v) in [("flow.A", s.flow.a), ("flow.mu", s.flow.mu), ("flow.eps", s.flow.eps), ("flow.omega", s.flow.omega), ("flow.psi", s.flow.psi)] {
+        finite(path, v)?;
+    }
+    non_negative("noise.I", s.noise.intensity)?;
+    non_negative("noise.measurement_std", s.noise.measurement_std)?;
+
+    let c = &s.controller;
+    non_negative("controller.c", c.c)?;
+    non_negative("controller.d_min", c.d_min)?;
+    non_negative("controller.flow_floor", c.flow_floor)?;
+    positive("controller.T_a", c.t_a)?;
+    if let Err(e) = Schedule::new(c.t_a, c.t_c, control_dt) {
+        return Err(match e {
+            agent::ScheduleError::AuctionPeriod { .. } => bad("controller.T_a", &c.t_a, &format!("must be a whole number of control periods ({control_dt})")),
+            agent::ScheduleError::ActuationWindow { .. } => bad("controller.T_c", &c.t_c, &format!("must lie in [0, controller.T_a = {}]", c.t_a)),
+        });
+    }
+
+    let map = s.cell_map();
+    match &s.desired {
+        Desired::Pattern(p) => {
+            cellmap::desired_counts(*p, &map, s.robots).map_err(|e| bad("desired", &p.name(), &e.to_string()))?;
+        }
+        Desired::Counts(counts) => {
+            cellmap::check_counts(counts, &map, s.robots).map_err(|e| {
+                bad("desired", &format!("{counts:?}"), &format!("{e}; give one count per cell summing to robots, or a pattern name"))
+            })?;
+        }
+    }
+    if let Initial::Cells { cells } = &s.initial {
+        if cells.is_empty() {
+            return Err(bad("initial.cells", &"[]", "list at least one cell"));
+        }
+        if let Some(&c) = cells.iter().find(|&&c| c as usize >= map.len()) {
+            return Err(bad("initial.cells", &c, &format!("cells are numbered 0..{}", map.len())));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(set: &[&str]) -> Result<Resolved, ScenarioError> {
+        resolve(None, &Overrides { set: set.iter().map(|s| (*s).to_string()).collect(), ..Overrides::default() })
+    }
+
+    #[test]
+    fn every_builtin_resolves_and_validates() {
+        for (name, _) in BUILTIN {
+            let r = resolve(Some(name), &Overrides::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(r.scenario.name, name);
+        }
+    }
+
+    #[test]
+    fn the_default_is_case_one_ring() {
+        let s = resolve(None, &Overrides::default()).expect("default").scenario;
+        assert_eq!((s.robots, s.t_end, s.controller.t_a, s.controller.t_c), (500, 450.0, 10.0, 8.0));
+        assert_eq!(s.desired, Desired::Pattern(Pattern::Ring));
+        assert_eq!((s.flow.a, s.flow.s, s.flow.mu, s.flow.eps, s.noise.intensity), (0.5, 20.0, 0.005, 0.0, 35.0));
+    }
+
+    #[test]
+    fn overrides_reach_nested_fields_and_parse_values() {
+        let r = resolve(None, &Overrides { seed: Some(9), robots: Some(40), set: vec!["controller.T_c=5".into(), "desired=block".into(), "t_end=60".into()] })
+            .expect("valid overrides");
+        let s = r.scenario;
+        assert_eq!((s.seed, s.robots, s.controller.t_c, s.t_end), (9, 40, 5.0, 60.0));
+        assert_eq!(s.desired, Desired::Pattern(Pattern::Block));
+    }
+
+    #[test]
+    fn the_resolved_scenario_round_trips_through_toml() {
+        let s = with(&["desired=[1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,485]"]).expect("valid").scenario;
+        let back = parse("scenario.toml", &s.to_toml(), &Overrides::default()).expect("round trip");
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn unknown_keys_name_the_path() {
+        let e = with(&["controller.Tc=5"]).expect_err("unknown key").to_string();
+        assert!(e.contains("controller") && e.contains("Tc"), "{e}");
+        let e = with(&["flow.A=\"big\""]).expect_err("wrong type").to_string();
+        assert!(e.contains("flow.A"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_name_the_key_and_what_is_allowed() {
+        let e = with(&["controller.T_c=11"]).expect_err("T_c > T_a").to_string();
+        assert!(e.contains("controller.T_c") && e.contains("T_a"), "{e}");
+        let e = with(&["physics.dt_s=0"]).expect_err("dt").to_string();
+        assert!(e.contains("physics.dt_s") && e.contains("> 0"), "{e}");
+        let e = with(&["desired=[1, 2, 3]"]).expect_err("counts").to_string();
+        assert!(e.contains("desired") && e.contains("16 cells"), "{e}");
+        let e = with(&["desired=hexagon"]).expect_err("pattern").to_string();
+        assert!(e.contains("desired") && e.contains("ring, block"), "{e}");
+        let e = with(&["controller.T_a=10.05"]).expect_err("T_a").to_string();
+        assert!(e.contains("controller.T_a") && e.contains("whole number"), "{e}");
+        let e = with(&["seed.x=1"]).expect_err("path").to_string();
+        assert!(e.contains("seed") && e.contains("not a table"), "{e}");
+        assert!(matches!(with(&["novalue"]), Err(ScenarioError::SetSyntax(_))));
+    }
+
+    #[test]
+    fn an_unknown_scenario_lists_the_builtins() {
+        let e = resolve(Some("no-such-scenario"), &Overrides::default()).expect_err("unknown").to_string();
+        assert!(e.contains("ring, block, l-shape, passive"), "{e}");
+    }
+}
