@@ -79,7 +79,7 @@ impl Schedule {
 
     /// Whether `tick` starts an auction round.
     pub fn is_auction(&self, tick: u64) -> bool {
-        tick % self.ticks_per_auction == 0
+        tick.is_multiple_of(self.ticks_per_auction)
     }
 
     /// The auction round that `tick` belongs to.

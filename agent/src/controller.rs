@@ -95,7 +95,9 @@ impl Passive {
 enum Task {
     Stay,
     /// Leave `from`; held until the robot is no longer in it.
-    Leave { from: CellId },
+    Leave {
+        from: CellId,
+    },
 }
 
 /// The paper's distributed auction controller.
@@ -122,10 +124,10 @@ impl Auction {
         if let Some(own) = self.pending.take() {
             self.task = self.decide(&own, bids);
         }
-        if let Task::Leave { from } = self.task {
-            if cell != Some(from) {
-                self.task = Task::Stay;
-            }
+        if let Task::Leave { from } = self.task
+            && cell != Some(from)
+        {
+            self.task = Task::Stay;
         }
 
         let mut command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: Mode::Outside as u32, u: [0.0; 2] };

@@ -76,9 +76,7 @@ pub enum Mode {
 
 impl Mode {
     pub fn from_u32(v: u32) -> Option<Mode> {
-        [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside]
-            .into_iter()
-            .find(|m| *m as u32 == v)
+        [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside].into_iter().find(|m| *m as u32 == v)
     }
 
     pub fn name(self) -> &'static str {

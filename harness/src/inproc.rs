@@ -197,7 +197,15 @@ fn row(world: &World, metrics: &RunMetrics, pop: &Population, leaving: u32) -> R
     }
 }
 
-fn summary(scenario: &Scenario, source: &str, world: &World, metrics: &RunMetrics, pop: &Population, status: Status, started: Instant) -> Summary {
+fn summary(
+    scenario: &Scenario,
+    source: &str,
+    world: &World,
+    metrics: &RunMetrics,
+    pop: &Population,
+    status: Status,
+    started: Instant,
+) -> Summary {
     let (effort_mean, effort_p50, effort_p90) = world::effort_stats(world);
     Summary {
         scenario: scenario.name.clone(),

@@ -42,7 +42,7 @@ pub struct Scenario {
 
 /// The desired distribution as written in a scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged, expecting = "a pattern name (ring, block, l-shape, uniform) or a list of counts, one per cell")]
+#[serde(untagged, expecting = "expected a pattern name (ring, block, l-shape, uniform) or a list of counts, one per cell")]
 pub enum Desired {
     Pattern(Pattern),
     Counts(Vec<u32>),
@@ -135,8 +135,7 @@ pub fn resolve(name: Option<&str>, overrides: &Overrides) -> Result<Resolved, Sc
             if !path.exists() {
                 return Err(ScenarioError::Unknown(name.to_string()));
             }
-            let text = std::fs::read_to_string(path)
-                .map_err(|source| ScenarioError::Read { path: path.display().to_string(), source })?;
+            let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: path.display().to_string(), source })?;
             (path.display().to_string(), text)
         }
     };
@@ -147,9 +146,8 @@ pub fn resolve(name: Option<&str>, overrides: &Overrides) -> Result<Resolved, Sc
 
 /// Parse scenario text and apply the overrides, without validation.
 pub fn parse(source: &str, text: &str, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
-    let mut table: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| ScenarioError::Syntax { source_name: source.to_string(), message: e.to_string() })?;
+    let mut table: toml::Table =
+        text.parse().map_err(|e: toml::de::Error| ScenarioError::Syntax { source_name: source.to_string(), message: e.to_string() })?;
     if let Some(seed) = overrides.seed {
         // TOML integers are i64; seeds above i64::MAX are kept as their two's complement.
         table.insert("seed".into(), toml::Value::Integer(seed as i64));
@@ -163,7 +161,10 @@ pub fn parse(source: &str, text: &str, overrides: &Overrides) -> Result<Scenario
     let value = toml::Value::Table(table);
     serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
-        ScenarioError::Field { source_name: source.to_string(), path, message: e.inner().to_string() }
+        // toml appends "in `path`" on a line of its own; the path is already in our message.
+        let inner = e.inner().to_string();
+        let message = inner.split("\nin `").next().unwrap_or(&inner).trim().to_string();
+        ScenarioError::Field { source_name: source.to_string(), path, message }
     })
 }
 
@@ -242,7 +243,8 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         allowed: allowed.to_string(),
     };
     let positive = |path: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(bad(path, &v, "must be a finite number > 0")) };
-    let non_negative = |path: &str, v: f64| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(bad(path, &v, "must be a finite number >= 0")) };
+    let non_negative =
+        |path: &str, v: f64| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(bad(path, &v, "must be a finite number >= 0")) };
     let finite = |path: &str, v: f64| if v.is_finite() { Ok(()) } else { Err(bad(path, &v, "must be a finite number")) };
 
     if s.robots == 0 {
@@ -260,14 +262,24 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     positive("record_every_s", s.record_every_s)?;
     let per = s.record_every_s / control_dt;
     if per.round() < 1.0 || (per - per.round()).abs() > 1e-6 * per.max(1.0) {
-        return Err(bad("record_every_s", &s.record_every_s, &format!("must be a whole number of control periods (physics.dt_s * physics.substeps = {control_dt})")));
+        return Err(bad(
+            "record_every_s",
+            &s.record_every_s,
+            &format!("must be a whole number of control periods (physics.dt_s * physics.substeps = {control_dt})"),
+        ));
     }
 
     positive("flow.s", s.flow.s)?;
     if s.flow.cols == 0 || s.flow.rows == 0 {
-        return Err(bad("flow.cols/flow.rows", &format!("{} x {}", s.flow.cols, s.flow.rows), "the gyre grid needs at least 1 column and 1 row"));
+        return Err(bad(
+            "flow.cols/flow.rows",
+            &format!("{} x {}", s.flow.cols, s.flow.rows),
+            "the gyre grid needs at least 1 column and 1 row",
+        ));
     }
-    for (path, v) in [("flow.A", s.flow.a), ("flow.mu", s.flow.mu), ("flow.eps", s.flow.eps), ("flow.omega", s.flow.omega), ("flow.psi", s.flow.psi)] {
+    for (path, v) in
+        [("flow.A", s.flow.a), ("flow.mu", s.flow.mu), ("flow.eps", s.flow.eps), ("flow.omega", s.flow.omega), ("flow.psi", s.flow.psi)]
+    {
         finite(path, v)?;
     }
     non_negative("noise.I", s.noise.intensity)?;
@@ -280,8 +292,12 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     positive("controller.T_a", c.t_a)?;
     if let Err(e) = Schedule::new(c.t_a, c.t_c, control_dt) {
         return Err(match e {
-            agent::ScheduleError::AuctionPeriod { .. } => bad("controller.T_a", &c.t_a, &format!("must be a whole number of control periods ({control_dt})")),
-            agent::ScheduleError::ActuationWindow { .. } => bad("controller.T_c", &c.t_c, &format!("must lie in [0, controller.T_a = {}]", c.t_a)),
+            agent::ScheduleError::AuctionPeriod { .. } => {
+                bad("controller.T_a", &c.t_a, &format!("must be a whole number of control periods ({control_dt})"))
+            }
+            agent::ScheduleError::ActuationWindow { .. } => {
+                bad("controller.T_c", &c.t_c, &format!("must lie in [0, controller.T_a = {}]", c.t_a))
+            }
         });
     }
 
@@ -333,8 +349,11 @@ mod tests {
 
     #[test]
     fn overrides_reach_nested_fields_and_parse_values() {
-        let r = resolve(None, &Overrides { seed: Some(9), robots: Some(40), set: vec!["controller.T_c=5".into(), "desired=block".into(), "t_end=60".into()] })
-            .expect("valid overrides");
+        let r = resolve(
+            None,
+            &Overrides { seed: Some(9), robots: Some(40), set: vec!["controller.T_c=5".into(), "desired=block".into(), "t_end=60".into()] },
+        )
+        .expect("valid overrides");
         let s = r.scenario;
         assert_eq!((s.seed, s.robots, s.controller.t_c, s.t_end), (9, 40, 5.0, 60.0));
         assert_eq!(s.desired, Desired::Pattern(Pattern::Block));

@@ -1,1 +1,5 @@
+//! End-to-end tests: the real `harness` binary, run as a user would.
 
+mod bad_input;
+mod docs;
+mod in_process;

@@ -1,1 +1,149 @@
-pub fn placeholder() {}
+//! The end-to-end fixture: find the real binaries, run them in a private temporary
+//! directory with a watchdog deadline on every wait, and clean up on `Drop`, also when a test
+//! fails. Processes are only ever signalled by the PIDs this fixture started.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The directory holding the workspace's built binaries (`target/<profile>/`), found from the
+/// test executable's own path (`target/<profile>/deps/e2e-<hash>`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test knows its own path");
+    let deps = exe.parent().expect("test binaries live in target/<profile>/deps");
+    deps.parent().expect("deps has a parent").to_path_buf()
+}
+
+/// The path of binary `name`, which must have been built (`cargo build --workspace --bins`).
+pub fn bin(name: &str) -> PathBuf {
+    let path = bin_dir().join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: build the binaries first with `cargo build --workspace --bins` (the README's test command does)",
+        path.display()
+    );
+    path
+}
+
+/// One test's private working directory, removed on drop.
+#[derive(Debug)]
+pub struct Sandbox {
+    dir: tempfile::TempDir,
+}
+
+impl Default for Sandbox {
+    fn default() -> Sandbox {
+        Sandbox::new()
+    }
+}
+
+impl Sandbox {
+    pub fn new() -> Sandbox {
+        Sandbox { dir: tempfile::Builder::new().prefix("gyreswarm-e2e-").tempdir().expect("temporary directory") }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// A `harness` command running in this sandbox.
+    pub fn harness(&self) -> Command {
+        let mut cmd = Command::new(bin("harness"));
+        cmd.current_dir(self.path()).env("GYRESWARM_LOG", "warn").stdin(Stdio::null());
+        cmd
+    }
+
+    /// Run `cmd` to completion within `deadline`, capturing its output.
+    pub fn run(&self, cmd: &mut Command, deadline: Duration) -> Output {
+        let child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+        Spawned { child: Some(child) }.wait_output(deadline)
+    }
+
+    /// Start `cmd` in the background; it is killed on drop unless waited for.
+    pub fn spawn(&self, cmd: &mut Command) -> Spawned {
+        let child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+        Spawned { child: Some(child) }
+    }
+
+    /// Read a file of the sandbox as text.
+    pub fn read(&self, rel: impl AsRef<Path>) -> String {
+        let path = self.path().join(rel);
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()))
+    }
+
+    /// Read a JSON file of the sandbox.
+    pub fn json(&self, rel: impl AsRef<Path>) -> serde_json::Value {
+        serde_json::from_str(&self.read(rel)).expect("valid JSON")
+    }
+}
+
+/// A child process this test started; SIGKILLed and reaped on drop if still running.
+#[derive(Debug)]
+pub struct Spawned {
+    child: Option<Child>,
+}
+
+impl Spawned {
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().expect("running").id()
+    }
+
+    /// Send `signal` (a name such as `INT`) to this child, by its PID.
+    pub fn signal(&self, signal: &str) {
+        let status = Command::new("kill").arg(format!("-{signal}")).arg(self.pid().to_string()).status().expect("kill(1)");
+        assert!(status.success(), "kill -{signal} {} failed", self.pid());
+    }
+
+    /// Wait for the child to end within `deadline`; panics (after killing it) otherwise.
+    pub fn wait_output(mut self, deadline: Duration) -> Output {
+        let mut child = self.child.take().expect("running");
+        let start = Instant::now();
+        loop {
+            match child.try_wait().expect("try_wait") {
+                Some(_) => return child.wait_with_output().expect("output"),
+                None if start.elapsed() > deadline => {
+                    let _ = child.kill();
+                    let out = child.wait_with_output().expect("output");
+                    panic!("watchdog: process did not end within {deadline:?}; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
+                }
+                None => std::thread::sleep(Duration::from_millis(10)),
+            }
+        }
+    }
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Poll `cond` every 10 ms until it holds or `deadline` passes; returns whether it held.
+pub fn wait_until(deadline: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < deadline {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    cond()
+}
+
+/// The process's exit code, for assertions.
+pub fn code(status: &ExitStatus) -> Option<i32> {
+    status.code()
+}
+
+/// stderr as text.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// stdout as text.
+pub fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}

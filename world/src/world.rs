@@ -21,7 +21,7 @@ use crate::rng::{self, Purpose, Stream};
 
 /// Where the robots start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged, expecting = "`uniform` or a table `{ cells = [ids..] }`")]
+#[serde(untagged, expecting = "expected `uniform` or a table `{ cells = [ids..] }`")]
 pub enum Initial {
     /// `"uniform"`: uniformly over the whole workspace (the paper's Cases I and II).
     Named(InitialKind),
@@ -60,7 +60,10 @@ pub enum QuarantineReason {
 pub enum RobotStatus {
     Live,
     /// Frozen at its last finite position, counted in no cell, given no more samples.
-    Quarantined { tick: u64, reason: QuarantineReason },
+    Quarantined {
+        tick: u64,
+        reason: QuarantineReason,
+    },
 }
 
 /// A quarantine event, for the report.
@@ -370,8 +373,16 @@ mod tests {
 
     #[test]
     fn non_finite_values_quarantine_the_robot_and_nothing_else() {
-        let mut w = World::new(Box::new(Poisoned), grid(), NoiseConfig { intensity: 0.0, ..NoiseConfig::default() }, PhysicsConfig::default(), 40, 5, &Initial::default())
-            .expect("world");
+        let mut w = World::new(
+            Box::new(Poisoned),
+            grid(),
+            NoiseConfig { intensity: 0.0, ..NoiseConfig::default() },
+            PhysicsConfig::default(),
+            40,
+            5,
+            &Initial::default(),
+        )
+        .expect("world");
         let left: Vec<usize> = w.state().vehicles.iter().enumerate().filter(|(_, v)| v.pos[0] < 10.0).map(|(i, _)| i).collect();
         assert!(!left.is_empty());
         let mut commands = vec![[0.0, 0.0]; 40];
@@ -398,7 +409,8 @@ mod tests {
     #[test]
     fn initial_cells_place_robots_only_in_those_cells() {
         let flow = Box::new(MultiGyre::new(FlowConfig::default()));
-        let w = World::new(flow, grid(), NoiseConfig::default(), PhysicsConfig::default(), 200, 1, &Initial::Cells { cells: vec![5, 6] }).expect("world");
+        let w = World::new(flow, grid(), NoiseConfig::default(), PhysicsConfig::default(), 200, 1, &Initial::Cells { cells: vec![5, 6] })
+            .expect("world");
         let pop = crate::metrics::Population::of(&w);
         assert_eq!(pop.per_cell[5] + pop.per_cell[6], 200);
         assert!(pop.per_cell[5] > 50 && pop.per_cell[6] > 50);

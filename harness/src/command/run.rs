@@ -58,7 +58,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 /// The human summary: headline figures and the final population over the grid, top row first,
 /// as `achieved/desired`.
 fn print_summary(s: &Summary, cols: u32, dir: &std::path::Path) {
-    println!("{} ({}): {} robots, seed {}, t = {} in {} ticks, {:.2} s wall", s.scenario, s.mode, s.robots, s.seed, s.t_reached, s.ticks, s.wall_s);
+    println!(
+        "{} ({}): {} robots, seed {}, t = {} in {} ticks, {:.2} s wall",
+        s.scenario, s.mode, s.robots, s.seed, s.t_reached, s.ticks, s.wall_s
+    );
     println!("  RMSE final {:.2}, mean over the last 10% {:.2}", s.rmse_final, s.rmse_mean);
     println!("  effort per robot: mean {:.2}, p50 {:.2}, p90 {:.2}", s.effort_mean, s.effort_p50, s.effort_p90);
     if s.outside_final > 0 || !s.quarantined.is_empty() {

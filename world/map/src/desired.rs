@@ -39,7 +39,7 @@ impl Pattern {
 
     /// Whether the cell at (col, row) of a `cols x rows` grid is part of the pattern.
     fn includes(self, col: u32, row: u32, cols: u32, rows: u32) -> bool {
-        let middle = |i: u32, n: u32| if n % 2 == 0 { i + 1 == n / 2 || i == n / 2 } else { i == n / 2 };
+        let middle = |i: u32, n: u32| if n.is_multiple_of(2) { i + 1 == n / 2 || i == n / 2 } else { i == n / 2 };
         match self {
             Pattern::Ring => col == 0 || row == 0 || col + 1 == cols || row + 1 == rows,
             Pattern::Block => middle(col, cols) && middle(row, rows),

@@ -1,0 +1,64 @@
+//! Bad input gets a clear error naming the file, the key and the fix, exit code 1, and no
+//! panic; nothing is run and no output directory is made.
+
+use std::time::Duration;
+
+use gyreswarm_tests::{Sandbox, code, stderr};
+
+fn fails_with(sb: &Sandbox, args: &[&str], needles: &[&str]) {
+    let out = sb.run(sb.harness().args(args), Duration::from_secs(60));
+    let err = stderr(&out);
+    assert_eq!(code(&out.status), Some(1), "args {args:?}: stderr {err}");
+    assert!(!err.contains("panicked"), "args {args:?} panicked: {err}");
+    for n in needles {
+        assert!(err.contains(n), "args {args:?}: `{n}` missing from: {err}");
+    }
+}
+
+#[test]
+fn an_unknown_key_in_a_scenario_file_names_the_file_and_the_key() {
+    let sb = Sandbox::new();
+    std::fs::write(sb.path().join("bad.toml"), "robots = 10\n[controller]\nT_cc = 5\n").expect("write");
+    fails_with(&sb, &["run", "--in-process", "bad.toml", "--out", "r"], &["bad.toml", "controller", "T_cc", "expected one of"]);
+    assert!(!sb.path().join("r").exists());
+}
+
+#[test]
+fn invalid_toml_names_the_file_and_the_line() {
+    let sb = Sandbox::new();
+    std::fs::write(sb.path().join("broken.toml"), "robots = 10\nt_end = = 3\n").expect("write");
+    fails_with(&sb, &["run", "--in-process", "broken.toml"], &["broken.toml", "not valid TOML", "line 2"]);
+}
+
+#[test]
+fn a_wrong_type_names_the_key() {
+    let sb = Sandbox::new();
+    std::fs::write(sb.path().join("typed.toml"), "robots = \"many\"\n").expect("write");
+    fails_with(&sb, &["run", "--in-process", "typed.toml"], &["typed.toml", "`robots`", "invalid type"]);
+}
+
+#[test]
+fn t_c_beyond_t_a_is_refused_with_the_allowed_range() {
+    let sb = Sandbox::new();
+    fails_with(&sb, &["run", "--in-process", "--set", "controller.T_c=12"], &["controller.T_c", "[0, controller.T_a = 10]"]);
+}
+
+#[test]
+fn non_positive_steps_are_refused() {
+    let sb = Sandbox::new();
+    fails_with(&sb, &["run", "--in-process", "--set", "physics.dt_s=-0.1"], &["physics.dt_s", "> 0"]);
+    fails_with(&sb, &["run", "--in-process", "--set", "physics.substeps=0"], &["physics.substeps", "at least 1"]);
+}
+
+#[test]
+fn counts_that_do_not_match_the_swarm_are_refused() {
+    let sb = Sandbox::new();
+    let counts = format!("desired=[{}]", vec!["10"; 16].join(","));
+    fails_with(&sb, &["run", "--in-process", "--robots", "100", "--set", &counts], &["desired", "sum to 160", "100 robots"]);
+}
+
+#[test]
+fn a_missing_scenario_lists_the_builtins() {
+    let sb = Sandbox::new();
+    fails_with(&sb, &["run", "--in-process", "no-such.toml"], &["no-such.toml", "ring, block, l-shape, passive"]);
+}
