@@ -101,6 +101,10 @@ impl Sink for NullSink {
 /// Why an in-process run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    #[error("cannot build the cell map: {0}")]
+    Map(#[from] cellmap::MapError),
+    #[error("cannot form the desired distribution: {0}")]
+    Desired(#[from] cellmap::DesiredError),
     #[error("cannot build the world: {0}")]
     World(#[from] world::BuildWorldError),
     #[error("cannot build the controllers: {0}")]
@@ -112,8 +116,8 @@ pub enum RunError {
 /// Run `scenario` (already validated) in one process, reporting to `sink`; stops early,
 /// keeping what it has, when `stop` becomes true. `source` names the scenario's origin.
 pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, stop: &AtomicBool) -> Result<Summary, RunError> {
-    let map = Arc::new(scenario.cell_map());
-    let desired = scenario.desired_counts(&map);
+    let map = Arc::new(scenario.cell_map()?);
+    let desired = scenario.desired_counts(&map)?;
     let flow = Box::new(MultiGyre::new(scenario.flow.clone()));
     let mut world = World::new(
         flow,

@@ -74,6 +74,9 @@ pub const BUILTIN: [(&str, &str); 4] = [
     ("passive", include_str!("../scenarios/passive.toml")),
 ];
 
+/// The largest swarm a scenario may ask for.
+pub const MAX_ROBOTS: u32 = 1_000_000;
+
 /// The scenario run when none is named.
 pub const DEFAULT: &str = "ring";
 
@@ -149,8 +152,14 @@ pub fn parse(source: &str, text: &str, overrides: &Overrides) -> Result<Scenario
     let mut table: toml::Table =
         text.parse().map_err(|e: toml::de::Error| ScenarioError::Syntax { source_name: source.to_string(), message: e.to_string() })?;
     if let Some(seed) = overrides.seed {
-        // TOML integers are i64; seeds above i64::MAX are kept as their two's complement.
-        table.insert("seed".into(), toml::Value::Integer(seed as i64));
+        // TOML integers are i64, so that is the range a seed can have in a scenario file.
+        let seed = i64::try_from(seed).map_err(|_| ScenarioError::Invalid {
+            source_name: source.to_string(),
+            path: "seed".into(),
+            value: seed.to_string(),
+            allowed: format!("seeds range over 0..={}", i64::MAX),
+        })?;
+        table.insert("seed".into(), toml::Value::Integer(seed));
     }
     if let Some(robots) = overrides.robots {
         table.insert("robots".into(), toml::Value::Integer(i64::from(robots)));
@@ -205,16 +214,18 @@ fn apply_set(table: &mut toml::Table, kv: &str) -> Result<(), ScenarioError> {
 
 impl Scenario {
     /// The cell map: one cell per gyre.
-    pub fn cell_map(&self) -> CellMap {
-        // Validation has checked the grid and the bounds.
-        CellMap::grid(self.flow.cols, self.flow.rows, self.flow.bounds()).unwrap_or_else(|e| unreachable!("validated: {e}"))
+    pub fn cell_map(&self) -> Result<CellMap, cellmap::MapError> {
+        CellMap::grid(self.flow.cols, self.flow.rows, self.flow.bounds())
     }
 
-    /// N-bar per cell.
-    pub fn desired_counts(&self, map: &CellMap) -> Arc<[u32]> {
+    /// N-bar per cell on `map`.
+    pub fn desired_counts(&self, map: &CellMap) -> Result<Arc<[u32]>, cellmap::DesiredError> {
         match &self.desired {
-            Desired::Pattern(p) => cellmap::desired_counts(*p, map, self.robots).unwrap_or_else(|e| unreachable!("validated: {e}")).into(),
-            Desired::Counts(c) => c.clone().into(),
+            Desired::Pattern(p) => Ok(cellmap::desired_counts(*p, map, self.robots)?.into()),
+            Desired::Counts(c) => {
+                cellmap::check_counts(c, map, self.robots)?;
+                Ok(c.clone().into())
+            }
         }
     }
 
@@ -249,6 +260,9 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
 
     if s.robots == 0 {
         return Err(bad("robots", &0, "a swarm needs at least 1 robot"));
+    }
+    if s.robots > MAX_ROBOTS {
+        return Err(bad("robots", &s.robots, &format!("at most {MAX_ROBOTS} robots (every robot's state is held in memory, about 0.3 KB each)")));
     }
     positive("t_end", s.t_end)?;
     positive("physics.dt_s", s.physics.dt_s)?;
@@ -301,16 +315,13 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         });
     }
 
-    let map = s.cell_map();
-    match &s.desired {
-        Desired::Pattern(p) => {
-            cellmap::desired_counts(*p, &map, s.robots).map_err(|e| bad("desired", &p.name(), &e.to_string()))?;
-        }
-        Desired::Counts(counts) => {
-            cellmap::check_counts(counts, &map, s.robots).map_err(|e| {
-                bad("desired", &format!("{counts:?}"), &format!("{e}; give one count per cell summing to robots, or a pattern name"))
-            })?;
-        }
+    let map = s.cell_map().map_err(|e| bad("flow", &format!("s = {}, {} x {} gyres", s.flow.s, s.flow.cols, s.flow.rows), &e.to_string()))?;
+    if let Err(e) = s.desired_counts(&map) {
+        let value = match &s.desired {
+            Desired::Pattern(p) => p.name().to_string(),
+            Desired::Counts(counts) => format!("{counts:?}"),
+        };
+        return Err(bad("desired", &value, &format!("{e}; give one count per cell summing to robots, or a pattern name")));
     }
     if let Initial::Cells { cells } = &s.initial {
         if cells.is_empty() {
@@ -386,6 +397,10 @@ mod tests {
         assert!(e.contains("desired") && e.contains("ring, block"), "{e}");
         let e = with(&["controller.T_a=10.05"]).expect_err("T_a").to_string();
         assert!(e.contains("controller.T_a") && e.contains("whole number"), "{e}");
+        let e = resolve(None, &Overrides { robots: Some(4_000_000_000), ..Overrides::default() }).expect_err("too many").to_string();
+        assert!(e.contains("robots") && e.contains("at most 1000000"), "{e}");
+        let e = resolve(None, &Overrides { seed: Some(u64::MAX), ..Overrides::default() }).expect_err("seed range").to_string();
+        assert!(e.contains("seed") && e.contains("9223372036854775807"), "{e}");
         let e = with(&["seed.x=1"]).expect_err("path").to_string();
         assert!(e.contains("seed") && e.contains("not a table"), "{e}");
         assert!(matches!(with(&["novalue"]), Err(ScenarioError::SetSyntax(_))));

@@ -34,7 +34,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
     let s = &resolved.scenario;
     let dir = args.out.clone().unwrap_or_else(|| output::default_dir(&s.name));
-    let cells = s.cell_map().len();
+    let cells = s.cell_map()?.len();
     let mut sink = RunDir::create(&dir, s, cells)?;
 
     let stop = Arc::new(AtomicBool::new(false));
