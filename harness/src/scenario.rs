@@ -77,6 +77,9 @@ pub const BUILTIN: [(&str, &str); 4] = [
 /// The largest swarm a scenario may ask for.
 pub const MAX_ROBOTS: u32 = 1_000_000;
 
+/// The largest gyre grid a scenario may ask for, in cells.
+pub const MAX_CELLS: u64 = 1_000_000;
+
 /// The scenario run when none is named.
 pub const DEFAULT: &str = "ring";
 
@@ -262,7 +265,11 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         return Err(bad("robots", &0, "a swarm needs at least 1 robot"));
     }
     if s.robots > MAX_ROBOTS {
-        return Err(bad("robots", &s.robots, &format!("at most {MAX_ROBOTS} robots (every robot's state is held in memory, about 0.3 KB each)")));
+        return Err(bad(
+            "robots",
+            &s.robots,
+            &format!("at most {MAX_ROBOTS} robots (every robot's state is held in memory, about 0.3 KB each)"),
+        ));
     }
     positive("t_end", s.t_end)?;
     positive("physics.dt_s", s.physics.dt_s)?;
@@ -291,6 +298,14 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
             "the gyre grid needs at least 1 column and 1 row",
         ));
     }
+    let cells = u64::from(s.flow.cols) * u64::from(s.flow.rows);
+    if cells > MAX_CELLS {
+        return Err(bad(
+            "flow.cols/flow.rows",
+            &format!("{} x {}", s.flow.cols, s.flow.rows),
+            &format!("at most {MAX_CELLS} cells in all"),
+        ));
+    }
     for (path, v) in
         [("flow.A", s.flow.a), ("flow.mu", s.flow.mu), ("flow.eps", s.flow.eps), ("flow.omega", s.flow.omega), ("flow.psi", s.flow.psi)]
     {
@@ -315,7 +330,8 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         });
     }
 
-    let map = s.cell_map().map_err(|e| bad("flow", &format!("s = {}, {} x {} gyres", s.flow.s, s.flow.cols, s.flow.rows), &e.to_string()))?;
+    let map =
+        s.cell_map().map_err(|e| bad("flow", &format!("s = {}, {} x {} gyres", s.flow.s, s.flow.cols, s.flow.rows), &e.to_string()))?;
     if let Err(e) = s.desired_counts(&map) {
         let value = match &s.desired {
             Desired::Pattern(p) => p.name().to_string(),

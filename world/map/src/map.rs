@@ -99,6 +99,9 @@ pub enum MapError {
     /// The grid has no columns or no rows.
     #[error("a cell grid needs at least one column and one row (got {cols} x {rows})")]
     EmptyGrid { cols: u32, rows: u32 },
+    /// More cells than a `CellId` can number.
+    #[error("a {cols} x {rows} grid has more cells than can be numbered (at most 2^32 - 1)")]
+    TooManyCells { cols: u32, rows: u32 },
     /// The workspace rectangle has no area or a non-finite corner.
     #[error("the workspace [{x0}, {x1}] x [{y0}, {y1}] must be finite with x1 > x0 and y1 > y0")]
     BadBounds { x0: f64, y0: f64, x1: f64, y1: f64 },
@@ -110,6 +113,9 @@ impl CellMap {
     pub fn grid(cols: u32, rows: u32, bounds: Rect) -> Result<CellMap, MapError> {
         if cols == 0 || rows == 0 {
             return Err(MapError::EmptyGrid { cols, rows });
+        }
+        if cols.checked_mul(rows).is_none() {
+            return Err(MapError::TooManyCells { cols, rows });
         }
         let finite = [bounds.x0, bounds.y0, bounds.x1, bounds.y1].iter().all(|v| v.is_finite());
         if !finite || bounds.x1 <= bounds.x0 || bounds.y1 <= bounds.y0 {
@@ -309,6 +315,7 @@ mod tests {
     fn a_degenerate_grid_is_an_error() {
         let b = Rect { x0: 0.0, y0: 0.0, x1: 1.0, y1: 1.0 };
         assert!(matches!(CellMap::grid(0, 4, b), Err(MapError::EmptyGrid { .. })));
+        assert!(matches!(CellMap::grid(100_000, 100_000, b), Err(MapError::TooManyCells { .. })));
         let flat = Rect { x0: 0.0, y0: 0.0, x1: 1.0, y1: 0.0 };
         assert!(matches!(CellMap::grid(2, 2, flat), Err(MapError::BadBounds { .. })));
     }
