@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Policy {
-    /// The paper's auction controller: Algorithm 1 with the hybrid law of eq. (4).
+    /// The paper's auction controller: Algorithm 1 with the hybrid law of eq. (3).
     Auction,
     /// A passive drifter that never actuates (the paper's "no control" runs).
     Passive,
@@ -25,12 +25,12 @@ pub struct ControllerConfig {
     /// whole control periods.
     #[serde(rename = "T_c")]
     pub t_c: f64,
-    /// Control speed c of eq. (4), in length units per time unit. Default 2.
+    /// Control speed c of eq. (3), in length units per time unit. Default 2.
     pub c: f64,
     /// Distance to the cell boundary below which a STAY robot actuates (U_SA), in length
     /// units. Default 8 (cells are 20 wide in Case I).
     pub d_min: f64,
-    /// Measured flow speed below which the perpendicular of eq. (4) is undefined and the
+    /// Measured flow speed below which the perpendicular of eq. (3) is undefined and the
     /// controller uses the radial direction from the centroid instead. Default 1e-9.
     pub flow_floor: f64,
 }

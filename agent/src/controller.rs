@@ -1,4 +1,6 @@
-//! The robot controller: Algorithm 1 (the auction) and eq. (4) (the hybrid leave/stay law).
+//! The robot controller: Algorithm 1 (the auction) and eq. (3) (the hybrid leave/stay law).
+//! Equation numbers follow the paper's source: (1) kinematics, (2) the multi-gyre flow, (3) the
+//! control law (`eq:control`; issue #2 calls it eq. (4)), (4)-(5) the macroscopic model.
 //!
 //! Per control tick the controller gets its own `Sample` and the bids its cell's bus delivered
 //! this tick, and returns the `Command` to hold over the next control period plus, on auction
@@ -165,31 +167,57 @@ impl Auction {
     /// by distance to the boundary (nearest first, ties by robot id); if the cell holds more
     /// robots than desired, the first `N_i - N-bar_i` leave and the rest stay.
     ///
-    /// Bids of another round or cell (stale, misrouted) are ignored and a robot's duplicate
-    /// bids count once; our own bid counts even if the bus did not hand it back.
+    /// Bids of another round or cell (stale, misrouted) are ignored, a robot's duplicate bids
+    /// count once with its nearest claim, and our own bid counts even if the bus did not hand
+    /// it back. Only our own rank is needed, so this counts instead of sorting: one pass and
+    /// no allocation when the bids come sorted by robot id, as every transport delivers them.
     fn decide(&self, own: &Bid, bids: &[Bid]) -> Task {
-        let mut ranked: Vec<(f64, u32)> = bids
-            .iter()
-            .filter(|b| b.round == own.round && b.cell == own.cell && b.robot != own.robot && b.distance.is_finite())
-            .map(|b| (b.distance, b.robot))
-            .collect();
-        ranked.push((own.distance, own.robot));
-        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        // A robot that sent several bids counts once, with its first (nearest) claim.
-        let mut seen = std::collections::HashSet::with_capacity(ranked.len());
-        ranked.retain(|r| seen.insert(r.1));
-
+        let counts = |b: &&Bid| b.round == own.round && b.cell == own.cell && b.robot != own.robot && b.distance.is_finite();
+        let (members, ahead) = if bids.is_sorted_by_key(|b| b.robot) {
+            tally(own, bids.iter().filter(counts))
+        } else {
+            let mut sorted: Vec<&Bid> = bids.iter().filter(counts).collect();
+            sorted.sort_by_key(|b| b.robot);
+            tally(own, sorted.into_iter())
+        };
         let desired = self.desired.get(own.cell as usize).copied().unwrap_or(0) as usize;
-        let surplus = ranked.len().saturating_sub(desired);
-        let rank = ranked.iter().position(|r| r.1 == own.robot).unwrap_or(usize::MAX);
-        if rank < surplus { Task::Leave { from: own.cell_id() } } else { Task::Stay }
+        let surplus = members.saturating_sub(desired);
+        if ahead < surplus { Task::Leave { from: own.cell_id() } } else { Task::Stay }
     }
 }
 
-/// The unit vector n of eq. (4): perpendicular to the measured flow, on the side pointing away
+/// For bids grouped by robot id: how many distinct robots bid, ourselves included, and how
+/// many of them rank ahead of `own` (nearer the boundary, or as near with a lower id).
+fn tally<'a>(own: &Bid, bids: impl Iterator<Item = &'a Bid>) -> (usize, usize) {
+    let mut members = 1;
+    let mut ahead = 0;
+    let mut count = |robot: u32, distance: f64| {
+        members += 1;
+        if distance.total_cmp(&own.distance).then(robot.cmp(&own.robot)).is_lt() {
+            ahead += 1;
+        }
+    };
+    let mut current: Option<(u32, f64)> = None;
+    for b in bids {
+        current = match current {
+            Some((robot, d)) if robot == b.robot => Some((robot, d.min(b.distance))),
+            Some((robot, d)) => {
+                count(robot, d);
+                Some((b.robot, b.distance))
+            }
+            None => Some((b.robot, b.distance)),
+        };
+    }
+    if let Some((robot, d)) = current {
+        count(robot, d);
+    }
+    (members, ahead)
+}
+
+/// The unit vector n of eq. (3): perpendicular to the measured flow, on the side pointing away
 /// from the cell's centroid.
 ///
-/// Read literally, eq. (4a) is omega_i x c F/|F| with omega_i = +z, which rotates F by +90
+/// Read literally, eq. (3a) is omega_i x c F/|F| with omega_i = +z, which rotates F by +90
 /// degrees: for a clockwise gyre that points away from the centroid, but for a
 /// counter-clockwise gyre it points toward it. The text says U_L pushes the robot toward the
 /// cell boundary and U_SA away from it, so we follow the text: the sign is chosen per robot
@@ -276,6 +304,19 @@ mod tests {
         assert_eq!(out.command.mode(), Some(Mode::StayActive));
         let u = u(&out);
         assert!(u.x < 0.0 && u.y.abs() < 1e-12, "u {u:?} should point left, toward the centre");
+        // And in general: perpendicular to the flow, speed c, toward the centroid side.
+        for (pos, flow) in [([22.0, 25.0], [0.4, -0.9]), ([33.0, 38.5], [-1.0, 0.2]), ([21.0, 39.0], [0.7, 0.7])] {
+            let mut c = controller(0, {
+                let mut d = vec![0; 16];
+                d[5] = 5;
+                d
+            });
+            let out = c.step(&sample(0, 0, pos, flow), &[]);
+            assert_eq!(out.command.mode(), Some(Mode::StayActive));
+            let (u, f) = (Point::new(out.command.u[0], out.command.u[1]), Point::new(flow[0], flow[1]));
+            assert!(u.dot(&f).abs() < 1e-12 && (u.norm() - 2.0).abs() < 1e-12, "u {u:?}");
+            assert!(u.dot(&(Point::new(pos[0], pos[1]) - Point::new(30.0, 30.0))) < 0.0, "u {u:?} at {pos:?}");
+        }
 
         let mut c = controller(0, desired);
         let out = c.step(&sample(0, 0, [30.0, 31.0], [1.0, 0.0]), &[]);
@@ -298,6 +339,20 @@ mod tests {
     }
 
     #[test]
+    fn a_leaving_robot_actuates_only_in_the_window_and_keeps_its_task_outside_it() {
+        let mut c = controller(0, vec![0; 16]); // nobody wanted anywhere: always LEAVE
+        let pos = [30.0, 34.0];
+        let bid = c.step(&sample(0, 0, pos, [1.0, 0.0]), &[]).bid.expect("auction tick");
+        let mut delivered = vec![bid];
+        for tick in 1..100 {
+            let out = c.step(&sample(0, tick, pos, [1.0, 0.0]), &delivered);
+            delivered.clear();
+            assert_eq!(out.command.mode(), Some(Mode::Leave), "tick {tick}");
+            assert_eq!(out.command.u != [0.0, 0.0], tick < 80, "tick {tick}");
+        }
+    }
+
+    #[test]
     fn the_nearest_to_the_boundary_leave_first_and_ties_go_by_robot_id() {
         // Five robots, two wanted: the three nearest the boundary leave.
         let positions = [[30.0, 30.0], [21.0, 30.0], [30.0, 38.0], [22.0, 30.0], [30.0, 22.0]];
@@ -310,6 +365,37 @@ mod tests {
         assert_eq!(modes[3], Mode::Leave);
         assert_ne!(modes[4], Mode::Leave);
         assert_ne!(modes[0], Mode::Leave);
+    }
+
+    #[test]
+    fn the_decision_does_not_depend_on_delivery_order_or_duplicates() {
+        let positions = [[30.0, 30.0], [21.0, 30.0], [30.0, 38.0], [22.0, 30.0], [30.0, 22.0], [25.0, 25.0]];
+        let mut desired = vec![0; 16];
+        desired[5] = 3;
+        let decide = |shuffle: &dyn Fn(Vec<Bid>) -> Vec<Bid>| -> Vec<Option<Mode>> {
+            let mut robots: Vec<Controller> = (0..6).map(|r| controller(r, desired.clone())).collect();
+            let bids: Vec<Bid> = robots
+                .iter_mut()
+                .zip(&positions)
+                .map(|(c, p)| c.step(&sample(c.robot().0, 0, *p, [0.0, 1.0]), &[]).bid.expect("auction tick"))
+                .collect();
+            let delivered = shuffle(bids);
+            robots
+                .iter_mut()
+                .zip(&positions)
+                .map(|(c, p)| c.step(&sample(c.robot().0, 1, *p, [0.0, 1.0]), &delivered).command.mode())
+                .collect()
+        };
+        let sorted = decide(&|b| b);
+        let reversed = decide(&|mut b: Vec<Bid>| {
+            b.reverse();
+            b
+        });
+        // Every bid twice, the copy claiming a farther distance: the nearest claim counts.
+        let doubled = decide(&|b: Vec<Bid>| b.iter().flat_map(|x| [*x, Bid { distance: x.distance + 5.0, ..*x }]).rev().collect());
+        assert_eq!(sorted, reversed);
+        assert_eq!(sorted, doubled);
+        assert_eq!(sorted.iter().filter(|m| **m == Some(Mode::Leave)).count(), 3);
     }
 
     #[test]

@@ -12,7 +12,7 @@ fn main() {
     match harness::bench::time_runs(&resolved, 5) {
         Ok(t) => print!("{}", harness::bench::report(&resolved, &t)),
         Err(e) => {
-            eprintln!("bench: {e}");
+            eprintln!("bench: {:#}", anyhow::Error::from(e));
             std::process::exit(1);
         }
     }

@@ -25,7 +25,8 @@ pub struct Row {
     pub t: f64,
     pub rmse: f64,
     pub effort_mean: f64,
-    /// Robots whose controller is in LEAVE.
+    /// Robots whose command over the control period just ended was LEAVE (so the row at
+    /// tick k counts the modes chosen at tick k - 1).
     pub leaving: u32,
     pub population: Population,
 }
@@ -101,20 +102,26 @@ impl Sink for NullSink {
 /// Why an in-process run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("cannot build the cell map: {0}")]
+    /// The scenario's gyre grid does not make a cell map.
+    #[error("cannot build the cell map")]
     Map(#[from] cellmap::MapError),
-    #[error("cannot form the desired distribution: {0}")]
+    /// The scenario's desired distribution does not fit the map or the swarm.
+    #[error("cannot form the desired distribution")]
     Desired(#[from] cellmap::DesiredError),
-    #[error("cannot build the world: {0}")]
+    /// The initial distribution names cells the map does not have.
+    #[error("cannot build the world")]
     World(#[from] world::BuildWorldError),
-    #[error("cannot build the controllers: {0}")]
+    /// T_a or T_c do not fit the control period.
+    #[error("cannot build the controllers")]
     Controller(#[from] agent::ScheduleError),
-    #[error("cannot write results: {0}")]
+    /// A result file could not be written; what was written before stays.
+    #[error("cannot write results")]
     Io(#[from] std::io::Error),
 }
 
-/// Run `scenario` (already validated) in one process, reporting to `sink`; stops early,
-/// keeping what it has, when `stop` becomes true. `source` names the scenario's origin.
+/// Run `scenario` in one process, reporting to `sink`; stops early, keeping what it has,
+/// when `stop` becomes true (checked every 1024 robots, so even a huge tick ends promptly).
+/// `source` names the scenario's origin.
 pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, stop: &AtomicBool) -> Result<Summary, RunError> {
     let map = Arc::new(scenario.cell_map()?);
     let desired = scenario.desired_counts(&map)?;
@@ -144,6 +151,8 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     let checkpoint_every = (ticks / 10).max(1);
     let mut metrics = RunMetrics::new(desired.to_vec(), ticks);
     let started = Instant::now();
+    let _span = tracing::info_span!("run", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
+    tracing::info!(ticks, control_dt, "in-process run starts");
     let mut pop = metrics.observe(&world);
     sink.row(&row(&world, &metrics, &pop, 0))?;
     let mut status = Status::Completed;
@@ -154,7 +163,13 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
             break;
         }
         leaving = 0;
+        let mut stopped = false;
         for (i, controller) in controllers.iter_mut().enumerate() {
+            // A stop mid-tick abandons the tick: the results end at the last whole one.
+            if i % 1024 == 1023 && stop.load(Ordering::Relaxed) {
+                stopped = true;
+                break;
+            }
             let Some(sample) = world.sample(RobotId(i as u32)) else {
                 commands[i] = [0.0; 2];
                 bid_cell[i] = None;
@@ -168,6 +183,10 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
             }
             commands[i] = out.command.u;
             leaving += u32::from(out.command.mode() == Some(Mode::Leave));
+        }
+        if stopped {
+            status = Status::Interrupted;
+            break;
         }
         bus.advance();
         for q in world.advance(&commands) {
@@ -314,9 +333,36 @@ mod tests {
     fn the_same_seed_gives_the_same_results_bit_for_bit() {
         let (a, rows_a) = run("ring", 80, &["t_end=40"]);
         let (b, rows_b) = run("ring", 80, &["t_end=40"]);
+        let bits =
+            |m: &Memory| m.rows.iter().flat_map(|r| [r.t.to_bits(), r.rmse.to_bits(), r.effort_mean.to_bits()]).collect::<Vec<u64>>();
+        assert_eq!(bits(&rows_a), bits(&rows_b));
         assert_eq!(rows_a.rows, rows_b.rows);
         assert_eq!(Summary { wall_s: 0.0, ..a.clone() }, Summary { wall_s: 0.0, ..b });
         assert_eq!(a.rmse_final.to_bits(), rows_a.rows.last().expect("rows").rmse.to_bits());
+    }
+
+    #[test]
+    fn rmse_mean_averages_exactly_the_last_tenth_of_the_ticks() {
+        // 300 ticks, a row every tick: the mean must be over the last 30 rows after t = 0.
+        let (summary, sink) = run("ring", 50, &["t_end=30", "record_every_s=0.1"]);
+        assert_eq!(sink.rows.len(), 301);
+        let tail: Vec<f64> = sink.rows[271..].iter().map(|r| r.rmse).collect();
+        assert_eq!(tail.len(), 30);
+        let mean = tail.iter().sum::<f64>() / 30.0;
+        assert!((summary.rmse_mean - mean).abs() < 1e-12, "rmse_mean {} vs the last 30 rows' {mean}", summary.rmse_mean);
+        assert_ne!(summary.rmse_mean, sink.rows[270..].iter().map(|r| r.rmse).sum::<f64>() / 31.0);
+    }
+
+    #[test]
+    fn every_surplus_robot_is_told_to_leave_at_the_tick_after_the_auction() {
+        // Still water, no noise: nobody changes cell before the decision, so the robots in
+        // LEAVE during tick 1 (the row at tick 2) are exactly the surplus counted at tick 0.
+        let (_, sink) = run("ring", 300, &["t_end=1", "record_every_s=0.1", "flow.A=0", "flow.mu=0", "noise.I=0"]);
+        let desired = sink.finished.as_ref().expect("finished").desired.clone();
+        let surplus: u32 = sink.rows[0].population.per_cell.iter().zip(&desired).map(|(&n, &d)| n.saturating_sub(d)).sum();
+        assert!(surplus > 50, "the initial uniform swarm has a surplus in the centre cells");
+        assert_eq!(sink.rows[1].leaving, 0, "tick 0 acts on the initial task, STAY");
+        assert_eq!(sink.rows[2].leaving, surplus);
     }
 
     #[test]

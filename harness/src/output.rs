@@ -24,21 +24,26 @@ pub struct RunDir {
 /// Why an output directory could not be prepared.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    /// The directory already holds a run's results.
-    #[error("output directory `{0}` already holds a run (summary.json); choose another --out or remove it")]
+    /// The directory exists and is not empty.
+    #[error("output directory `{0}` is not empty (it may hold an earlier run); choose another --out or remove it")]
     Occupied(PathBuf),
     /// The directory or a file in it could not be created.
-    #[error("cannot create `{path}`: {source}")]
+    #[error("cannot create `{path}`")]
     Create { path: PathBuf, source: io::Error },
 }
 
 impl RunDir {
     /// Create `dir` (and its parents) and write `scenario.toml` and the CSV header.
     pub fn create(dir: &Path, scenario: &Scenario, cells: usize) -> Result<RunDir, OutputError> {
-        if dir.join("summary.json").exists() {
-            return Err(OutputError::Occupied(dir.to_path_buf()));
-        }
         let create = |path: &Path, source| OutputError::Create { path: path.to_path_buf(), source };
+        // Never write into a directory that holds anything: it may be an earlier run's
+        // results, complete or cut short.
+        if dir.exists() {
+            let mut entries = fs::read_dir(dir).map_err(|e| create(dir, e))?;
+            if entries.next().is_some() {
+                return Err(OutputError::Occupied(dir.to_path_buf()));
+            }
+        }
         fs::create_dir_all(dir).map_err(|e| create(dir, e))?;
         let toml_path = dir.join("scenario.toml");
         fs::write(&toml_path, scenario.to_toml()).map_err(|e| create(&toml_path, e))?;
@@ -66,7 +71,9 @@ impl RunDir {
 impl Sink for RunDir {
     fn row(&mut self, row: &Row) -> io::Result<()> {
         let p = &row.population;
-        let mut line = format!("{},{},{},{},{},{},{}", row.t, row.tick, row.rmse, row.effort_mean, row.leaving, p.outside, p.quarantined);
+        // The time is printed rounded to 1e-9 (3 * 0.1 reads 0.3); the tick is exact.
+        let t = (row.t * 1e9).round() / 1e9;
+        let mut line = format!("{},{},{},{},{},{},{}", t, row.tick, row.rmse, row.effort_mean, row.leaving, p.outside, p.quarantined);
         for n in &p.per_cell {
             line.push_str(&format!(",{n}"));
         }

@@ -75,7 +75,7 @@ pub const BUILTIN: [(&str, &str); 4] = [
 ];
 
 /// The largest swarm a scenario may ask for.
-pub const MAX_ROBOTS: u32 = 1_000_000;
+pub const MAX_ROBOTS: u32 = 100_000;
 
 /// The largest gyre grid a scenario may ask for, in cells.
 pub const MAX_CELLS: u64 = 1_000_000;
@@ -87,7 +87,7 @@ pub const DEFAULT: &str = "ring";
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// The scenario file could not be read.
-    #[error("cannot read scenario file `{path}`: {source}")]
+    #[error("cannot read scenario file `{path}`")]
     Read { path: String, source: std::io::Error },
     /// The name is neither a built-in nor an existing file.
     #[error("`{0}` is neither a built-in scenario ({builtins}) nor a scenario file", builtins = builtin_names())]
@@ -261,6 +261,17 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         |path: &str, v: f64| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(bad(path, &v, "must be a finite number >= 0")) };
     let finite = |path: &str, v: f64| if v.is_finite() { Ok(()) } else { Err(bad(path, &v, "must be a finite number")) };
 
+    let name_ok = !s.name.is_empty()
+        && s.name.len() <= 100
+        && !s.name.starts_with('.')
+        && s.name.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c));
+    if !name_ok {
+        return Err(bad(
+            "name",
+            &format!("{:?}", s.name),
+            "use 1 to 100 letters, digits, '.', '_' or '-', not starting with '.' (it names the output directory)",
+        ));
+    }
     if s.robots == 0 {
         return Err(bad("robots", &0, "a swarm needs at least 1 robot"));
     }
@@ -268,7 +279,9 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         return Err(bad(
             "robots",
             &s.robots,
-            &format!("at most {MAX_ROBOTS} robots (every robot's state is held in memory, about 0.3 KB each)"),
+            &format!(
+                "at most {MAX_ROBOTS} robots in one scenario (each robot ranks every bid of its cell, so larger swarms make auctions slow)"
+            ),
         ));
     }
     positive("t_end", s.t_end)?;
@@ -277,8 +290,13 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         return Err(bad("physics.substeps", &0, "must be at least 1"));
     }
     let control_dt = s.physics.control_dt();
-    if s.ticks() == 0 {
-        return Err(bad("t_end", &s.t_end, &format!("is shorter than one control period ({control_dt})")));
+    let periods = s.t_end / control_dt;
+    if periods.round() < 1.0 || (periods - periods.round()).abs() > 1e-6 * periods.max(1.0) {
+        return Err(bad(
+            "t_end",
+            &s.t_end,
+            &format!("must be a whole number (at least 1) of control periods (physics.dt_s * physics.substeps = {control_dt})"),
+        ));
     }
     positive("record_every_s", s.record_every_s)?;
     let per = s.record_every_s / control_dt;
@@ -414,7 +432,11 @@ mod tests {
         let e = with(&["controller.T_a=10.05"]).expect_err("T_a").to_string();
         assert!(e.contains("controller.T_a") && e.contains("whole number"), "{e}");
         let e = resolve(None, &Overrides { robots: Some(4_000_000_000), ..Overrides::default() }).expect_err("too many").to_string();
-        assert!(e.contains("robots") && e.contains("at most 1000000"), "{e}");
+        assert!(e.contains("robots") && e.contains("at most 100000"), "{e}");
+        let e = with(&["name=\"../up\""]).expect_err("name").to_string();
+        assert!(e.contains("`name`") && e.contains("output directory"), "{e}");
+        let e = with(&["t_end=0.15"]).expect_err("t_end").to_string();
+        assert!(e.contains("`t_end`") && e.contains("whole number"), "{e}");
         let e = resolve(None, &Overrides { seed: Some(u64::MAX), ..Overrides::default() }).expect_err("seed range").to_string();
         assert!(e.contains("seed") && e.contains("9223372036854775807"), "{e}");
         let e = with(&["seed.x=1"]).expect_err("path").to_string();

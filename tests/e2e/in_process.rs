@@ -27,7 +27,19 @@ fn a_run_writes_the_resolved_scenario_the_population_record_and_the_summary() {
     }
     let pop: u64 = summary["population_final"].as_array().expect("array").iter().map(|v| v.as_u64().expect("count")).sum();
     assert_eq!(pop, 60);
-    assert!(summary["transitions"].as_array().expect("array").iter().all(|t| t["count"].as_u64() > Some(0)));
+    // Every move is counted once: for each cell, final - initial = moves in - moves out.
+    let csv = sb.read("r/population.csv");
+    let first: Vec<i64> = csv.lines().nth(1).expect("row at t = 0").split(',').skip(7).map(|v| v.parse().expect("count")).collect();
+    let last = summary["population_final"].as_array().expect("array");
+    let transitions = summary["transitions"].as_array().expect("array");
+    assert!(!transitions.is_empty());
+    for (cell, start) in first.iter().enumerate() {
+        let flow = |key: &str| -> i64 {
+            transitions.iter().filter(|t| t[key].as_u64() == Some(cell as u64)).map(|t| t["count"].as_i64().expect("count")).sum()
+        };
+        let end = last[cell].as_i64().expect("count");
+        assert_eq!(end - start, flow("to") - flow("from"), "cell {cell}");
+    }
 
     let csv = sb.read("r/population.csv");
     let lines: Vec<&str> = csv.lines().collect();
@@ -91,7 +103,7 @@ fn an_occupied_output_directory_is_refused_and_left_alone() {
     let before = sb.read("r/summary.json");
     let out = short_run(&sb, "r", "2");
     assert_eq!(code(&out.status), Some(1));
-    assert!(stderr(&out).contains("already holds a run"), "{}", stderr(&out));
+    assert!(stderr(&out).contains("is not empty"), "{}", stderr(&out));
     assert_eq!(sb.read("r/summary.json"), before);
 }
 

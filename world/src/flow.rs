@@ -140,13 +140,17 @@ mod tests {
     #[test]
     fn the_time_dependent_term_follows_f() {
         let g = MultiGyre::new(FlowConfig { eps: 5.0, omega: PI / 8.0, psi: 0.0, mu: 0.0, ..FlowConfig::default() });
-        // t = 4: sin(omega t) = 1; x = 20: sin(pi/2) = 1, so f = 25, df/dx = 1 + 5 (pi/40) cos(pi/2) = 1.
-        let (f, dfdx) = g.f_and_dfdx(20.0, 4.0);
-        assert!(close(f, 25.0, 1e-12) && close(dfdx, 1.0, 1e-12));
-        let v = g.velocity(Point::new(20.0, 5.0), 4.0);
-        let expect_x = -PI * 0.5 * (PI * 25.0 / 20.0).sin() * (PI * 5.0 / 20.0).cos();
-        let expect_y = PI * 0.5 * (PI * 25.0 / 20.0).cos() * (PI * 5.0 / 20.0).sin();
+        // t = 4: sin(omega t) = 1. x = 10: sin(pi x / 2s) = sin(pi/4) = cos(pi/4) = r, so
+        // f = 10 + 5 r and df/dx = 1 + 5 (pi/40) r.
+        let r = std::f64::consts::FRAC_1_SQRT_2;
+        let (f, dfdx) = g.f_and_dfdx(10.0, 4.0);
+        assert!(close(f, 10.0 + 5.0 * r, 1e-12) && close(dfdx, 1.0 + 5.0 * PI / 40.0 * r, 1e-12), "f {f} df/dx {dfdx}");
+        let v = g.velocity(Point::new(10.0, 5.0), 4.0);
+        let expect_x = -PI * 0.5 * (PI * f / 20.0).sin() * (PI * 5.0 / 20.0).cos();
+        let expect_y = PI * 0.5 * (PI * f / 20.0).cos() * (PI * 5.0 / 20.0).sin() * (1.0 + 5.0 * PI / 40.0 * r);
         assert!(close(v.x, expect_x, 1e-12) && close(v.y, expect_y, 1e-12), "{v:?}");
+        // Half a period later sin(omega t) = -1: the shift reverses.
+        assert!(close(g.f_and_dfdx(10.0, 12.0).0, 10.0 - 5.0 * r, 1e-12));
     }
 
     #[test]

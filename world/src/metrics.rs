@@ -83,9 +83,11 @@ pub struct RunMetrics {
 }
 
 impl RunMetrics {
-    /// Metrics for a run of `ticks` control ticks.
+    /// Metrics for a run of `ticks` control ticks. "The last 10%" is the last `ticks / 10`
+    /// ticks observed after a step (at least the final one): ticks 4051..=4500 of 4500.
     pub fn new(desired: Vec<u32>, ticks: u64) -> RunMetrics {
-        let tail_from_tick = ticks - ticks / 10;
+        let tail = (ticks / 10).max(1);
+        let tail_from_tick = (ticks + 1).saturating_sub(tail);
         RunMetrics { desired, tail_from_tick, tail_sum: 0.0, tail_n: 0, rmse: f64::NAN }
     }
 

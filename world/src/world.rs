@@ -235,8 +235,10 @@ impl World {
             let cmd = commands.get(i).copied().unwrap_or([0.0; 2]);
             let u = Point::new(cmd[0], cmd[1]);
             let mut reason = None;
-            if u.iter().all(|c| c.is_finite()) {
+            let speed = u.norm();
+            if speed.is_finite() {
                 let mut p = Point::new(v.pos[0], v.pos[1]);
+                let mut done = 0u32;
                 for s in 0..self.physics.substeps {
                     let t = t0 + f64::from(s) * dt;
                     let f = self.flow.velocity(p, t);
@@ -258,13 +260,14 @@ impl World {
                         break;
                     }
                     p = next;
+                    done += 1;
                 }
-                // On a failure the vehicle keeps its last finite position.
+                // On a failure the vehicle keeps its last finite position, and the effort
+                // of the steps it did make.
                 v.pos = [p.x, p.y];
-                if reason.is_none() {
-                    v.effort += u.norm() * control_dt;
-                }
+                v.effort += if reason.is_none() { speed * control_dt } else { speed * dt * f64::from(done) };
             } else {
+                // Covers NaN or infinite components and finite ones whose norm overflows.
                 reason = Some(QuarantineReason::NonFiniteCommand);
             }
             if let Some(reason) = reason {
@@ -318,6 +321,67 @@ mod tests {
         }
     }
 
+    /// No flow at all, so displacements are the noise alone.
+    #[derive(Debug)]
+    struct Still;
+
+    impl Flow for Still {
+        fn velocity(&self, _p: Point, _t: f64) -> Point {
+            Point::new(0.0, 0.0)
+        }
+        fn bounds(&self) -> Rect {
+            FlowConfig::default().bounds()
+        }
+    }
+
+    /// Variance per component of the displacement of 4000 robots over `ticks` in still water.
+    fn displacement_variance(scheme: crate::physics::NoiseScheme, ticks: u32) -> f64 {
+        let noise = NoiseConfig { intensity: 35.0, scheme, measurement_std: 0.0 };
+        let physics = PhysicsConfig { boundary: Boundary::Open, ..PhysicsConfig::default() };
+        let mut w = World::new(Box::new(Still), grid(), noise, physics, 4000, 9, &Initial::default()).expect("world");
+        let start: Vec<[f64; 2]> = w.state().vehicles.iter().map(|v| v.pos).collect();
+        for _ in 0..ticks {
+            w.advance(&[[0.0, 0.0]; 4000]);
+        }
+        let d: Vec<f64> = w.state().vehicles.iter().zip(&start).flat_map(|(v, s)| [v.pos[0] - s[0], v.pos[1] - s[1]]).collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (d.len() - 1) as f64
+    }
+
+    #[test]
+    fn the_velocity_scheme_diffuses_with_i_dt_and_euler_maruyama_with_i() {
+        // t = 1 (10 control periods of 5 steps of 0.02). Velocity: variance 2 I dt t = 1.4;
+        // Euler-Maruyama: 2 I t = 70. 8000 samples: the standard error is about 1.6%.
+        let v = displacement_variance(crate::physics::NoiseScheme::Velocity, 10);
+        assert!((v / 1.4 - 1.0).abs() < 0.06, "velocity scheme variance {v}, expected 1.4");
+        let em = displacement_variance(crate::physics::NoiseScheme::EulerMaruyama, 10);
+        assert!((em / 70.0 - 1.0).abs() < 0.06, "Euler-Maruyama variance {em}, expected 70");
+    }
+
+    #[test]
+    fn robots_measure_the_noise_free_flow_unless_measurement_noise_is_set() {
+        let flow = || Box::new(MultiGyre::new(FlowConfig::default()));
+        let mut exact =
+            World::new(flow(), grid(), NoiseConfig::default(), PhysicsConfig::default(), 500, 2, &Initial::default()).expect("world");
+        let truth = MultiGyre::new(FlowConfig::default());
+        for r in 0..500 {
+            let s = exact.sample(RobotId(r)).expect("live");
+            let f = truth.velocity(Point::new(s.pos[0], s.pos[1]), s.t);
+            assert_eq!(s.flow, [f.x, f.y]);
+        }
+        let noise = NoiseConfig { measurement_std: 0.5, ..NoiseConfig::default() };
+        let mut noisy = World::new(flow(), grid(), noise, PhysicsConfig::default(), 500, 2, &Initial::default()).expect("world");
+        let errors: Vec<f64> = (0..500)
+            .flat_map(|r| {
+                let s = noisy.sample(RobotId(r)).expect("live");
+                let f = truth.velocity(Point::new(s.pos[0], s.pos[1]), s.t);
+                [s.flow[0] - f.x, s.flow[1] - f.y]
+            })
+            .collect();
+        let var = errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64;
+        assert!((var.sqrt() / 0.5 - 1.0).abs() < 0.08, "measurement std {}", var.sqrt());
+    }
+
     #[test]
     fn a_robot_is_the_same_whatever_the_swarm_around_it() {
         // Streams depend on (seed, robot, purpose) only, so robot 3 moves identically in a
@@ -341,6 +405,10 @@ mod tests {
             a.advance(&[[0.5, 0.5]; 20]);
             b.advance(&[[0.5, 0.5]; 20]);
         }
+        let bits = |w: &World| {
+            w.state().vehicles.iter().flat_map(|v| [v.pos[0].to_bits(), v.pos[1].to_bits(), v.effort.to_bits()]).collect::<Vec<u64>>()
+        };
+        assert_eq!(bits(&a), bits(&b));
         assert_eq!(a.state(), b.state());
         let mut c = world(20, 8, PhysicsConfig::default());
         c.advance(&[[0.5, 0.5]; 20]);
@@ -387,6 +455,7 @@ mod tests {
         assert!(!left.is_empty());
         let mut commands = vec![[0.0, 0.0]; 40];
         commands[39] = [f64::INFINITY, 0.0];
+        commands[38] = [1e308, 1e308]; // finite, but |u| overflows
         let q = w.advance(&commands);
         for v in &w.state().vehicles {
             assert!(v.pos.iter().all(|c| c.is_finite()));
@@ -395,7 +464,10 @@ mod tests {
         for i in &left {
             assert!(hit.contains(i), "robot {i} in the NaN region was not quarantined");
         }
-        assert!(q.iter().any(|q| q.robot.0 == 39 && q.reason == QuarantineReason::NonFiniteCommand));
+        for robot in [38, 39] {
+            assert!(q.iter().any(|q| q.robot.0 == robot && q.reason == QuarantineReason::NonFiniteCommand), "robot {robot}");
+        }
+        assert!(w.state().vehicles.iter().all(|v| v.effort.is_finite()));
         assert_eq!(w.sample(RobotId(hit[0] as u32)), None);
         let pop = crate::metrics::Population::of(&w);
         assert_eq!(pop.quarantined as usize, hit.len());
