@@ -8,7 +8,7 @@ use crate::scenario::Overrides;
 
 /// Launch and study swarms of mobile sensors holding a distribution in a gyre flow.
 #[derive(Debug, Parser)]
-#[command(name = "harness", version, about, long_about = None)]
+#[command(name = "harness", version)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,

@@ -40,12 +40,49 @@ pub struct Scenario {
     pub controller: ControllerConfig,
 }
 
-/// The desired distribution as written in a scenario.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged, expecting = "expected a pattern name (ring, block, l-shape, uniform) or a list of counts, one per cell")]
+/// The desired distribution as written in a scenario: a pattern name or a list of counts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
 pub enum Desired {
     Pattern(Pattern),
     Counts(Vec<u32>),
+}
+
+impl<'de> Deserialize<'de> for Desired {
+    /// By hand rather than `untagged`, so a wrong name or a bad entry gets its own message
+    /// instead of "did not match any variant".
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Desired, D::Error> {
+        struct Visit;
+
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = Desired;
+
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a pattern name (ring, block, l-shape, uniform) or a list of counts, one per cell")
+            }
+
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Desired, E> {
+                Pattern::ALL
+                    .into_iter()
+                    .find(|p| p.name() == v)
+                    .map(Desired::Pattern)
+                    .ok_or_else(|| E::custom(format!("unknown pattern `{v}`: use ring, block, l-shape or uniform, or a list of counts")))
+            }
+
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Desired, A::Error> {
+                let mut counts = Vec::with_capacity(seq.size_hint().unwrap_or(16));
+                while let Some(v) = seq.next_element::<i64>()? {
+                    let count = u32::try_from(v).map_err(|_| {
+                        serde::de::Error::custom(format!("entry {} is {v}: counts are whole numbers from 0 to {}", counts.len(), u32::MAX))
+                    })?;
+                    counts.push(count);
+                }
+                Ok(Desired::Counts(counts))
+            }
+        }
+
+        deserializer.deserialize_any(Visit)
+    }
 }
 
 impl Default for Scenario {
@@ -428,7 +465,11 @@ mod tests {
         let e = with(&["desired=[1, 2, 3]"]).expect_err("counts").to_string();
         assert!(e.contains("desired") && e.contains("16 cells"), "{e}");
         let e = with(&["desired=hexagon"]).expect_err("pattern").to_string();
-        assert!(e.contains("desired") && e.contains("ring, block"), "{e}");
+        assert!(e.contains("desired") && e.contains("unknown pattern `hexagon`") && e.contains("ring, block"), "{e}");
+        let e = with(&["desired=[1, -2, 3]"]).expect_err("negative").to_string();
+        assert!(e.contains("desired") && e.contains("entry 1 is -2"), "{e}");
+        let e = with(&["desired=4"]).expect_err("a number").to_string();
+        assert!(e.contains("desired") && e.contains("pattern name"), "{e}");
         let e = with(&["controller.T_a=10.05"]).expect_err("T_a").to_string();
         assert!(e.contains("controller.T_a") && e.contains("whole number"), "{e}");
         let e = resolve(None, &Overrides { robots: Some(4_000_000_000), ..Overrides::default() }).expect_err("too many").to_string();
