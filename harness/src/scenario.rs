@@ -327,23 +327,21 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         return Err(bad("physics.substeps", &0, "must be at least 1"));
     }
     let control_dt = s.physics.control_dt();
-    let periods = s.t_end / control_dt;
-    if periods.round() < 1.0 || (periods - periods.round()).abs() > 1e-6 * periods.max(1.0) {
-        return Err(bad(
-            "t_end",
-            &s.t_end,
-            &format!("must be a whole number (at least 1) of control periods (physics.dt_s * physics.substeps = {control_dt})"),
-        ));
-    }
+    let whole_periods = |path: &str, v: f64| {
+        let periods = v / control_dt;
+        if periods.round() >= 1.0 && (periods - periods.round()).abs() <= 1e-6 * periods.max(1.0) {
+            Ok(())
+        } else {
+            Err(bad(
+                path,
+                &v,
+                &format!("must be a whole number (at least 1) of control periods (physics.dt_s * physics.substeps = {control_dt})"),
+            ))
+        }
+    };
+    whole_periods("t_end", s.t_end)?;
     positive("record_every_s", s.record_every_s)?;
-    let per = s.record_every_s / control_dt;
-    if per.round() < 1.0 || (per - per.round()).abs() > 1e-6 * per.max(1.0) {
-        return Err(bad(
-            "record_every_s",
-            &s.record_every_s,
-            &format!("must be a whole number of control periods (physics.dt_s * physics.substeps = {control_dt})"),
-        ));
-    }
+    whole_periods("record_every_s", s.record_every_s)?;
 
     positive("flow.s", s.flow.s)?;
     if s.flow.cols == 0 || s.flow.rows == 0 {
