@@ -456,30 +456,26 @@ mod tests {
 
     #[test]
     fn bad_values_name_the_key_and_what_is_allowed() {
-        let e = with(&["controller.T_c=11"]).expect_err("T_c > T_a").to_string();
-        assert!(e.contains("controller.T_c") && e.contains("T_a"), "{e}");
-        let e = with(&["physics.dt_s=0"]).expect_err("dt").to_string();
-        assert!(e.contains("physics.dt_s") && e.contains("> 0"), "{e}");
-        let e = with(&["desired=[1, 2, 3]"]).expect_err("counts").to_string();
-        assert!(e.contains("desired") && e.contains("16 cells"), "{e}");
-        let e = with(&["desired=hexagon"]).expect_err("pattern").to_string();
-        assert!(e.contains("desired") && e.contains("unknown pattern `hexagon`") && e.contains("ring, block"), "{e}");
-        let e = with(&["desired=[1, -2, 3]"]).expect_err("negative").to_string();
-        assert!(e.contains("desired") && e.contains("entry 1 is -2"), "{e}");
-        let e = with(&["desired=4"]).expect_err("a number").to_string();
-        assert!(e.contains("desired") && e.contains("pattern name"), "{e}");
-        let e = with(&["controller.T_a=10.05"]).expect_err("T_a").to_string();
-        assert!(e.contains("controller.T_a") && e.contains("whole number"), "{e}");
+        let cases: [(&str, &[&str]); 10] = [
+            ("controller.T_c=11", &["controller.T_c", "T_a"]),
+            ("physics.dt_s=0", &["physics.dt_s", "> 0"]),
+            ("desired=[1, 2, 3]", &["desired", "16 cells"]),
+            ("desired=hexagon", &["desired", "unknown pattern `hexagon`", "ring, block"]),
+            ("desired=[1, -2, 3]", &["desired", "entry 1 is -2"]),
+            ("desired=4", &["desired", "pattern name"]),
+            ("controller.T_a=10.05", &["controller.T_a", "whole number"]),
+            ("name=\"../up\"", &["`name`", "output directory"]),
+            ("t_end=0.15", &["`t_end`", "whole number"]),
+            ("seed.x=1", &["seed", "not a table"]),
+        ];
+        for (set, needles) in cases {
+            let e = with(&[set]).expect_err(set).to_string();
+            assert!(needles.iter().all(|n| e.contains(n)), "--set {set}: {e}");
+        }
         let e = resolve(None, &Overrides { robots: Some(4_000_000_000), ..Overrides::default() }).expect_err("too many").to_string();
         assert!(e.contains("robots") && e.contains("at most 100000"), "{e}");
-        let e = with(&["name=\"../up\""]).expect_err("name").to_string();
-        assert!(e.contains("`name`") && e.contains("output directory"), "{e}");
-        let e = with(&["t_end=0.15"]).expect_err("t_end").to_string();
-        assert!(e.contains("`t_end`") && e.contains("whole number"), "{e}");
         let e = resolve(None, &Overrides { seed: Some(u64::MAX), ..Overrides::default() }).expect_err("seed range").to_string();
         assert!(e.contains("seed") && e.contains("9223372036854775807"), "{e}");
-        let e = with(&["seed.x=1"]).expect_err("path").to_string();
-        assert!(e.contains("seed") && e.contains("not a table"), "{e}");
         assert!(matches!(with(&["novalue"]), Err(ScenarioError::SetSyntax(_))));
     }
 
