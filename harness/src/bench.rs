@@ -4,7 +4,8 @@
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use crate::inproc::{self, NullSink, RunError};
+use crate::inproc::{self, RunError};
+use crate::record::NullSink;
 use crate::scenario::Resolved;
 
 /// One timed run.

@@ -8,96 +8,13 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
 
 use agent::Controller;
 use cellbus::local::LocalBus;
 use cellbus::{CellId, Mode, RobotId};
-use serde::Serialize;
-use world::{MultiGyre, Population, Quarantine, RunMetrics, Transition, World};
-
-use crate::scenario::Scenario;
-
-/// One row of `population.csv`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Row {
-    pub tick: u64,
-    pub t: f64,
-    pub rmse: f64,
-    pub effort_mean: f64,
-    /// Robots whose command over the control period just ended was LEAVE (so the row at
-    /// tick k counts the modes chosen at tick k - 1).
-    pub leaving: u32,
-    pub population: Population,
-}
-
-/// How a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Status {
-    /// Still going: a checkpoint written during the run.
-    Running,
-    Completed,
-    /// Stopped early by SIGINT or SIGTERM; everything up to then is kept.
-    Interrupted,
-}
-
-/// `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Summary {
-    pub scenario: String,
-    pub source: String,
-    pub seed: u64,
-    pub robots: u32,
-    pub mode: &'static str,
-    pub status: Status,
-    pub t_end: f64,
-    /// Simulated time reached (t_end unless interrupted).
-    pub t_reached: f64,
-    pub ticks: u64,
-    /// RMSE at the last tick.
-    pub rmse_final: f64,
-    /// Mean RMSE over the control ticks of the last 10% of the run (null if not reached).
-    pub rmse_mean: f64,
-    /// Control effort per robot, the integral of |u| dt: mean, median and 90th percentile.
-    pub effort_mean: f64,
-    pub effort_p50: f64,
-    pub effort_p90: f64,
-    pub population_final: Vec<u32>,
-    pub outside_final: u32,
-    pub desired: Vec<u32>,
-    pub transitions: Vec<Transition>,
-    pub quarantined: Vec<Quarantine>,
-    /// Wall-clock seconds of the simulation loop (the only field that varies between
-    /// identical runs).
-    pub wall_s: f64,
-}
-
-/// Where a run's results go as they are produced.
-pub trait Sink {
-    /// A row of the population record.
-    fn row(&mut self, row: &Row) -> std::io::Result<()>;
-    /// A summary of the run so far (status `running`), written now and then.
-    fn checkpoint(&mut self, summary: &Summary) -> std::io::Result<()>;
-    /// The final summary and the world's final state.
-    fn finish(&mut self, summary: &Summary, world: &World) -> std::io::Result<()>;
-}
-
-/// A sink that keeps nothing, for benchmarks.
-#[derive(Debug, Default)]
-pub struct NullSink;
-
-impl Sink for NullSink {
-    fn row(&mut self, _: &Row) -> std::io::Result<()> {
-        Ok(())
-    }
-    fn checkpoint(&mut self, _: &Summary) -> std::io::Result<()> {
-        Ok(())
-    }
-    fn finish(&mut self, _: &Summary, _: &World) -> std::io::Result<()> {
-        Ok(())
-    }
-}
+use world::record::{Recorder, Sink, Status, Summary};
+use world::scenario::Scenario;
+use world::{MultiGyre, World};
 
 /// Why an in-process run failed.
 #[derive(Debug, thiserror::Error)]
@@ -144,17 +61,11 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     // The cell each robot bid to at the previous tick: where its deliveries come from.
     let mut bid_cell: Vec<Option<CellId>> = vec![None; n];
     let mut commands = vec![[0.0; 2]; n];
-    let mut leaving = 0u32;
 
     let ticks = scenario.ticks();
-    let record_every = scenario.record_every_ticks();
-    let checkpoint_every = (ticks / 10).max(1);
-    let mut metrics = RunMetrics::new(desired.to_vec(), ticks);
-    let started = Instant::now();
     let _span = tracing::info_span!("run", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
     tracing::info!(ticks, control_dt, "in-process run starts");
-    let mut pop = metrics.observe(&world);
-    sink.row(&row(&world, &metrics, &pop, 0))?;
+    let mut rec = Recorder::start(scenario, source, desired.to_vec(), &world, sink)?;
     let mut status = Status::Completed;
 
     while world.tick() < ticks {
@@ -162,7 +73,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
             status = Status::Interrupted;
             break;
         }
-        leaving = 0;
+        let mut leaving = 0;
         let mut stopped = false;
         for (i, controller) in controllers.iter_mut().enumerate() {
             // A stop mid-tick abandons the tick: the results end at the last whole one.
@@ -190,74 +101,18 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
         }
         bus.advance();
         for q in world.advance(&commands) {
-            tracing::warn!(robot = q.robot.0, tick = q.tick, reason = ?q.reason, "robot quarantined: a non-finite value stopped its integration");
+            world::record::log_quarantine(&q);
         }
-        pop = metrics.observe(&world);
-        let tick = world.tick();
-        if tick % record_every == 0 || tick == ticks {
-            sink.row(&row(&world, &metrics, &pop, leaving))?;
-        }
-        if tick % checkpoint_every == 0 && tick < ticks {
-            sink.checkpoint(&summary(scenario, source, &world, &metrics, &pop, Status::Running, started))?;
-        }
+        rec.tick(&world, leaving)?;
     }
-    if status == Status::Interrupted && world.tick() % record_every != 0 {
-        sink.row(&row(&world, &metrics, &pop, leaving))?;
-    }
-    let summary = summary(scenario, source, &world, &metrics, &pop, status, started);
-    sink.finish(&summary, &world)?;
-    Ok(summary)
-}
-
-fn row(world: &World, metrics: &RunMetrics, pop: &Population, leaving: u32) -> Row {
-    Row {
-        tick: world.tick(),
-        t: world.time(),
-        rmse: metrics.rmse,
-        effort_mean: world::effort_stats(world).0,
-        leaving,
-        population: pop.clone(),
-    }
-}
-
-fn summary(
-    scenario: &Scenario,
-    source: &str,
-    world: &World,
-    metrics: &RunMetrics,
-    pop: &Population,
-    status: Status,
-    started: Instant,
-) -> Summary {
-    let (effort_mean, effort_p50, effort_p90) = world::effort_stats(world);
-    Summary {
-        scenario: scenario.name.clone(),
-        source: source.to_string(),
-        seed: scenario.seed,
-        robots: scenario.robots,
-        mode: "in-process",
-        status,
-        t_end: scenario.t_end,
-        t_reached: world.time(),
-        ticks: world.tick(),
-        rmse_final: metrics.rmse,
-        rmse_mean: metrics.rmse_tail_mean(),
-        effort_mean,
-        effort_p50,
-        effort_p90,
-        population_final: pop.per_cell.clone(),
-        outside_final: pop.outside,
-        desired: metrics.desired().to_vec(),
-        transitions: world::transitions(world),
-        quarantined: world.state().quarantines.clone(),
-        wall_s: started.elapsed().as_secs_f64(),
-    }
+    Ok(rec.finish(&world, status)?)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::{Overrides, resolve};
+    use world::record::Row;
+    use world::scenario::{Overrides, resolve};
 
     /// Keeps every row and the final summary in memory.
     #[derive(Debug, Default)]

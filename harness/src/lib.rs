@@ -6,8 +6,8 @@ pub mod bench;
 pub mod cli;
 pub mod command;
 pub mod inproc;
-pub mod output;
-pub mod scenario;
+
+pub use world::{record, scenario};
 
 use std::process::ExitCode;
 

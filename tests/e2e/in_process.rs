@@ -21,7 +21,6 @@ fn a_run_writes_the_resolved_scenario_the_population_record_and_the_summary() {
     assert_eq!(summary["status"], "completed");
     assert_eq!(summary["seed"], 4);
     assert_eq!(summary["robots"], 60);
-    assert_eq!(summary["mode"], "in-process");
     for key in ["rmse_final", "rmse_mean", "effort_mean", "effort_p50", "effort_p90", "wall_s", "t_end"] {
         assert!(summary[key].is_number(), "summary.{key} = {}", summary[key]);
     }

@@ -2,14 +2,18 @@
 //! stochastic integrator (`physics`), the ground-truth state of every vehicle (`world`), the
 //! random streams (`rng`) and the swarm metrics (`metrics`).
 //!
-//! It is a pure core: no files, threads, clocks or transports. A driver (the in-process run in
-//! the harness, or the world process) asks it for each robot's sample, hands it the robots'
-//! commands, and advances it one control period at a time.
+//! Those five modules are a pure core: no files, threads, clocks or transports. A driver (the
+//! in-process run in the harness, or the world process) asks it for each robot's sample, hands
+//! it the robots' commands, and advances it one control period at a time. Around the core,
+//! `scenario` reads and checks the run's description and `record` writes its results; both
+//! modes share them, so they produce the same files.
 
 pub mod flow;
 pub mod metrics;
 pub mod physics;
+pub mod record;
 pub mod rng;
+pub mod scenario;
 pub mod world;
 
 pub use cellmap as map;

@@ -10,8 +10,8 @@ use std::sync::atomic::AtomicBool;
 use anyhow::Context;
 
 use crate::cli::ScenarioArgs;
-use crate::inproc::{self, Status, Summary};
-use crate::output::{self, RunDir};
+use crate::inproc;
+use crate::record::{self, RunDir, Status, Summary};
 use crate::{exit, scenario};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -33,7 +33,7 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
     let s = &resolved.scenario;
-    let dir = args.out.clone().unwrap_or_else(|| output::default_dir(&s.name));
+    let dir = args.out.clone().unwrap_or_else(|| record::default_dir(&s.name));
     let cells = s.cell_map()?.len();
     let mut sink = RunDir::create(&dir, s, cells)?;
 
@@ -44,7 +44,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let summary = inproc::run_in_process(s, &resolved.source, &mut sink, &stop)
         .with_context(|| format!("run of scenario `{}` into `{}` failed", resolved.source, dir.display()))?;
     if !args.quiet {
-        print_summary(&summary, s.flow.cols, sink.path());
+        print_summary(&summary, "in-process", s.flow.cols, sink.path());
     }
     Ok(match summary.status {
         Status::Interrupted => {
@@ -57,10 +57,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 
 /// The human summary: headline figures and the final population over the grid, top row first,
 /// as `achieved/desired`.
-fn print_summary(s: &Summary, cols: u32, dir: &std::path::Path) {
+fn print_summary(s: &Summary, mode: &str, cols: u32, dir: &std::path::Path) {
     println!(
         "{} ({}): {} robots, seed {}, t = {} in {} ticks, {:.2} s wall",
-        s.scenario, s.mode, s.robots, s.seed, s.t_reached, s.ticks, s.wall_s
+        s.scenario, mode, s.robots, s.seed, s.t_reached, s.ticks, s.wall_s
     );
     println!("  RMSE final {:.2}, mean over the last 10% {:.2}", s.rmse_final, s.rmse_mean);
     println!("  effort per robot: mean {:.2}, p50 {:.2}, p90 {:.2}", s.effort_mean, s.effort_p50, s.effort_p90);

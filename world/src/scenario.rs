@@ -8,10 +8,10 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use crate::{FlowConfig, Initial, NoiseConfig, PhysicsConfig};
 use agent::{ControllerConfig, Schedule};
 use cellmap::{CellMap, Pattern};
 use serde::{Deserialize, Serialize};
-use world::{FlowConfig, Initial, NoiseConfig, PhysicsConfig};
 
 /// A run's complete description.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -103,7 +103,7 @@ impl Default for Scenario {
     }
 }
 
-/// The built-in scenarios, embedded from `harness/scenarios/`.
+/// The built-in scenarios, embedded from `world/scenarios/`.
 pub const BUILTIN: [(&str, &str); 4] = [
     ("ring", include_str!("../scenarios/ring.toml")),
     ("block", include_str!("../scenarios/block.toml")),

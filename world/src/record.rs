@@ -1,0 +1,365 @@
+//! A run's results, shared by both modes so they write the same files from the same code:
+//! `Row` and `Summary` (the records), `Sink` (where they go), `Recorder` (what is recorded
+//! when, driven by either run loop) and `RunDir`, the output directory, written as the run
+//! goes so a run stopped halfway keeps what it produced:
+//! - `scenario.toml`: the fully resolved scenario, seed included, written before the run;
+//! - `population.csv`: one row per record interval, flushed row by row;
+//! - `summary.json`: rewritten atomically at checkpoints (status `running`) and at the end;
+//! - `positions_final.csv`: every robot's final position, exact to the bit.
+
+use std::fs::{self, File};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::metrics::{Population, RunMetrics, Transition, effort_stats, transitions};
+use crate::scenario::Scenario;
+use crate::world::{Quarantine, RobotStatus, World};
+
+/// One row of `population.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    pub tick: u64,
+    pub t: f64,
+    pub rmse: f64,
+    pub effort_mean: f64,
+    /// Robots whose command over the control period just ended was LEAVE (so the row at
+    /// tick k counts the modes chosen at tick k - 1).
+    pub leaving: u32,
+    pub population: Population,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    /// Still going: a checkpoint written during the run.
+    Running,
+    Completed,
+    /// Stopped early by SIGINT or SIGTERM; everything up to then is kept.
+    Interrupted,
+}
+
+/// `summary.json`. Both modes write the same one for the same scenario and seed; only
+/// `wall_s` differs between runs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub source: String,
+    pub seed: u64,
+    pub robots: u32,
+    pub status: Status,
+    pub t_end: f64,
+    /// Simulated time reached (t_end unless interrupted).
+    pub t_reached: f64,
+    pub ticks: u64,
+    /// RMSE at the last tick.
+    pub rmse_final: f64,
+    /// Mean RMSE over the control ticks of the last 10% of the run (null if not reached).
+    pub rmse_mean: f64,
+    /// Control effort per robot, the integral of |u| dt: mean, median and 90th percentile.
+    pub effort_mean: f64,
+    pub effort_p50: f64,
+    pub effort_p90: f64,
+    pub population_final: Vec<u32>,
+    pub outside_final: u32,
+    pub desired: Vec<u32>,
+    pub transitions: Vec<Transition>,
+    pub quarantined: Vec<Quarantine>,
+    /// Wall-clock seconds of the simulation loop (the only field that varies between
+    /// identical runs).
+    pub wall_s: f64,
+}
+
+/// Where a run's results go as they are produced.
+pub trait Sink {
+    /// A row of the population record.
+    fn row(&mut self, row: &Row) -> io::Result<()>;
+    /// A summary of the run so far (status `running`), written now and then.
+    fn checkpoint(&mut self, summary: &Summary) -> io::Result<()>;
+    /// The final summary and the world's final state.
+    fn finish(&mut self, summary: &Summary, world: &World) -> io::Result<()>;
+}
+
+/// A sink that keeps nothing, for benchmarks.
+#[derive(Debug, Default)]
+pub struct NullSink;
+
+impl Sink for NullSink {
+    fn row(&mut self, _: &Row) -> io::Result<()> {
+        Ok(())
+    }
+    fn checkpoint(&mut self, _: &Summary) -> io::Result<()> {
+        Ok(())
+    }
+    fn finish(&mut self, _: &Summary, _: &World) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+/// What is recorded when: a row at tick 0, every `record_every_s` and at the last tick; a
+/// checkpoint summary every tenth of the run; the final summary. A run loop calls `start`,
+/// then `tick` after every `World::advance`, then `finish`; both modes use this one recorder,
+/// which is what makes their files identical.
+pub struct Recorder<'s> {
+    sink: &'s mut dyn Sink,
+    scenario: String,
+    source: String,
+    seed: u64,
+    robots: u32,
+    t_end: f64,
+    ticks: u64,
+    record_every: u64,
+    checkpoint_every: u64,
+    metrics: RunMetrics,
+    pop: Population,
+    leaving: u32,
+    started: Instant,
+}
+
+impl std::fmt::Debug for Recorder<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder").field("scenario", &self.scenario).field("ticks", &self.ticks).finish_non_exhaustive()
+    }
+}
+
+impl<'s> Recorder<'s> {
+    /// Observe the initial state and write its row. `desired` is N-bar per cell.
+    pub fn start(scenario: &Scenario, source: &str, desired: Vec<u32>, world: &World, sink: &'s mut dyn Sink) -> io::Result<Recorder<'s>> {
+        let ticks = scenario.ticks();
+        let mut metrics = RunMetrics::new(desired, ticks);
+        let pop = metrics.observe(world);
+        let mut rec = Recorder {
+            sink,
+            scenario: scenario.name.clone(),
+            source: source.to_string(),
+            seed: scenario.seed,
+            robots: scenario.robots,
+            t_end: scenario.t_end,
+            ticks,
+            record_every: scenario.record_every_ticks(),
+            checkpoint_every: (ticks / 10).max(1),
+            metrics,
+            pop,
+            leaving: 0,
+            started: Instant::now(),
+        };
+        rec.write_row(world)?;
+        Ok(rec)
+    }
+
+    /// Number of control ticks the run is to have.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// RMSE at the last observed tick.
+    pub fn rmse(&self) -> f64 {
+        self.metrics.rmse
+    }
+
+    /// Record the world after a control period in which `leaving` robots were in LEAVE.
+    pub fn tick(&mut self, world: &World, leaving: u32) -> io::Result<()> {
+        self.leaving = leaving;
+        self.pop = self.metrics.observe(world);
+        let tick = world.tick();
+        if tick.is_multiple_of(self.record_every) || tick == self.ticks {
+            self.write_row(world)?;
+        }
+        if tick.is_multiple_of(self.checkpoint_every) && tick < self.ticks {
+            let summary = self.summary(world, Status::Running);
+            self.sink.checkpoint(&summary)?;
+        }
+        Ok(())
+    }
+
+    /// Write the final row (if the run stopped between rows) and the final summary.
+    pub fn finish(mut self, world: &World, status: Status) -> io::Result<Summary> {
+        if status == Status::Interrupted && !world.tick().is_multiple_of(self.record_every) {
+            self.write_row(world)?;
+        }
+        let summary = self.summary(world, status);
+        self.sink.finish(&summary, world)?;
+        Ok(summary)
+    }
+
+    fn write_row(&mut self, world: &World) -> io::Result<()> {
+        let row = Row {
+            tick: world.tick(),
+            t: world.time(),
+            rmse: self.metrics.rmse,
+            effort_mean: effort_stats(world).0,
+            leaving: self.leaving,
+            population: self.pop.clone(),
+        };
+        self.sink.row(&row)
+    }
+
+    fn summary(&self, world: &World, status: Status) -> Summary {
+        let (effort_mean, effort_p50, effort_p90) = effort_stats(world);
+        Summary {
+            scenario: self.scenario.clone(),
+            source: self.source.clone(),
+            seed: self.seed,
+            robots: self.robots,
+            status,
+            t_end: self.t_end,
+            t_reached: world.time(),
+            ticks: world.tick(),
+            rmse_final: self.metrics.rmse,
+            rmse_mean: self.metrics.rmse_tail_mean(),
+            effort_mean,
+            effort_p50,
+            effort_p90,
+            population_final: self.pop.per_cell.clone(),
+            outside_final: self.pop.outside,
+            desired: self.metrics.desired().to_vec(),
+            transitions: transitions(world),
+            quarantined: world.state().quarantines.clone(),
+            wall_s: self.started.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+/// Report a quarantine on stderr (it is also in `summary.json`).
+pub fn log_quarantine(q: &Quarantine) {
+    tracing::warn!(robot = q.robot.0, tick = q.tick, reason = ?q.reason, "robot quarantined: a non-finite value stopped its integration");
+}
+
+/// The files of one run.
+#[derive(Debug)]
+pub struct RunDir {
+    dir: PathBuf,
+    population: BufWriter<File>,
+}
+
+/// Why an output directory could not be prepared.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// The directory exists and is not empty.
+    #[error("output directory `{0}` is not empty (it may hold an earlier run); choose another --out or remove it")]
+    Occupied(PathBuf),
+    /// The directory or a file in it could not be created.
+    #[error("cannot create `{path}`")]
+    Create { path: PathBuf, source: io::Error },
+}
+
+impl RunDir {
+    /// Create `dir` (and its parents) and write `scenario.toml` and the CSV header.
+    pub fn create(dir: &Path, scenario: &Scenario, cells: usize) -> Result<RunDir, OutputError> {
+        let create = |path: &Path, source| OutputError::Create { path: path.to_path_buf(), source };
+        // Never write into a directory that holds anything: it may be an earlier run's
+        // results, complete or cut short.
+        if dir.exists() {
+            let mut entries = fs::read_dir(dir).map_err(|e| create(dir, e))?;
+            if entries.next().is_some() {
+                return Err(OutputError::Occupied(dir.to_path_buf()));
+            }
+        }
+        fs::create_dir_all(dir).map_err(|e| create(dir, e))?;
+        let toml_path = dir.join("scenario.toml");
+        fs::write(&toml_path, scenario.to_toml()).map_err(|e| create(&toml_path, e))?;
+        let csv_path = dir.join("population.csv");
+        let file = File::create(&csv_path).map_err(|e| create(&csv_path, e))?;
+        let mut population = BufWriter::new(file);
+        let mut header = String::from("t,tick,rmse,effort_mean,leaving,outside,quarantined");
+        for c in 0..cells {
+            header.push_str(&format!(",cell_{c}"));
+        }
+        writeln!(population, "{header}").map_err(|e| create(&csv_path, e))?;
+        Ok(RunDir { dir: dir.to_path_buf(), population })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.dir
+    }
+
+    fn write_summary(&self, summary: &Summary) -> io::Result<()> {
+        let json = serde_json::to_string_pretty(summary).map_err(io::Error::other)?;
+        write_atomically(&self.dir.join("summary.json"), json.as_bytes())
+    }
+}
+
+impl Sink for RunDir {
+    fn row(&mut self, row: &Row) -> io::Result<()> {
+        let p = &row.population;
+        // The time is printed rounded to 1e-9 (3 * 0.1 reads 0.3); the tick is exact.
+        let t = (row.t * 1e9).round() / 1e9;
+        let mut line = format!("{},{},{},{},{},{},{}", t, row.tick, row.rmse, row.effort_mean, row.leaving, p.outside, p.quarantined);
+        for n in &p.per_cell {
+            line.push_str(&format!(",{n}"));
+        }
+        writeln!(self.population, "{line}")?;
+        self.population.flush()
+    }
+
+    fn checkpoint(&mut self, summary: &Summary) -> io::Result<()> {
+        self.write_summary(summary)
+    }
+
+    fn finish(&mut self, summary: &Summary, world: &World) -> io::Result<()> {
+        self.population.flush()?;
+        let mut csv = String::from("robot,x,y,cell,status\n");
+        for (i, v) in world.state().vehicles.iter().enumerate() {
+            let cell = v.cell.map_or(String::new(), |c| c.to_string());
+            let status = match v.status {
+                RobotStatus::Live => "live",
+                RobotStatus::Quarantined { .. } => "quarantined",
+            };
+            // `{}` prints the shortest decimal that reads back to the same f64, bit for bit.
+            csv.push_str(&format!("{i},{},{},{cell},{status}\n", v.pos[0], v.pos[1]));
+        }
+        write_atomically(&self.dir.join("positions_final.csv"), csv.as_bytes())?;
+        self.write_summary(summary)
+    }
+}
+
+/// Write via a temporary file and a rename, so a reader (or a crash) never sees half a file.
+fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    fs::write(&tmp, bytes)?;
+    fs::rename(&tmp, path)
+}
+
+/// `runs/<name>-<UTC timestamp>`, with a numeric suffix if that exists already.
+pub fn default_dir(name: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let base = format!("{name}-{}", utc_stamp(secs));
+    let mut dir = Path::new("runs").join(&base);
+    let mut k = 2;
+    while dir.exists() {
+        dir = Path::new("runs").join(format!("{base}-{k}"));
+        k += 1;
+    }
+    dir
+}
+
+/// `YYYYMMDD-HHMMSS` in UTC for Unix time `secs` (civil-from-days, proleptic Gregorian).
+fn utc_stamp(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!("{year:04}{month:02}{day:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamps_match_known_dates() {
+        assert_eq!(utc_stamp(0), "19700101-000000");
+        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
+        assert_eq!(utc_stamp(1_797_244_289), "20261214-103129");
+    }
+}
