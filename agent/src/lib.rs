@@ -2,9 +2,14 @@
 //! machine: it takes the robot's own sample and the bids of its cell's peers and returns a
 //! command and a bid. It never sees the flow model, another robot's position, a clock or a
 //! socket; the in-process run and the robot process drive the very same code.
+//!
+//! `process` is the robot process around it (the `agent` binary): it drives the controller
+//! over `cellbus::ipc`, reading its configuration from an `AgentSpec` (`spec`).
 
 pub mod config;
 pub mod controller;
+pub mod process;
+pub mod spec;
 
 pub use config::{ControllerConfig, Policy, Schedule, ScheduleError};
 pub use controller::{Controller, Output};

@@ -6,6 +6,7 @@
 //! auction semantics documented in `local`, so both modes give the same answer.
 
 pub mod ids;
+pub mod ipc;
 pub mod local;
 pub mod msg;
 

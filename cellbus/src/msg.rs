@@ -4,6 +4,7 @@
 //! here is a protocol change.
 
 use cellmap::CellId;
+use iceoryx2::prelude::ZeroCopySend;
 
 use crate::ids::RobotId;
 
@@ -13,7 +14,8 @@ pub const NO_CELL: u32 = u32::MAX;
 /// World -> one robot, once per control tick: the robot's own localisation and the fluid
 /// velocity it measures at its own position. Nothing about any other robot.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Sample/1")]
 pub struct Sample {
     pub tick: u64,
     pub sent_ns: u64,
@@ -35,7 +37,8 @@ impl Sample {
 
 /// Robot -> the peers of its cell, once per auction round: its claim in the ranking.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Bid/1")]
 pub struct Bid {
     pub tick: u64,
     pub sent_ns: u64,
@@ -93,7 +96,8 @@ impl Mode {
 /// Robot -> world, once per control tick: the control velocity to hold over the next control
 /// period.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Command/1")]
 pub struct Command {
     pub tick: u64,
     pub sent_ns: u64,

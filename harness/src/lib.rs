@@ -6,6 +6,8 @@ pub mod bench;
 pub mod cli;
 pub mod command;
 pub mod inproc;
+pub mod spawn;
+pub mod swarm;
 
 pub use world::{record, scenario};
 

@@ -6,7 +6,9 @@
 //! in-process run in the harness, or the world process) asks it for each robot's sample, hands
 //! it the robots' commands, and advances it one control period at a time. Around the core,
 //! `scenario` reads and checks the run's description and `record` writes its results; both
-//! modes share them, so they produce the same files.
+//! modes share them, so they produce the same files. `swarm` is the world process's loop (the
+//! `world` binary), which drives the core over `cellbus::ipc` with the robots in their own
+//! processes.
 
 pub mod flow;
 pub mod metrics;
@@ -14,6 +16,7 @@ pub mod physics;
 pub mod record;
 pub mod rng;
 pub mod scenario;
+pub mod swarm;
 pub mod world;
 
 pub use cellmap as map;

@@ -12,7 +12,7 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::{Population, RunMetrics, Transition, effort_stats, transitions};
 use crate::scenario::Scenario;
@@ -32,7 +32,7 @@ pub struct Row {
 }
 
 /// How a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Status {
     /// Still going: a checkpoint written during the run.
@@ -44,7 +44,7 @@ pub enum Status {
 
 /// `summary.json`. Both modes write the same one for the same scenario and seed; only
 /// `wall_s` differs between runs.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     pub scenario: String,
     pub source: String,
@@ -56,12 +56,17 @@ pub struct Summary {
     pub t_reached: f64,
     pub ticks: u64,
     /// RMSE at the last tick.
+    #[serde(deserialize_with = "nan_if_null")]
     pub rmse_final: f64,
     /// Mean RMSE over the control ticks of the last 10% of the run (null if not reached).
+    #[serde(deserialize_with = "nan_if_null")]
     pub rmse_mean: f64,
     /// Control effort per robot, the integral of |u| dt: mean, median and 90th percentile.
+    #[serde(deserialize_with = "nan_if_null")]
     pub effort_mean: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub effort_p50: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub effort_p90: f64,
     pub population_final: Vec<u32>,
     pub outside_final: u32,
@@ -71,6 +76,11 @@ pub struct Summary {
     /// Wall-clock seconds of the simulation loop (the only field that varies between
     /// identical runs).
     pub wall_s: f64,
+}
+
+/// JSON has no NaN: serde_json writes it as null, and this reads null back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Where a run's results go as they are produced.

@@ -1,6 +1,7 @@
-//! `harness run`: resolve the scenario, run the swarm, write the run directory and print a
-//! short human summary. SIGINT or SIGTERM stop the run cleanly: the results so far are kept
-//! and the exit code is 130.
+//! `harness run`: resolve the scenario, run the swarm (one world process and one process per
+//! robot, or with `--in-process` everything in this process), write the run directory and
+//! print a short human summary. SIGINT or SIGTERM stop the run cleanly: the results so far
+//! are kept and the exit code is 130.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,18 +11,24 @@ use std::sync::atomic::AtomicBool;
 use anyhow::Context;
 
 use crate::cli::ScenarioArgs;
+use std::io::IsTerminal;
+
 use crate::inproc;
 use crate::record::{self, RunDir, Status, Summary};
-use crate::{exit, scenario};
+use crate::{exit, scenario, swarm};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
     #[command(flatten)]
     pub scenario: ScenarioArgs,
-    /// Run world and controllers in this one process over the in-memory cell bus (the
-    /// reference mode; today the only mode).
+    /// Run world and controllers in this one process over the in-memory cell bus (the fast
+    /// reference mode; same results as the default multi-process run).
     #[arg(long)]
     pub in_process: bool,
+    /// Multi-process runs: how long a robot's command may take in a tick before it counts as
+    /// missed (u = 0 that tick), in ms.
+    #[arg(long, value_name = "MS", default_value_t = 5000)]
+    pub deadline_ms: u64,
     /// Output directory. Default: runs/<scenario>-<UTC time>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -34,17 +41,49 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
     let s = &resolved.scenario;
     let dir = args.out.clone().unwrap_or_else(|| record::default_dir(&s.name));
-    let cells = s.cell_map()?.len();
-    let mut sink = RunDir::create(&dir, s, cells)?;
-
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
-    let summary = inproc::run_in_process(s, &resolved.source, &mut sink, &stop)
-        .with_context(|| format!("run of scenario `{}` into `{}` failed", resolved.source, dir.display()))?;
+    let (summary, mode) = if args.in_process {
+        let cells = s.cell_map()?.len();
+        let mut sink = RunDir::create(&dir, s, cells)?;
+        let summary = inproc::run_in_process(s, &resolved.source, &mut sink, &stop)
+            .with_context(|| format!("run of scenario `{}` into `{}` failed", resolved.source, dir.display()))?;
+        (summary, "in-process".to_string())
+    } else {
+        let progress = if args.quiet {
+            swarm::ProgressMode::Quiet
+        } else if std::io::stderr().is_terminal() {
+            swarm::ProgressMode::Bar
+        } else {
+            swarm::ProgressMode::Lines
+        };
+        let opts = swarm::Options {
+            out: dir.clone(),
+            bin_dir: swarm::default_bin_dir(),
+            shm: std::path::PathBuf::from("/dev/shm"),
+            deadline: std::time::Duration::from_millis(args.deadline_ms),
+            progress,
+        };
+        let outcome = match swarm::run(&resolved, &opts, &stop) {
+            Ok(o) => o,
+            Err(e) if e.is::<swarm::Interrupted>() => {
+                eprintln!("harness: interrupted before the run started; nothing was computed");
+                return Ok(ExitCode::from(exit::INTERRUPTED));
+            }
+            Err(e) => {
+                return Err(e.context(format!("multi-process run of scenario `{}` into `{}` failed", resolved.source, dir.display())));
+            }
+        };
+        let mode = format!("{} processes, all connected in {:.2} s", s.robots + 1, outcome.startup.as_secs_f64());
+        if outcome.misses > 0 {
+            eprintln!("harness: {} robot-ticks missed the command deadline (u = 0 for those ticks); see processes.json", outcome.misses);
+        }
+        (outcome.summary, mode)
+    };
     if !args.quiet {
-        print_summary(&summary, "in-process", s.flow.cols, sink.path());
+        print_summary(&summary, &mode, s.flow.cols, &dir);
     }
     Ok(match summary.status {
         Status::Interrupted => {

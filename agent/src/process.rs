@@ -1,0 +1,158 @@
+//! The robot process: one `Controller` driven over the iceoryx2 transport.
+//!
+//! Per tick it waits for its own sample, fetches the bids of the auction it took part in at
+//! the previous tick from its cell's bus, steps the controller, publishes its bid on auction
+//! ticks and sends its command. The protocol with the cell bus (the barrier on auction ticks,
+//! when a robot joins and leaves a cell's bus) is described in `cellbus::ipc::cell`.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_alive};
+use cellbus::{Bid, CellId, Command, Mode, RobotId};
+
+use crate::config::{Policy, Schedule};
+use crate::controller::Controller;
+use crate::spec::AgentSpec;
+
+/// How a robot process ended without error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum End {
+    /// The world said the run is over.
+    Stopped,
+    /// A signal asked the process to end.
+    Signalled,
+}
+
+/// Why a robot process failed.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error(transparent)]
+    Spec(#[from] crate::spec::SpecError),
+    #[error("robot {robot}: cannot build its controller")]
+    Controller { robot: u32, source: crate::config::ScheduleError },
+    #[error("robot {robot}: the world link failed")]
+    Link { robot: u32, source: cellbus::ipc::LinkError },
+    #[error("robot {robot}: the cell bus failed")]
+    Cell { robot: u32, source: cellbus::ipc::CellError },
+    #[error("robot {robot}: the world sent `{kind}` at tick {tick} where it should have sent `{expected}`")]
+    Protocol { robot: u32, tick: u64, kind: u32, expected: &'static str },
+}
+
+/// Run robot `robot` of the run described by the spec at `spec_path` until the world stops
+/// it, the world vanishes, or `stop` is set. `world_pid` is checked whenever the world is
+/// silent for the spec's patience.
+pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &AtomicBool) -> Result<End, AgentError> {
+    let spec = AgentSpec::read(spec_path)?;
+    let map = Arc::new(spec.cell_map(spec_path)?);
+    let desired: Arc<[u32]> = spec.desired.clone().into();
+    let r = robot.0;
+    let mut controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(&map), desired)
+        .map_err(|source| AgentError::Controller { robot: r, source })?;
+    let schedule = match spec.controller.policy {
+        Policy::Auction => Some(
+            Schedule::new(spec.controller.t_a, spec.controller.t_c, spec.control_dt)
+                .map_err(|source| AgentError::Controller { robot: r, source })?,
+        ),
+        Policy::Passive => None,
+    };
+    let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells: map.len() as u32 };
+    let link_err = |source| AgentError::Link { robot: r, source };
+    let cell_err = |source| AgentError::Cell { robot: r, source };
+    let mut link = RobotLink::open(&ns, robot).map_err(link_err)?;
+    let bus = CellBus::new(spec.robots);
+    let patience = Duration::from_millis(spec.patience_ms.max(1));
+    let set_wait = Duration::from_millis(spec.set_wait_ms);
+    let alive = || world_pid.is_none_or(process_alive);
+
+    let quiet = |tick| Command { tick, sent_ns: now_ns(), robot: r, mode: Mode::Passive as u32, u: [0.0; 2] };
+    link.send(ToWorld::new(ToWorldKind::Hello, quiet(0)), patience.max(Duration::from_secs(5))).map_err(link_err)?;
+
+    let mut member: Option<Membership> = None;
+    // The auction this robot bid in at the previous tick: (cell, round).
+    let mut pending: Option<(CellId, u64)> = None;
+    let mut bids: Vec<Bid> = Vec::new();
+    loop {
+        let msg = match link.recv(patience, stop, alive) {
+            Ok(m) => m,
+            Err(cellbus::ipc::LinkError::Stopped) => return Ok(End::Signalled),
+            Err(e) => return Err(link_err(e)),
+        };
+        let tick = msg.sample.tick;
+        match msg.kind() {
+            Some(ToRobotKind::Sample) => {}
+            Some(ToRobotKind::Stop) => return Ok(End::Stopped),
+            Some(ToRobotKind::Idle) => {
+                // Quarantined by the world: no sample, no step, no auction.
+                pending = None;
+                member = None;
+                link.send(ToWorld::new(ToWorldKind::Command, quiet(tick)), Duration::ZERO).map_err(link_err)?;
+                continue;
+            }
+            _ => return Err(AgentError::Protocol { robot: r, tick, kind: msg.kind, expected: "sample" }),
+        }
+        let sample = msg.sample;
+        let here = map.locate(cellmap::Point::new(sample.pos[0], sample.pos[1]));
+
+        // The decision on last tick's auction, with that auction's bid set.
+        bids.clear();
+        if let Some((cell, round)) = pending.take() {
+            match member.as_mut().filter(|m| m.cell() == cell) {
+                Some(m) => {
+                    let got = m.round_set(round, Instant::now() + set_wait, &mut bids).map_err(cell_err)?;
+                    if !got {
+                        tracing::warn!(
+                            robot = r,
+                            tick,
+                            cell = cell.0,
+                            round,
+                            "no bid set from the cell's auctioneer in time; deciding alone"
+                        );
+                    }
+                }
+                None => tracing::warn!(robot = r, tick, cell = cell.0, "bid without a cell bus membership"),
+            }
+        }
+        let auction = schedule.is_some_and(|s| s.is_auction(tick));
+        // Leave the bus of a cell the robot is no longer in; on auction ticks this must happen
+        // before the barrier, so no auctioneer lets go while bids are on their way to it.
+        if member.as_ref().is_some_and(|m| Some(m.cell()) != here) {
+            member = None;
+        }
+        if auction {
+            link.send(ToWorld::new(ToWorldKind::Ready, quiet(tick)), Duration::ZERO).map_err(link_err)?;
+            let go = match link.recv(patience, stop, alive) {
+                Ok(m) => m,
+                Err(cellbus::ipc::LinkError::Stopped) => return Ok(End::Signalled),
+                Err(e) => return Err(link_err(e)),
+            };
+            match go.kind() {
+                Some(ToRobotKind::Go) => {}
+                Some(ToRobotKind::Stop) => return Ok(End::Stopped),
+                _ => return Err(AgentError::Protocol { robot: r, tick, kind: go.kind, expected: "go" }),
+            }
+        }
+
+        let out = controller.step(&sample, &bids);
+        if let Some(mut bid) = out.bid {
+            let cell = bid.cell_id();
+            if member.as_ref().is_none_or(|m| m.cell() != cell) {
+                member = Some(bus.join(link.node(), cell).map_err(cell_err)?);
+            }
+            if let Some(m) = member.as_mut() {
+                bus.claim(link.node(), m).map_err(cell_err)?;
+                bid.sent_ns = now_ns();
+                let reached = m.publish(&bid).map_err(cell_err)?;
+                if reached != 1 {
+                    tracing::warn!(robot = r, tick, cell = cell.0, reached, "a bid reached no auctioneer");
+                }
+                pending = Some((cell, bid.round));
+            }
+        }
+        let mut command = out.command;
+        command.sent_ns = now_ns();
+        link.send(ToWorld::new(ToWorldKind::Command, command), Duration::ZERO).map_err(link_err)?;
+    }
+}

@@ -1,0 +1,251 @@
+//! The cell bus: how the robots of a cell exchange their bids, peer to peer, with the
+//! semantics of `local` (at the tick after round r every robot of cell i holds exactly the
+//! round-r bids of cell i, sorted by robot id).
+//!
+//! A full mesh (every member publishes to every member) costs P^2 connections and files for a
+//! cell of P robots: 250,000 files for the paper's Case III with 500 robots in one cell. Here
+//! one member of each cell holds the **auctioneer** role instead, so a cell costs O(P):
+//! - `bids/<cell>`: every member publishes its bid; the auctioneer is the one subscriber;
+//! - `set/<cell>`: the auctioneer publishes the round's bid set, sorted by robot id; every
+//!   member subscribes;
+//! - `set-ready/<cell>`: the auctioneer notifies when the set is out; members listen.
+//!
+//! The role is a claim: the bid service admits one subscriber, so creating it is atomic and
+//! exactly one of several racing members succeeds; the others see "exceeds max subscribers"
+//! and know an auctioneer exists. The protocol, per auction round r at tick k:
+//! 1. (tick k, before the barrier) every robot leaves the bus of a cell it is no longer in,
+//!    the auctioneer role with it, and tells the world it is ready;
+//! 2. (the world's `Go`, once every robot is ready) every robot joins the bus of its cell if it
+//!    is not a member, claims the role if nobody holds it, and publishes its bid;
+//! 3. (tick k + 1) the auctioneer drains the bids (all are there: each robot published before
+//!    its command, and the world sent tick k + 1 only after every command), publishes the set
+//!    and notifies; every member waits for the set, then decides, then may leave.
+//!
+//! The barrier in 1-2 is what makes it exact: no auctioneer can let go while a bid is on its
+//! way to it. A robot is a member of at most one cell bus, the one of the cell it bid in, and
+//! leaves it at the first tick it is elsewhere (after deciding, on the tick after an auction).
+
+use std::time::{Duration, Instant};
+
+use cellmap::CellId;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::prelude::*;
+
+use super::names;
+use crate::msg::Bid;
+
+type Srv = ipc::Service;
+
+/// A cell-bus failure, naming the service.
+#[derive(Debug, thiserror::Error)]
+#[error("cell bus `{service}`: {message}")]
+pub struct CellError {
+    pub service: String,
+    pub message: String,
+}
+
+fn err(service: String) -> impl Fn(String) -> CellError {
+    move |message| CellError { service: service.clone(), message }
+}
+
+/// Room in the first set segment, in bids; it grows (powers of two) for bigger cells.
+const INITIAL_SET_LEN: usize = 64;
+
+/// How to reach a cell's bus; sized for a swarm of `robots`, since every robot may crowd into
+/// one cell.
+#[derive(Debug, Clone, Copy)]
+pub struct CellBus {
+    robots: usize,
+}
+
+/// A robot's membership of one cell's bus, and the auctioneer role if it holds it.
+pub struct Membership {
+    cell: CellId,
+    bids_out: Publisher<Srv, Bid, ()>,
+    set_in: Subscriber<Srv, [Bid], ()>,
+    set_ready: Listener<Srv>,
+    auctioneer: Option<Auctioneer>,
+}
+
+struct Auctioneer {
+    bids_in: Subscriber<Srv, Bid, ()>,
+    set_out: Publisher<Srv, [Bid], ()>,
+    set_ready: Notifier<Srv>,
+}
+
+impl std::fmt::Debug for Membership {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Membership").field("cell", &self.cell).field("auctioneer", &self.auctioneer.is_some()).finish_non_exhaustive()
+    }
+}
+
+impl CellBus {
+    pub fn new(robots: u32) -> CellBus {
+        CellBus { robots: robots.max(1) as usize }
+    }
+
+    fn bids(
+        &self,
+        node: &Node<Srv>,
+        cell: CellId,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, Bid, ()>, CellError> {
+        let name = names::cell_bids(cell);
+        let e = err(name.clone());
+        node.service_builder(&names::service(&name).map_err(&e)?)
+            .publish_subscribe::<Bid>()
+            .max_publishers(self.robots)
+            .max_subscribers(1)
+            .max_nodes(self.robots + 1)
+            .subscriber_max_buffer_size(2)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|x| e(format!("{x:?}")))
+    }
+
+    fn set(
+        &self,
+        node: &Node<Srv>,
+        cell: CellId,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, [Bid], ()>, CellError> {
+        let name = names::cell_set(cell);
+        let e = err(name.clone());
+        node.service_builder(&names::service(&name).map_err(&e)?)
+            .publish_subscribe::<[Bid]>()
+            .max_publishers(1)
+            .max_subscribers(self.robots)
+            .max_nodes(self.robots + 1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|x| e(format!("{x:?}")))
+    }
+
+    fn set_ready(&self, node: &Node<Srv>, cell: CellId) -> Result<iceoryx2::service::port_factory::event::PortFactory<Srv>, CellError> {
+        let name = names::cell_set_ready(cell);
+        let e = err(name.clone());
+        node.service_builder(&names::service(&name).map_err(&e)?)
+            .event()
+            .max_listeners(self.robots)
+            .max_notifiers(2)
+            .max_nodes(self.robots + 1)
+            .event_id_max_value(1)
+            .open_or_create()
+            .map_err(|x| e(format!("{x:?}")))
+    }
+
+    /// Join `cell`'s bus as a member (publisher of bids, subscriber of sets).
+    pub fn join(&self, node: &Node<Srv>, cell: CellId) -> Result<Membership, CellError> {
+        let bids_out = self
+            .bids(node, cell)?
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|x| CellError { service: names::cell_bids(cell), message: format!("cannot create the publisher: {x:?}") })?;
+        let set_in = self
+            .set(node, cell)?
+            .subscriber_builder()
+            .create()
+            .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the subscriber: {x:?}") })?;
+        let set_ready = self
+            .set_ready(node, cell)?
+            .listener_builder()
+            .create()
+            .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the listener: {x:?}") })?;
+        Ok(Membership { cell, bids_out, set_in, set_ready, auctioneer: None })
+    }
+
+    /// Take `member`'s cell's auctioneer role unless another member holds it. True when
+    /// `member` holds it afterwards.
+    pub fn claim(&self, node: &Node<Srv>, member: &mut Membership) -> Result<bool, CellError> {
+        if member.auctioneer.is_some() {
+            return Ok(true);
+        }
+        let cell = member.cell;
+        let bids_in = match self.bids(node, cell)?.subscriber_builder().create() {
+            Ok(s) => s,
+            Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers) => return Ok(false),
+            Err(x) => return Err(CellError { service: names::cell_bids(cell), message: format!("cannot create the subscriber: {x:?}") }),
+        };
+        let set_out = self
+            .set(node, cell)?
+            .publisher_builder()
+            .initial_max_slice_len(INITIAL_SET_LEN)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the publisher: {x:?}") })?;
+        let set_ready = self
+            .set_ready(node, cell)?
+            .notifier_builder()
+            .create()
+            .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the notifier: {x:?}") })?;
+        member.auctioneer = Some(Auctioneer { bids_in, set_out, set_ready });
+        Ok(true)
+    }
+}
+
+impl Membership {
+    pub fn cell(&self) -> CellId {
+        self.cell
+    }
+
+    pub fn is_auctioneer(&self) -> bool {
+        self.auctioneer.is_some()
+    }
+
+    /// Publish this robot's bid; returns how many auctioneers it reached (1 when all is well).
+    pub fn publish(&self, bid: &Bid) -> Result<usize, CellError> {
+        self.bids_out
+            .send_copy(*bid)
+            .map_err(|x| CellError { service: names::cell_bids(self.cell), message: format!("cannot send: {x:?}") })
+    }
+
+    /// Round `round`'s bid set of this cell, into `out` (cleared first), sorted by robot id.
+    /// The auctioneer gathers and publishes it; a member waits for it until `deadline`. False
+    /// when it did not come in time (the set is then empty).
+    pub fn round_set(&mut self, round: u64, deadline: Instant, out: &mut Vec<Bid>) -> Result<bool, CellError> {
+        out.clear();
+        let cell = self.cell;
+        if let Some(a) = &self.auctioneer {
+            let e = err(names::cell_bids(cell));
+            while let Some(sample) = a.bids_in.receive().map_err(|x| e(format!("cannot receive: {x:?}")))? {
+                let bid = *sample.payload();
+                if bid.round == round && bid.cell == cell.0 {
+                    out.push(bid);
+                }
+            }
+            out.sort_by_key(|b| b.robot);
+            out.dedup_by_key(|b| b.robot);
+            let e = err(names::cell_set(cell));
+            let sample = a.set_out.loan_slice_uninit(out.len()).map_err(|x| e(format!("cannot loan {} bids: {x:?}", out.len())))?;
+            sample.write_from_slice(out).send().map_err(|x| e(format!("cannot send: {x:?}")))?;
+            a.set_ready.notify().map_err(|x| err(names::cell_set_ready(cell))(format!("cannot notify: {x:?}")))?;
+            return Ok(true);
+        }
+        let e = err(names::cell_set(cell));
+        loop {
+            while let Some(sample) = self.set_in.receive().map_err(|x| e(format!("cannot receive: {x:?}")))? {
+                let bids = sample.payload();
+                if bids.first().is_some_and(|b| b.round == round && b.cell == cell.0) {
+                    out.extend_from_slice(bids);
+                    return Ok(true);
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(false);
+            }
+            match self.set_ready.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(50))) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(x) => return Err(err(names::cell_set_ready(cell))(format!("cannot wait: {x:?}"))),
+            }
+        }
+    }
+}

@@ -1,0 +1,26 @@
+//! The iceoryx2 transport of the multi-process swarm: the only place the project uses
+//! iceoryx2.
+//!
+//! - `run`: a run's namespace (a private root under `/dev/shm` and a file prefix) and the
+//!   iceoryx2 configuration derived from it and from N; `RunNamespace::remove` wipes it.
+//! - `names`: every service name, from typed ids, in one place.
+//! - `wire`: the envelopes the world and a robot exchange (`ToRobot`, `ToWorld`).
+//! - `link`: the world <-> robot tick link. Each robot has its own request-response service
+//!   (the robot is the client, the world the server): the robot's request carries its command,
+//!   the world's response carries the robot's next sample. Only the world and that robot map
+//!   its segments. Two shared events, which carry no data, wake the robots (`wake`, one
+//!   notifier, N listeners) and tell the world who has answered (`reply`, N notifiers, one
+//!   listener, event id = robot id).
+//! - `cell`: the cell bus, where the robots of a cell exchange their bids peer to peer through
+//!   an auctioneer role held by one of them (see `cell` for the protocol and its cost).
+
+pub mod cell;
+pub mod link;
+pub mod names;
+pub mod run;
+pub mod wire;
+
+pub use cell::{CellBus, CellError, Membership};
+pub use link::{LinkError, RobotLink, WorldLink};
+pub use run::{Limits, RunNamespace, init_logging, now_ns, process_alive};
+pub use wire::{ToRobot, ToRobotKind, ToWorld, ToWorldKind};

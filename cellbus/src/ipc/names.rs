@@ -1,0 +1,50 @@
+//! Service and node names. Every run has its own root and prefix (`run`), so names need not
+//! carry the run: two runs side by side never see each other's services.
+
+use cellmap::CellId;
+use iceoryx2::prelude::{NodeName, ServiceName};
+
+use crate::ids::RobotId;
+
+/// The tick link of one robot: request-response, the robot is the client.
+pub fn robot_link(robot: RobotId) -> String {
+    format!("gyreswarm/robot/{}/link", robot.0)
+}
+
+/// The world's wake-up event: one notifier (the world), every robot listens.
+pub const WAKE: &str = "gyreswarm/wake";
+
+/// The robots' "I have answered" event: every robot notifies with its id, the world listens.
+pub const REPLY: &str = "gyreswarm/reply";
+
+/// Bids of a cell: every member publishes, the cell's auctioneer is the one subscriber.
+pub fn cell_bids(cell: CellId) -> String {
+    format!("gyreswarm/cell/{}/bids", cell.0)
+}
+
+/// The round's bid set of a cell: the auctioneer publishes, every member subscribes.
+pub fn cell_set(cell: CellId) -> String {
+    format!("gyreswarm/cell/{}/set", cell.0)
+}
+
+/// "The set is out": the auctioneer notifies, every member listens.
+pub fn cell_set_ready(cell: CellId) -> String {
+    format!("gyreswarm/cell/{}/set-ready", cell.0)
+}
+
+pub fn world_node() -> &'static str {
+    "world"
+}
+
+pub fn robot_node(robot: RobotId) -> String {
+    format!("robot-{}", robot.0)
+}
+
+/// A service name as iceoryx2 takes it. Our names are short ASCII, always valid.
+pub(crate) fn service(name: &str) -> Result<ServiceName, String> {
+    ServiceName::new(name).map_err(|e| format!("bad service name `{name}`: {e:?}"))
+}
+
+pub(crate) fn node(name: &str) -> Result<NodeName, String> {
+    NodeName::new(name).map_err(|e| format!("bad node name `{name}`: {e:?}"))
+}

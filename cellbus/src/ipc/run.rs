@@ -1,0 +1,135 @@
+//! A run's namespace and the iceoryx2 configuration derived from it.
+//!
+//! Every run gets a private root directory on tmpfs (`/dev/shm/<id>/`) and a file prefix
+//! (`<id>_`) for the shared-memory segments iceoryx2 creates directly in `/dev/shm`. Nothing of
+//! one run is visible to another, and `remove` wipes a run completely once none of its
+//! processes lives. The settings below are the ones the measurements in
+//! `../shared/notes/iceoryx2-at-swarm-scale.md` showed a swarm of hundreds of processes needs:
+//! the root on tmpfs, no dead-node scans on every node creation and service open, a small
+//! expired-connection buffer, and service limits sized from N.
+
+use std::path::PathBuf;
+
+use iceoryx2::prelude::*;
+
+/// Where a run's iceoryx2 files live, and the sizes its services are made for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunNamespace {
+    /// A short id, unique on this machine: `gs<harness pid>x<counter>`.
+    pub id: String,
+    /// The parent of the private root, `/dev/shm` unless a test says otherwise.
+    pub shm: PathBuf,
+    /// Number of robots N.
+    pub robots: u32,
+    /// Number of cells.
+    pub cells: u32,
+}
+
+impl RunNamespace {
+    pub fn new(id: &str, robots: u32, cells: u32) -> RunNamespace {
+        RunNamespace { id: id.to_string(), shm: PathBuf::from("/dev/shm"), robots, cells }
+    }
+
+    /// The private root directory: iceoryx2's node and service files, and the run's own
+    /// files for its processes (the agents' spec).
+    pub fn root(&self) -> PathBuf {
+        self.shm.join(&self.id)
+    }
+
+    /// The prefix of every file iceoryx2 creates for this run outside the root.
+    pub fn prefix(&self) -> String {
+        format!("{}_", self.id)
+    }
+
+    /// The iceoryx2 configuration every process of the run uses.
+    pub fn config(&self) -> Result<Config, String> {
+        let mut config = Config::default();
+        let root = format!("{}/", self.root().display());
+        let root = iceoryx2::prelude::Path::new(root.as_bytes()).map_err(|e| format!("bad iceoryx2 root `{root}`: {e:?}"))?;
+        config.global.set_root_path(&root);
+        let prefix = self.prefix();
+        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| format!("bad iceoryx2 prefix `{prefix}`: {e:?}"))?;
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        config.global.service.cleanup_dead_nodes_on_open = false;
+        config.defaults.publish_subscribe.subscriber_expired_connection_buffer = 4;
+        Ok(config)
+    }
+
+    /// Every file of this run: the root directory and the prefixed files beside it.
+    pub fn files(&self) -> Vec<PathBuf> {
+        let mut out = Vec::new();
+        let root = self.root();
+        if root.exists() {
+            out.push(root);
+        }
+        let prefix = self.prefix();
+        if let Ok(entries) = std::fs::read_dir(&self.shm) {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&prefix) {
+                    out.push(e.path());
+                }
+            }
+        }
+        out
+    }
+
+    /// Remove everything of this run. Call only when none of its processes lives.
+    pub fn remove(&self) -> std::io::Result<()> {
+        let mut first_error = None;
+        for path in self.files() {
+            let result = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+            if let Err(e) = result
+                && e.kind() != std::io::ErrorKind::NotFound
+            {
+                first_error.get_or_insert(std::io::Error::new(e.kind(), format!("cannot remove `{}`: {e}", path.display())));
+            }
+        }
+        first_error.map_or(Ok(()), Err)
+    }
+
+    /// Create the private root (it must not exist yet: ids are unique).
+    pub fn create_root(&self) -> std::io::Result<PathBuf> {
+        let root = self.root();
+        std::fs::create_dir(&root).map_err(|e| std::io::Error::new(e.kind(), format!("cannot create `{}`: {e}", root.display())))?;
+        Ok(root)
+    }
+}
+
+/// What a run of N robots needs from the machine, per process, as measured for this layout
+/// (`ARCHITECTURE.md`, "Cost").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Open files the world process needs.
+    pub world_fds: u64,
+    /// Memory maps the world process needs.
+    pub world_maps: u64,
+    /// Open files the auctioneer of a cell holding every robot needs.
+    pub auctioneer_fds: u64,
+}
+
+impl Limits {
+    pub fn for_robots(robots: u32) -> Limits {
+        let n = u64::from(robots);
+        Limits { world_fds: 64 + 9 * n, world_maps: 256 + 8 * n, auctioneer_fds: 64 + 6 * n }
+    }
+}
+
+/// `CLOCK_MONOTONIC` in nanoseconds: comparable across the processes of one machine, used for
+/// every message's `sent_ns`.
+pub fn now_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    (t.tv_sec as u64).wrapping_mul(1_000_000_000).wrapping_add(t.tv_nsec as u64)
+}
+
+/// Quiet iceoryx2's own logging (its warnings print whole port structs) unless
+/// `IOX2_LOG_LEVEL` asks for more. Call once at process start.
+pub fn init_logging() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
+/// Whether process `pid` still exists (a zombie counts as existing until reaped).
+pub fn process_alive(pid: u32) -> bool {
+    let Some(pid) = rustix::process::Pid::from_raw(pid as i32) else { return false };
+    rustix::process::test_kill_process(pid).is_ok()
+}

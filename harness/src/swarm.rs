@@ -1,0 +1,531 @@
+//! The multi-process run: one `world` process and N `agent` processes over iceoryx2.
+//!
+//! The harness prepares the run (checks the machine's limits, makes the run's private
+//! iceoryx2 namespace, writes the resolved scenario and the agents' spec into it), starts the
+//! world, waits until its services exist, starts the agents, waits until all are connected,
+//! follows the world's progress, and at the end (however it comes: completion, a failing
+//! process, SIGINT or SIGTERM) ends every process it started, by PID, and removes the
+//! namespace. `Swarm`'s `Drop` does the ending and the removal, so no early return can leave
+//! a process or a shared-memory file behind.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use agent::spec::AgentSpec;
+use anyhow::{Context, bail};
+use cellbus::ipc::{Limits, RunNamespace};
+use rustix::process::Signal;
+use serde::Serialize;
+
+use crate::record::Summary;
+use crate::scenario::Resolved;
+use crate::spawn;
+
+/// How to run the swarm.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// The run directory (created by the world; must be empty or absent).
+    pub out: PathBuf,
+    /// Where the `world` and `agent` binaries are.
+    pub bin_dir: PathBuf,
+    /// The tmpfs directory for the run's namespace.
+    pub shm: PathBuf,
+    /// How long a robot's command may take in a tick before it counts as missed.
+    pub deadline: Duration,
+    /// Progress reports: a bar on a terminal, plain lines otherwise, or none.
+    pub progress: ProgressMode,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProgressMode {
+    Bar,
+    Lines,
+    Quiet,
+}
+
+/// What a finished (or stopped) multi-process run reports.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub summary: Summary,
+    /// Wall time from the first spawn until every robot was connected.
+    pub startup: Duration,
+    /// Robot-ticks in which a command missed the deadline.
+    pub misses: u64,
+}
+
+/// One process of the run, as `processes.json` records it.
+#[derive(Debug, Clone, Serialize)]
+struct ProcessRecord {
+    role: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    robot: Option<u32>,
+    pid: u32,
+    /// `{"code": n}`, `{"signal": n}`, or null if it could not be reaped.
+    exit: Option<ExitRecord>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+#[serde(rename_all = "lowercase")]
+enum ExitRecord {
+    Code(i32),
+    Signal(i32),
+}
+
+fn exit_record(status: ExitStatus) -> ExitRecord {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => ExitRecord::Code(c),
+        (None, Some(s)) => ExitRecord::Signal(s),
+        (None, None) => ExitRecord::Code(-1),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct ProcessesFile<'a> {
+    namespace: &'a str,
+    /// Why the run ended.
+    ended: &'a str,
+    startup_ms: Option<u64>,
+    misses: u64,
+    processes: Vec<ProcessRecord>,
+}
+
+struct Proc {
+    role: &'static str,
+    robot: Option<u32>,
+    child: Child,
+    exit: Option<ExitStatus>,
+}
+
+impl Proc {
+    fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Reap if it has exited; true when it has.
+    fn poll(&mut self) -> bool {
+        if self.exit.is_none()
+            && let Ok(Some(status)) = self.child.try_wait()
+        {
+            self.exit = Some(status);
+        }
+        self.exit.is_some()
+    }
+}
+
+/// The run's processes and namespace; dropping it ends and removes both.
+struct Swarm {
+    ns: RunNamespace,
+    world: Option<Proc>,
+    agents: Vec<Proc>,
+}
+
+impl Swarm {
+    /// Ask every live process to end (SIGTERM), wait up to `grace`, then SIGKILL the rest,
+    /// and reap all.
+    fn end_all(&mut self, grace: Duration) {
+        for p in self.world.iter_mut().chain(self.agents.iter_mut()) {
+            if !p.poll() {
+                spawn::signal(p.pid(), Signal::TERM);
+            }
+        }
+        let until = Instant::now() + grace;
+        while Instant::now() < until && self.world.iter_mut().chain(self.agents.iter_mut()).any(|p| !p.poll()) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        for p in self.world.iter_mut().chain(self.agents.iter_mut()) {
+            if !p.poll() {
+                tracing::warn!(role = p.role, robot = ?p.robot, pid = p.pid(), "did not end in time; killing it");
+                spawn::signal(p.pid(), Signal::KILL);
+                if let Ok(status) = p.child.wait() {
+                    p.exit = Some(status);
+                }
+            }
+        }
+    }
+
+    fn records(&self) -> Vec<ProcessRecord> {
+        self.world
+            .iter()
+            .chain(self.agents.iter())
+            .map(|p| ProcessRecord { role: p.role, robot: p.robot, pid: p.pid(), exit: p.exit.map(exit_record) })
+            .collect()
+    }
+}
+
+impl Drop for Swarm {
+    fn drop(&mut self) {
+        self.end_all(Duration::from_secs(2));
+        if let Err(e) = self.ns.remove() {
+            eprintln!(
+                "harness: cannot remove the run's shared memory: {e}; `rm -rf {0}/{1} {0}/{1}_*` removes it",
+                self.ns.shm.display(),
+                self.ns.id
+            );
+        }
+    }
+}
+
+/// A namespace id unique on this machine: the harness's pid and a per-process counter.
+fn namespace_id() -> String {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    format!("gs{}x{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed))
+}
+
+/// The directory of the running executable, where `cargo build` puts the sibling binaries.
+pub fn default_bin_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("GYRESWARM_BIN_DIR") {
+        return PathBuf::from(dir);
+    }
+    std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_else(|| PathBuf::from("."))
+}
+
+fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
+    let path = dir.join(name);
+    if !path.is_file() {
+        bail!(
+            "cannot find the `{name}` binary in `{}`: build every binary with `cargo build --release --workspace --bins` \
+             (or set GYRESWARM_BIN_DIR), or use --in-process",
+            dir.display()
+        );
+    }
+    Ok(path)
+}
+
+/// Check that this machine lets a run of `robots` robots open what it needs; raise the soft
+/// open-files limit to the hard one when that is enough.
+pub fn check_limits(robots: u32) -> anyhow::Result<()> {
+    use rustix::process::{Resource, Rlimit, getrlimit, setrlimit};
+    let need = Limits::for_robots(robots);
+    let fds = need.world_fds.max(need.auctioneer_fds);
+    let lim = getrlimit(Resource::Nofile);
+    let soft = lim.current.unwrap_or(u64::MAX);
+    let hard = lim.maximum.unwrap_or(u64::MAX);
+    if soft < fds {
+        if hard < fds {
+            bail!(
+                "{robots} robots need about {fds} open files in the world process, but this machine allows {hard} \
+                 (`ulimit -Hn`); raise the hard limit (limits.conf, or `ulimit -n {fds}` as root) or run fewer robots"
+            );
+        }
+        setrlimit(Resource::Nofile, Rlimit { current: Some(fds.max(soft)), maximum: lim.maximum })
+            .with_context(|| format!("cannot raise the open-files limit from {soft} to {fds} (`ulimit -n {fds}` does it)"))?;
+    }
+    if let Ok(text) = std::fs::read_to_string("/proc/sys/vm/max_map_count")
+        && let Ok(maps) = text.trim().parse::<u64>()
+        && maps < need.world_maps
+    {
+        bail!(
+            "{robots} robots need about {} memory maps in the world process, but vm.max_map_count is {maps}; \
+             raise it with `sysctl -w vm.max_map_count={}` or run fewer robots",
+            need.world_maps,
+            need.world_maps
+        );
+    }
+    Ok(())
+}
+
+/// Run `resolved` as a multi-process swarm. `stop` (set by SIGINT/SIGTERM) ends it early,
+/// keeping the results so far.
+pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Result<Outcome> {
+    let s = &resolved.scenario;
+    if opts.out.exists() && std::fs::read_dir(&opts.out).map(|mut d| d.next().is_some()).unwrap_or(false) {
+        bail!("output directory `{}` is not empty (it may hold an earlier run); choose another --out or remove it", opts.out.display());
+    }
+    let world_bin = binary(&opts.bin_dir, "world")?;
+    let agent_bin = binary(&opts.bin_dir, "agent")?;
+    check_limits(s.robots)?;
+    if !opts.shm.is_dir() {
+        bail!("`{}` does not exist: the multi-process run needs a tmpfs there (or use --in-process)", opts.shm.display());
+    }
+    let map = s.cell_map()?;
+    let desired = s.desired_counts(&map)?;
+    let ns = RunNamespace { id: namespace_id(), shm: opts.shm.clone(), robots: s.robots, cells: map.len() as u32 };
+    let root = ns.create_root()?;
+    let mut swarm = Swarm { ns: ns.clone(), world: None, agents: Vec::new() };
+
+    let scenario_path = root.join("scenario.toml");
+    std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
+    let spec_path = root.join("agent.json");
+    let spec = AgentSpec {
+        robots: s.robots,
+        control_dt: s.physics.control_dt(),
+        controller: s.controller.clone(),
+        cols: s.flow.cols,
+        rows: s.flow.rows,
+        bounds: s.flow.bounds(),
+        desired: desired.to_vec(),
+        namespace: ns.id.clone(),
+        shm: ns.shm.clone(),
+        set_wait_ms: opts.deadline.as_millis() as u64,
+        patience_ms: 500,
+    };
+    spec.write(&spec_path).with_context(|| format!("cannot write `{}`", spec_path.display()))?;
+
+    let connect = Duration::from_secs(20) + Duration::from_millis(20 * u64::from(s.robots));
+    let started = Instant::now();
+    let mut world_cmd = Command::new(&world_bin);
+    world_cmd
+        .arg("--scenario")
+        .arg(&scenario_path)
+        .arg("--source")
+        .arg(&resolved.source)
+        .arg("--out")
+        .arg(&opts.out)
+        .arg("--namespace")
+        .arg(&ns.id)
+        .arg("--shm")
+        .arg(&ns.shm)
+        .arg("--connect-ms")
+        .arg(connect.as_millis().to_string())
+        .arg("--deadline-ms")
+        .arg(opts.deadline.as_millis().to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    let mut child = spawn::spawn(&mut world_cmd).with_context(|| format!("cannot start `{}`", world_bin.display()))?;
+    let world_pid = child.id();
+    let (tx, lines) = mpsc::channel::<String>();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+    }
+    swarm.world = Some(Proc { role: "world", robot: None, child, exit: None });
+
+    // The world's services must exist before robots open them.
+    let mut follow = Follow { lines, progress: Progress::new(opts.progress, s.ticks()) };
+    match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l == "ready")? {
+        Waited::Line => {}
+        Waited::Stopped => return interrupted_before_start(swarm, opts),
+        Waited::Timeout => bail!("the world process (pid {world_pid}) did not get ready within {} s", connect.as_secs()),
+    }
+    for r in 0..s.robots {
+        let mut cmd = Command::new(&agent_bin);
+        cmd.arg("--spec")
+            .arg(&spec_path)
+            .arg("--robot")
+            .arg(r.to_string())
+            .arg("--world-pid")
+            .arg(world_pid.to_string())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit());
+        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {r} (`{}`)", agent_bin.display()))?;
+        swarm.agents.push(Proc { role: "agent", robot: Some(r), child, exit: None });
+    }
+    let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l.starts_with("connected"))? {
+        Waited::Line => started.elapsed(),
+        Waited::Stopped => return interrupted_before_start(swarm, opts),
+        Waited::Timeout => bail!("the robots did not all connect within {} s", connect.as_secs()),
+    };
+    tracing::info!(startup_ms = startup.as_millis() as u64, robots = s.robots, "all robots connected");
+    follow.progress.start();
+
+    // The run itself: follow progress until the world says done (or stops).
+    let mut sent_stop = false;
+    let mut misses = 0;
+    let done = loop {
+        let stopping = stop.load(Ordering::Relaxed);
+        if stopping && !sent_stop {
+            sent_stop = true;
+            spawn::signal(world_pid, Signal::TERM);
+        }
+        match follow.next(Duration::from_millis(100)) {
+            Some(line) if line.starts_with("done") => {
+                misses = line.split_whitespace().nth(2).and_then(|m| m.parse().ok()).unwrap_or(0);
+                break line;
+            }
+            Some(_) => {}
+            None => {
+                if let Some(failure) = check_processes(&mut swarm) {
+                    follow.progress.finish();
+                    write_processes(&swarm, opts, &failure, Some(startup), misses);
+                    bail!("{failure}");
+                }
+            }
+        }
+    };
+    follow.progress.finish();
+    // The world has written its results; it and the robots now exit on their own.
+    let until = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < until && swarm.world.iter_mut().chain(swarm.agents.iter_mut()).any(|p| !p.poll()) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    swarm.end_all(Duration::from_secs(2));
+    let ended = if done.contains("interrupted") { "interrupted by a signal" } else { "completed" };
+    let unclean: Vec<String> = swarm
+        .agents
+        .iter()
+        .filter(|p| !matches!(p.exit.map(exit_record), Some(ExitRecord::Code(0))))
+        .take(5)
+        .map(|p| format!("robot {} ({:?})", p.robot.unwrap_or(0), p.exit.map(exit_record)))
+        .collect();
+    write_processes(&swarm, opts, ended, Some(startup), misses);
+    if !unclean.is_empty() && !done.contains("interrupted") {
+        tracing::warn!(?unclean, "some robots did not exit cleanly");
+    }
+    let summary = read_summary(&opts.out)?;
+    drop(swarm);
+    Ok(Outcome { summary, startup, misses })
+}
+
+fn interrupted_before_start(mut swarm: Swarm, opts: &Options) -> anyhow::Result<Outcome> {
+    swarm.end_all(Duration::from_secs(2));
+    write_processes(&swarm, opts, "interrupted by a signal before every robot was connected", None, 0);
+    bail!(Interrupted)
+}
+
+/// The run was stopped by a signal before it produced results.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted before the run started")]
+pub struct Interrupted;
+
+/// A process that ended before its time, as a message naming it.
+fn check_processes(swarm: &mut Swarm) -> Option<String> {
+    if let Some(w) = swarm.world.as_mut()
+        && w.poll()
+    {
+        return Some(format!("the world process (pid {}) ended early: {:?}", w.pid(), w.exit.map(exit_record)));
+    }
+    for a in &mut swarm.agents {
+        if a.poll() {
+            return Some(format!("robot {} (pid {}) ended early: {:?}", a.robot.unwrap_or(0), a.pid(), a.exit.map(exit_record)));
+        }
+    }
+    None
+}
+
+fn write_processes(swarm: &Swarm, opts: &Options, ended: &str, startup: Option<Duration>, misses: u64) {
+    if !opts.out.is_dir() {
+        return;
+    }
+    let file = ProcessesFile {
+        namespace: &swarm.ns.id,
+        ended,
+        startup_ms: startup.map(|d| d.as_millis() as u64),
+        misses,
+        processes: swarm.records(),
+    };
+    let path = opts.out.join("processes.json");
+    match serde_json::to_string_pretty(&file) {
+        Ok(json) => {
+            if let Err(e) = std::fs::write(&path, json) {
+                eprintln!("harness: cannot write `{}`: {e}", path.display());
+            }
+        }
+        Err(e) => eprintln!("harness: cannot render processes.json: {e}"),
+    }
+}
+
+/// The summary the world wrote, as the in-process run returns it.
+fn read_summary(out: &Path) -> anyhow::Result<Summary> {
+    let path = out.join("summary.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("the world wrote no `{}`", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("cannot read `{}`", path.display()))
+}
+
+enum Waited {
+    Line,
+    Stopped,
+    Timeout,
+}
+
+/// The world's stdout, read line by line on a thread, and the progress display it drives.
+struct Follow {
+    lines: mpsc::Receiver<String>,
+    progress: Progress,
+}
+
+impl Follow {
+    fn next(&mut self, wait: Duration) -> Option<String> {
+        let line = self.lines.recv_timeout(wait).ok()?;
+        if let Some(rest) = line.strip_prefix("progress ") {
+            let v: Vec<f64> = rest.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+            if let [tick, _ticks, t, rmse] = v[..] {
+                self.progress.update(tick as u64, t, rmse);
+            }
+        }
+        Some(line)
+    }
+
+    /// Wait for a line matching `want`, watching the processes.
+    fn until(&mut self, swarm: &mut Swarm, deadline: Instant, stop: &AtomicBool, want: impl Fn(&str) -> bool) -> anyhow::Result<Waited> {
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(Waited::Stopped);
+            }
+            if Instant::now() >= deadline {
+                return Ok(Waited::Timeout);
+            }
+            match self.next(Duration::from_millis(50)) {
+                Some(line) if want(&line) => return Ok(Waited::Line),
+                Some(_) => {}
+                None => {
+                    if let Some(failure) = check_processes(swarm) {
+                        bail!("the run could not start: {failure}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Progress: an indicatif bar on a terminal, a plain line every tenth of the run otherwise.
+struct Progress {
+    mode: ProgressMode,
+    ticks: u64,
+    bar: Option<indicatif::ProgressBar>,
+    started: Instant,
+    next_line: u64,
+}
+
+impl Progress {
+    fn new(mode: ProgressMode, ticks: u64) -> Progress {
+        Progress { mode, ticks, bar: None, started: Instant::now(), next_line: 0 }
+    }
+
+    fn start(&mut self) {
+        self.started = Instant::now();
+        if self.mode == ProgressMode::Bar {
+            let bar = indicatif::ProgressBar::new(self.ticks);
+            let style = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} ticks  {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+            bar.set_style(style.progress_chars("=> "));
+            self.bar = Some(bar);
+        }
+    }
+
+    fn update(&mut self, tick: u64, t: f64, rmse: f64) {
+        let rate = tick as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        match self.mode {
+            ProgressMode::Bar => {
+                if let Some(bar) = &self.bar {
+                    bar.set_position(tick);
+                    bar.set_message(format!("t = {t:.1}  {rate:.0} ticks/s  RMSE {rmse:.2}"));
+                }
+            }
+            ProgressMode::Lines => {
+                if tick >= self.next_line {
+                    eprintln!("harness: t = {t:.1} ({tick}/{} ticks), {rate:.0} ticks/s, RMSE {rmse:.2}", self.ticks);
+                    self.next_line = tick + (self.ticks / 10).max(1);
+                }
+            }
+            ProgressMode::Quiet => {}
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}

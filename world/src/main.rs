@@ -1,0 +1,93 @@
+//! The `world` binary: the world process of a multi-process swarm. It owns the flow, the
+//! physics, the clock and the metrics, and writes the run's results as it goes
+//! (`world::swarm`). The harness starts it; its stdout is a line protocol for the harness:
+//! `ready`, `connected <ms>`, `progress <tick> <ticks> <t> <rmse>`, `done <status> <misses>`.
+//!
+//! Exit codes: 0 when the run completed, 130 when a signal stopped it (results so far are
+//! kept), 1 on any failure (the message on stderr says what failed).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use clap::Parser;
+use world::record::Status;
+use world::swarm::{Deadlines, Progress};
+
+/// The world process of a swarm run. Started by `harness run`, not by hand.
+#[derive(Debug, Parser)]
+#[command(name = "world", version)]
+struct Args {
+    /// The resolved scenario (TOML, written by the harness).
+    #[arg(long, value_name = "FILE")]
+    scenario: PathBuf,
+    /// Where the scenario came from, for the summary.
+    #[arg(long)]
+    source: String,
+    /// The run directory to write (must be empty or absent).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// The run's iceoryx2 namespace id.
+    #[arg(long)]
+    namespace: String,
+    /// The tmpfs directory the namespace's root is in.
+    #[arg(long, default_value = "/dev/shm")]
+    shm: PathBuf,
+    /// How long to wait for every robot to connect, in ms.
+    #[arg(long, default_value_t = 30_000)]
+    connect_ms: u64,
+    /// How long to wait for a robot's command in a tick, in ms.
+    #[arg(long, default_value_t = 5_000)]
+    deadline_ms: u64,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("GYRESWARM_LOG").unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    cellbus::ipc::init_logging();
+    match run(&args) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("world: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    use anyhow::Context;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the signal handler")?;
+    }
+    let text = std::fs::read_to_string(&args.scenario).with_context(|| format!("cannot read `{}`", args.scenario.display()))?;
+    let path = args.scenario.display().to_string();
+    let scenario = world::scenario::parse(&path, &text, &world::scenario::Overrides::default())?;
+    world::scenario::validate(&path, &scenario)?;
+    let cells = scenario.cell_map()?.len() as u32;
+    let ns = cellbus::ipc::RunNamespace { id: args.namespace.clone(), shm: args.shm.clone(), robots: scenario.robots, cells };
+    let deadlines = Deadlines { connect: Duration::from_millis(args.connect_ms), command: Duration::from_millis(args.deadline_ms) };
+    let mut stdout = std::io::stdout().lock();
+    let mut report = |p: Progress| {
+        let line = match p {
+            Progress::Ready => "ready".to_string(),
+            Progress::Connected { ms } => format!("connected {ms}"),
+            Progress::Tick { tick, ticks, t, rmse } => format!("progress {tick} {ticks} {t} {rmse}"),
+            Progress::Done { status, misses } => {
+                let status = if status == Status::Interrupted { "interrupted" } else { "completed" };
+                format!("done {status} {misses}")
+            }
+        };
+        // The harness reads these; if it is gone, the run goes on and the results stay.
+        let _ = writeln!(stdout, "{line}").and_then(|()| stdout.flush());
+    };
+    let (summary, _stats) = world::swarm::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut report)
+        .with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;
+    Ok(if summary.status == Status::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}

@@ -1,0 +1,244 @@
+//! The world process's loop: the same `World` and `Recorder` as the in-process run, with the
+//! robots in their own processes at the other end of `cellbus::ipc`.
+//!
+//! Per control tick: answer every robot's held request with its own sample (or `Idle` for a
+//! quarantined robot) and wake them; on auction ticks wait until every robot is `Ready` and
+//! answer `Go` (the cell bus's barrier); wait, event-driven and up to the deadline, for every
+//! robot's command; integrate; record. A robot that misses the deadline gets u = 0 for that
+//! tick and is counted as a miss. At the end every robot is told `Stop`.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use agent::{Policy, Schedule};
+use cellbus::ipc::{LinkError, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, WorldLink, now_ns};
+use cellbus::{Mode, RobotId, Sample};
+
+use crate::record::{Recorder, RunDir, Status, Summary, log_quarantine};
+use crate::scenario::Scenario;
+use crate::{MultiGyre, World};
+
+/// How long the world waits.
+#[derive(Debug, Clone, Copy)]
+pub struct Deadlines {
+    /// For every robot's hello, from the moment the services exist.
+    pub connect: Duration,
+    /// For every robot's command (and readiness) in a tick.
+    pub command: Duration,
+}
+
+/// What the world reports as it goes (the world binary prints these for the harness).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Progress {
+    /// The services exist: robots may start.
+    Ready,
+    /// Every robot has said hello, after `ms` since `Ready`.
+    Connected { ms: u64 },
+    /// Tick `tick` of `ticks` is done.
+    Tick { tick: u64, ticks: u64, t: f64, rmse: f64 },
+    /// The results are written; the robots are told to stop next.
+    Done { status: Status, misses: u64 },
+}
+
+/// Why the world process failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SwarmError {
+    #[error("cannot build the cell map")]
+    Map(#[from] cellmap::MapError),
+    #[error("cannot form the desired distribution")]
+    Desired(#[from] cellmap::DesiredError),
+    #[error("cannot build the world")]
+    World(#[from] crate::BuildWorldError),
+    #[error("T_a or T_c do not fit the control period")]
+    Schedule(#[from] agent::ScheduleError),
+    #[error(transparent)]
+    Output(#[from] crate::record::OutputError),
+    #[error("the robot link failed")]
+    Link(#[from] LinkError),
+    #[error("{missing} of {robots} robots never connected within {waited_ms} ms (first missing: {first:?})")]
+    NotConnected { missing: usize, robots: usize, waited_ms: u64, first: Vec<u32> },
+    #[error("cannot write results")]
+    Io(#[from] std::io::Error),
+}
+
+/// Per-run counters that are about the transport, not the science (they are not in
+/// `summary.json`, which must equal the in-process run's).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    /// Robot-ticks in which a robot's command (or readiness) missed the deadline.
+    pub misses: u64,
+}
+
+/// Run `scenario` as the world process of the run in `ns`, writing results into `out`.
+pub fn run_world(
+    scenario: &Scenario,
+    source: &str,
+    out: &Path,
+    ns: &RunNamespace,
+    deadlines: Deadlines,
+    stop: &AtomicBool,
+    report: &mut dyn FnMut(Progress),
+) -> Result<(Summary, LinkStats), SwarmError> {
+    let map = Arc::new(scenario.cell_map()?);
+    let desired = scenario.desired_counts(&map)?;
+    let flow = Box::new(MultiGyre::new(scenario.flow.clone()));
+    let mut world = World::new(
+        flow,
+        Arc::clone(&map),
+        scenario.noise.clone(),
+        scenario.physics.clone(),
+        scenario.robots,
+        scenario.seed,
+        &scenario.initial,
+    )?;
+    let control_dt = scenario.physics.control_dt();
+    let schedule = match scenario.controller.policy {
+        Policy::Auction => Some(Schedule::new(scenario.controller.t_a, scenario.controller.t_c, control_dt)?),
+        Policy::Passive => None,
+    };
+    let n = scenario.robots as usize;
+    let mut sink = RunDir::create(out, scenario, map.len())?;
+    let mut link = WorldLink::create(ns)?;
+    report(Progress::Ready);
+
+    let started = Instant::now();
+    let mut waiting = vec![true; n];
+    let missing = link.collect(&mut waiting, n, started + deadlines.connect, stop, |_, m| m.kind() == Some(ToWorldKind::Hello))?;
+    if missing > 0 {
+        let first = waiting.iter().enumerate().filter(|(_, w)| **w).map(|(i, _)| i as u32).take(10).collect();
+        return Err(SwarmError::NotConnected { missing, robots: n, waited_ms: started.elapsed().as_millis() as u64, first });
+    }
+    report(Progress::Connected { ms: started.elapsed().as_millis() as u64 });
+
+    let ticks = scenario.ticks();
+    let _span = tracing::info_span!("world", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
+    tracing::info!(ticks, control_dt, "multi-process run starts");
+    let mut rec = Recorder::start(scenario, source, desired.to_vec(), &world, &mut sink)?;
+    let mut stats = LinkStats::default();
+    let mut commands = vec![[0.0; 2]; n];
+    let mut status = Status::Completed;
+    let mut last_report = Instant::now();
+
+    while world.tick() < ticks {
+        let tick = world.tick();
+        match world_tick(&mut world, &mut link, &mut waiting, &mut commands, &mut stats, schedule, deadlines.command, stop) {
+            Ok(leaving) => {
+                for q in world.advance(&commands) {
+                    log_quarantine(&q);
+                }
+                rec.tick(&world, leaving)?;
+            }
+            Err(LinkError::Stopped) => {
+                status = Status::Interrupted;
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        }
+        if last_report.elapsed() >= Duration::from_millis(200) || tick + 1 == ticks {
+            last_report = Instant::now();
+            report(Progress::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
+        }
+    }
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        status = Status::Interrupted;
+    }
+    let summary = rec.finish(&world, status)?;
+    report(Progress::Done { status: summary.status, misses: stats.misses });
+    stop_robots(&mut link, n);
+    Ok((summary, stats))
+}
+
+/// One control tick's exchange with the robots; returns how many chose LEAVE.
+#[allow(clippy::too_many_arguments)]
+fn world_tick(
+    world: &mut World,
+    link: &mut WorldLink,
+    waiting: &mut [bool],
+    commands: &mut [[f64; 2]],
+    stats: &mut LinkStats,
+    schedule: Option<Schedule>,
+    deadline: Duration,
+    stop: &AtomicBool,
+) -> Result<u32, LinkError> {
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        return Err(LinkError::Stopped);
+    }
+    let tick = world.tick();
+    let n = waiting.len();
+    let mut awaited = 0;
+    for (i, w) in waiting.iter_mut().enumerate() {
+        let robot = RobotId(i as u32);
+        let message = match world.sample(robot) {
+            Some(mut s) => {
+                s.sent_ns = now_ns();
+                ToRobot::new(ToRobotKind::Sample, s)
+            }
+            None => ToRobot::new(ToRobotKind::Idle, bare_sample(tick, robot)),
+        };
+        *w = link.respond(robot, message)?;
+        awaited += usize::from(*w);
+    }
+    stats.misses += (n - awaited) as u64;
+    link.wake()?;
+
+    if schedule.is_some_and(|s| s.is_auction(tick)) {
+        let ready = |_: RobotId, m: &ToWorld| m.kind() == Some(ToWorldKind::Ready) && m.command.tick == tick;
+        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, ready)?;
+        if missing > 0 {
+            tracing::warn!(tick, missing, "robots missed the auction barrier");
+        }
+        awaited = 0;
+        for (i, w) in waiting.iter_mut().enumerate() {
+            let robot = RobotId(i as u32);
+            *w = link.respond(robot, ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))?;
+            awaited += usize::from(*w);
+        }
+        stats.misses += (n - awaited) as u64;
+        link.wake()?;
+    }
+
+    commands.fill([0.0; 2]);
+    let mut leaving = 0u32;
+    let take = |robot: RobotId, m: &ToWorld| {
+        if m.kind() != Some(ToWorldKind::Command) || m.command.tick != tick || m.command.robot != robot.0 {
+            tracing::warn!(robot = robot.0, tick, kind = m.kind, their_tick = m.command.tick, "unexpected message from a robot; ignored");
+            return false;
+        }
+        commands[robot.index()] = m.command.u;
+        leaving += u32::from(m.command.mode() == Some(Mode::Leave));
+        true
+    };
+    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, take)?;
+    if missing > 0 {
+        tracing::warn!(tick, missing, "robots missed the command deadline; they get u = 0 this tick");
+        stats.misses += missing as u64;
+    }
+    Ok(leaving)
+}
+
+/// Tell every robot with a held request that the run is over, after a short wait for those
+/// that were still answering.
+fn stop_robots(link: &mut WorldLink, n: usize) {
+    let mut waiting: Vec<bool> = (0..n).map(|i| !link.holds(RobotId(i as u32))).collect();
+    let missing = waiting.iter().filter(|w| **w).count();
+    let quiet = AtomicBool::new(false);
+    // Robots still computing (a stop mid-tick) get a moment to ask, so they can be answered.
+    if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, |_, _| true) {
+        tracing::warn!(error = %e, "cannot collect the robots' last requests");
+    }
+    for i in 0..n {
+        let robot = RobotId(i as u32);
+        if let Err(e) = link.respond(robot, ToRobot::new(ToRobotKind::Stop, bare_sample(0, robot))) {
+            tracing::warn!(robot = i, error = %e, "cannot tell a robot to stop");
+        }
+    }
+    if let Err(e) = link.wake() {
+        tracing::warn!(error = %e, "cannot wake the robots to stop");
+    }
+}
+
+fn bare_sample(tick: u64, robot: RobotId) -> Sample {
+    Sample { tick, sent_ns: now_ns(), robot: robot.0, _pad: 0, t: 0.0, pos: [0.0; 2], flow: [0.0; 2] }
+}
