@@ -53,8 +53,8 @@ pub struct Schedule {
 /// Why T_a and T_c do not fit the control period.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ScheduleError {
-    /// T_a is not a positive whole number of control periods.
-    #[error("T_a = {t_a} is not a positive whole number of control periods of {control_dt}")]
+    /// T_a is not a whole number of at least two control periods.
+    #[error("T_a = {t_a} is not a whole number of at least two control periods of {control_dt}")]
     AuctionPeriod { t_a: f64, control_dt: f64 },
     /// T_c is negative, not finite, or larger than T_a.
     #[error("T_c = {t_c} must lie in [0, T_a = {t_a}]")]
@@ -66,7 +66,9 @@ impl Schedule {
     pub fn new(t_a: f64, t_c: f64, control_dt: f64) -> Result<Schedule, ScheduleError> {
         let ticks = t_a / control_dt;
         let whole = ticks.round();
-        if !ticks.is_finite() || whole < 1.0 || (ticks - whole).abs() > 1e-6 * whole.max(1.0) {
+        // At least two ticks: a round is decided at the tick after its auction, and the robots'
+        // cell buses hand over at the tick after that (`cellbus::ipc::cell`).
+        if !ticks.is_finite() || whole < 2.0 || (ticks - whole).abs() > 1e-6 * whole.max(1.0) {
             return Err(ScheduleError::AuctionPeriod { t_a, control_dt });
         }
         if !t_c.is_finite() || t_c < 0.0 || t_c > t_a {
@@ -110,6 +112,8 @@ mod tests {
     fn schedule_rejects_periods_that_do_not_fit() {
         assert!(matches!(Schedule::new(10.05, 8.0, 0.1), Err(ScheduleError::AuctionPeriod { .. })));
         assert!(matches!(Schedule::new(0.0, 0.0, 0.1), Err(ScheduleError::AuctionPeriod { .. })));
+        assert!(matches!(Schedule::new(0.1, 0.0, 0.1), Err(ScheduleError::AuctionPeriod { .. })));
+        assert!(Schedule::new(0.2, 0.1, 0.1).is_ok());
         assert!(matches!(Schedule::new(10.0, 11.0, 0.1), Err(ScheduleError::ActuationWindow { .. })));
         assert!(matches!(Schedule::new(10.0, f64::NAN, 0.1), Err(ScheduleError::ActuationWindow { .. })));
     }

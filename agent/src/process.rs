@@ -17,6 +17,9 @@ use crate::config::{Policy, Schedule};
 use crate::controller::Controller;
 use crate::spec::AgentSpec;
 
+/// How long a request may wait for the world's server to take it.
+const SEND_PATIENCE: Duration = Duration::from_secs(2);
+
 /// How a robot process ended without error.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum End {
@@ -71,6 +74,11 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     link.send(ToWorld::new(ToWorldKind::Hello, quiet(0)), patience.max(Duration::from_secs(5))).map_err(link_err)?;
 
     let mut member: Option<Membership> = None;
+    // A membership left at the previous tick. It is dropped only at the next tick: an
+    // auctioneer's set lives in its publisher, and a member that has not read it yet would
+    // lose it; by the next tick every member has (the world sent the tick only after every
+    // member's command, and a member reads the set before it commands).
+    let mut retired: Option<Membership> = None;
     // The auction this robot bid in at the previous tick: (cell, round).
     let mut pending: Option<(CellId, u64)> = None;
     let mut bids: Vec<Bid> = Vec::new();
@@ -81,14 +89,15 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             Err(e) => return Err(link_err(e)),
         };
         let tick = msg.sample.tick;
+        drop(retired.take());
         match msg.kind() {
             Some(ToRobotKind::Sample) => {}
             Some(ToRobotKind::Stop) => return Ok(End::Stopped),
             Some(ToRobotKind::Idle) => {
                 // Quarantined by the world: no sample, no step, no auction.
                 pending = None;
-                member = None;
-                link.send(ToWorld::new(ToWorldKind::Command, quiet(tick)), Duration::ZERO).map_err(link_err)?;
+                retired = member.take();
+                link.send(ToWorld::new(ToWorldKind::Command, quiet(tick)), SEND_PATIENCE).map_err(link_err)?;
                 continue;
             }
             _ => return Err(AgentError::Protocol { robot: r, tick, kind: msg.kind, expected: "sample" }),
@@ -116,13 +125,18 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             }
         }
         let auction = schedule.is_some_and(|s| s.is_auction(tick));
-        // Leave the bus of a cell the robot is no longer in; on auction ticks this must happen
-        // before the barrier, so no auctioneer lets go while bids are on their way to it.
+        // Leave the bus of a cell the robot is no longer in. On auction ticks at once, before
+        // the barrier, so no auctioneer lets go while bids are on their way to it (no set was
+        // published this tick: T_a is at least two ticks, so an auction tick decides nothing).
         if member.as_ref().is_some_and(|m| Some(m.cell()) != here) {
-            member = None;
+            if auction {
+                member = None;
+            } else {
+                retired = member.take();
+            }
         }
         if auction {
-            link.send(ToWorld::new(ToWorldKind::Ready, quiet(tick)), Duration::ZERO).map_err(link_err)?;
+            link.send(ToWorld::new(ToWorldKind::Ready, quiet(tick)), SEND_PATIENCE).map_err(link_err)?;
             let go = match link.recv(patience, stop, alive) {
                 Ok(m) => m,
                 Err(cellbus::ipc::LinkError::Stopped) => return Ok(End::Signalled),
@@ -142,7 +156,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
                 member = Some(bus.join(link.node(), cell).map_err(cell_err)?);
             }
             if let Some(m) = member.as_mut() {
-                bus.claim(link.node(), m).map_err(cell_err)?;
+                bus.claim(m).map_err(cell_err)?;
                 bid.sent_ns = now_ns();
                 let reached = m.publish(&bid).map_err(cell_err)?;
                 if reached != 1 {
@@ -153,6 +167,6 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         }
         let mut command = out.command;
         command.sent_ns = now_ns();
-        link.send(ToWorld::new(ToWorldKind::Command, command), Duration::ZERO).map_err(link_err)?;
+        link.send(ToWorld::new(ToWorldKind::Command, command), SEND_PATIENCE).map_err(link_err)?;
     }
 }

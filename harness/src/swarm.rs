@@ -38,6 +38,9 @@ pub struct Options {
     pub deadline: Duration,
     /// Progress reports: a bar on a terminal, plain lines otherwise, or none.
     pub progress: ProgressMode,
+    /// The run's namespace id (default: made from the harness's pid). Tests name it, so they
+    /// can clean up after a harness they had to kill.
+    pub namespace: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,6 +58,26 @@ pub struct Outcome {
     pub startup: Duration,
     /// Robot-ticks in which a command missed the deadline.
     pub misses: u64,
+    /// Wall time of a control tick's exchange (first sample out to last command in).
+    pub ticks: TickTimes,
+}
+
+/// Percentiles of the tick times the world measured, in ms.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct TickTimes {
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+impl TickTimes {
+    /// From the world's `done <status> <misses> <p50> <p99> <max>` line.
+    fn parse(done: &str) -> (u64, TickTimes) {
+        let f: Vec<&str> = done.split_whitespace().collect();
+        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+        let misses = f.get(2).and_then(|v| v.parse().ok()).unwrap_or(0);
+        (misses, TickTimes { p50_ms: num(3), p99_ms: num(4), max_ms: num(5) })
+    }
 }
 
 /// One process of the run, as `processes.json` records it.
@@ -75,6 +98,25 @@ enum ExitRecord {
     Signal(i32),
 }
 
+/// "exited with code 1", "was killed by signal 9 (SIGKILL)".
+fn describe(exit: Option<ExitStatus>) -> String {
+    match exit.map(exit_record) {
+        Some(ExitRecord::Code(c)) => format!("exited with code {c}"),
+        Some(ExitRecord::Signal(s)) => {
+            let name = match s {
+                9 => " (SIGKILL)",
+                15 => " (SIGTERM)",
+                2 => " (SIGINT)",
+                6 => " (SIGABRT)",
+                11 => " (SIGSEGV)",
+                _ => "",
+            };
+            format!("was killed by signal {s}{name}")
+        }
+        None => "is in an unknown state".to_string(),
+    }
+}
+
 fn exit_record(status: ExitStatus) -> ExitRecord {
     use std::os::unix::process::ExitStatusExt;
     match (status.code(), status.signal()) {
@@ -91,6 +133,9 @@ struct ProcessesFile<'a> {
     ended: &'a str,
     startup_ms: Option<u64>,
     misses: u64,
+    /// Tick times the world measured (absent when the run did not get that far).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ticks: Option<TickTimes>,
     processes: Vec<ProcessRecord>,
 }
 
@@ -145,6 +190,16 @@ impl Swarm {
                     p.exit = Some(status);
                 }
             }
+        }
+    }
+
+    /// `<root>/pids`: every process started so far, one pid per line, for whoever has to clean
+    /// up after a harness that was killed (`processes.json` is written only at the end).
+    fn write_pids(&self) {
+        let pids: String = self.world.iter().chain(self.agents.iter()).map(|p| format!("{}\n", p.pid())).collect();
+        let path = self.ns.root().join("pids");
+        if let Err(e) = std::fs::write(&path, pids) {
+            tracing::warn!(path = %path.display(), error = %e, "cannot record the run's pids");
         }
     }
 
@@ -244,7 +299,19 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     }
     let map = s.cell_map()?;
     let desired = s.desired_counts(&map)?;
-    let ns = RunNamespace { id: namespace_id(), shm: opts.shm.clone(), robots: s.robots, cells: map.len() as u32 };
+    let id = match &opts.namespace {
+        Some(id) => {
+            if id.is_empty() || id.len() > 40 || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
+                bail!("namespace `{id}` must be 1 to 40 ASCII letters, digits or dashes");
+            }
+            id.clone()
+        }
+        None => namespace_id(),
+    };
+    let ns = RunNamespace { id, shm: opts.shm.clone(), robots: s.robots, cells: map.len() as u32 };
+    if !ns.files().is_empty() {
+        bail!("namespace `{}` is in use: `{}` or files prefixed `{}` exist in /dev/shm", ns.id, ns.root().display(), ns.prefix());
+    }
     let root = ns.create_root()?;
     let mut swarm = Swarm { ns: ns.clone(), world: None, agents: Vec::new() };
 
@@ -300,6 +367,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         });
     }
     swarm.world = Some(Proc { role: "world", robot: None, child, exit: None });
+    swarm.write_pids();
 
     // The world's services must exist before robots open them.
     let mut follow = Follow { lines, progress: Progress::new(opts.progress, s.ticks()) };
@@ -322,6 +390,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {r} (`{}`)", agent_bin.display()))?;
         swarm.agents.push(Proc { role: "agent", robot: Some(r), child, exit: None });
     }
+    swarm.write_pids();
     let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l.starts_with("connected"))? {
         Waited::Line => started.elapsed(),
         Waited::Stopped => return interrupted_before_start(swarm, opts),
@@ -332,7 +401,6 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
 
     // The run itself: follow progress until the world says done (or stops).
     let mut sent_stop = false;
-    let mut misses = 0;
     let done = loop {
         let stopping = stop.load(Ordering::Relaxed);
         if stopping && !sent_stop {
@@ -340,21 +408,19 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             spawn::signal(world_pid, Signal::TERM);
         }
         match follow.next(Duration::from_millis(100)) {
-            Some(line) if line.starts_with("done") => {
-                misses = line.split_whitespace().nth(2).and_then(|m| m.parse().ok()).unwrap_or(0);
-                break line;
-            }
+            Some(line) if line.starts_with("done") => break line,
             Some(_) => {}
             None => {
                 if let Some(failure) = check_processes(&mut swarm) {
                     follow.progress.finish();
-                    write_processes(&swarm, opts, &failure, Some(startup), misses);
+                    write_processes(&swarm, opts, &failure, Some(startup), 0, None);
                     bail!("{failure}");
                 }
             }
         }
     };
     follow.progress.finish();
+    let (misses, ticks) = TickTimes::parse(&done);
     // The world has written its results; it and the robots now exit on their own.
     let until = Instant::now() + Duration::from_secs(10);
     while Instant::now() < until && swarm.world.iter_mut().chain(swarm.agents.iter_mut()).any(|p| !p.poll()) {
@@ -367,20 +433,20 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .iter()
         .filter(|p| !matches!(p.exit.map(exit_record), Some(ExitRecord::Code(0))))
         .take(5)
-        .map(|p| format!("robot {} ({:?})", p.robot.unwrap_or(0), p.exit.map(exit_record)))
+        .map(|p| format!("robot {} {}", p.robot.unwrap_or(0), describe(p.exit)))
         .collect();
-    write_processes(&swarm, opts, ended, Some(startup), misses);
+    write_processes(&swarm, opts, ended, Some(startup), misses, Some(ticks));
     if !unclean.is_empty() && !done.contains("interrupted") {
         tracing::warn!(?unclean, "some robots did not exit cleanly");
     }
     let summary = read_summary(&opts.out)?;
     drop(swarm);
-    Ok(Outcome { summary, startup, misses })
+    Ok(Outcome { summary, startup, misses, ticks })
 }
 
 fn interrupted_before_start(mut swarm: Swarm, opts: &Options) -> anyhow::Result<Outcome> {
     swarm.end_all(Duration::from_secs(2));
-    write_processes(&swarm, opts, "interrupted by a signal before every robot was connected", None, 0);
+    write_processes(&swarm, opts, "interrupted by a signal before every robot was connected", None, 0, None);
     bail!(Interrupted)
 }
 
@@ -394,17 +460,17 @@ fn check_processes(swarm: &mut Swarm) -> Option<String> {
     if let Some(w) = swarm.world.as_mut()
         && w.poll()
     {
-        return Some(format!("the world process (pid {}) ended early: {:?}", w.pid(), w.exit.map(exit_record)));
+        return Some(format!("the world process (pid {}) ended early: it {}", w.pid(), describe(w.exit)));
     }
     for a in &mut swarm.agents {
         if a.poll() {
-            return Some(format!("robot {} (pid {}) ended early: {:?}", a.robot.unwrap_or(0), a.pid(), a.exit.map(exit_record)));
+            return Some(format!("robot {} (pid {}) ended early: it {}", a.robot.unwrap_or(0), a.pid(), describe(a.exit)));
         }
     }
     None
 }
 
-fn write_processes(swarm: &Swarm, opts: &Options, ended: &str, startup: Option<Duration>, misses: u64) {
+fn write_processes(swarm: &Swarm, opts: &Options, ended: &str, startup: Option<Duration>, misses: u64, ticks: Option<TickTimes>) {
     if !opts.out.is_dir() {
         return;
     }
@@ -413,6 +479,7 @@ fn write_processes(swarm: &Swarm, opts: &Options, ended: &str, startup: Option<D
         ended,
         startup_ms: startup.map(|d| d.as_millis() as u64),
         misses,
+        ticks,
         processes: swarm.records(),
     };
     let path = opts.out.join("processes.json");
@@ -486,11 +553,12 @@ struct Progress {
     bar: Option<indicatif::ProgressBar>,
     started: Instant,
     next_line: u64,
+    last_line: Instant,
 }
 
 impl Progress {
     fn new(mode: ProgressMode, ticks: u64) -> Progress {
-        Progress { mode, ticks, bar: None, started: Instant::now(), next_line: 0 }
+        Progress { mode, ticks, bar: None, started: Instant::now(), next_line: 0, last_line: Instant::now() }
     }
 
     fn start(&mut self) {
@@ -514,9 +582,11 @@ impl Progress {
                 }
             }
             ProgressMode::Lines => {
-                if tick >= self.next_line {
+                // Every tenth of the run, and at least every 10 s.
+                if tick >= self.next_line || self.last_line.elapsed() >= Duration::from_secs(10) {
                     eprintln!("harness: t = {t:.1} ({tick}/{} ticks), {rate:.0} ticks/s, RMSE {rmse:.2}", self.ticks);
                     self.next_line = tick + (self.ticks / 10).max(1);
+                    self.last_line = Instant::now();
                 }
             }
             ProgressMode::Quiet => {}

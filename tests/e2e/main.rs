@@ -3,3 +3,4 @@
 mod bad_input;
 mod docs;
 mod in_process;
+mod swarm;

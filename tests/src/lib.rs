@@ -147,3 +147,77 @@ pub fn stderr(out: &Output) -> String {
 pub fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
+
+/// A multi-process run's iceoryx2 namespace, named by the test (`harness run --namespace`).
+/// On drop it ends whatever of the run is still alive, by the PIDs the harness recorded in the
+/// namespace (and only processes whose command line names the namespace, so a PID reused
+/// since is left alone), and removes the namespace's files: a failing test leaves nothing.
+#[derive(Debug)]
+pub struct Namespace {
+    id: String,
+}
+
+impl Default for Namespace {
+    fn default() -> Namespace {
+        Namespace::new()
+    }
+}
+
+impl Namespace {
+    pub fn new() -> Namespace {
+        static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Namespace { id: format!("e2e{}n{k}", std::process::id()) }
+    }
+
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// Every file of the run left in `/dev/shm`.
+    pub fn files(&self) -> Vec<PathBuf> {
+        let prefix = format!("{}_", self.id);
+        let mut out: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+            .map(|d| d.flatten().filter(|e| e.file_name().to_string_lossy().starts_with(&prefix)).map(|e| e.path()).collect())
+            .unwrap_or_default();
+        let root = Path::new("/dev/shm").join(&self.id);
+        if root.exists() {
+            out.push(root);
+        }
+        out
+    }
+
+    /// Which of `pids` are still running processes of this run (a zombie, whose command line
+    /// is empty, is not).
+    pub fn alive(&self, pids: &[u32]) -> Vec<u32> {
+        pids.iter()
+            .copied()
+            .filter(|pid| std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| String::from_utf8_lossy(&c).contains(&self.id)))
+            .collect()
+    }
+
+    /// The PIDs the harness recorded for the run so far.
+    pub fn recorded_pids(&self) -> Vec<u32> {
+        std::fs::read_to_string(Path::new("/dev/shm").join(&self.id).join("pids"))
+            .map(|t| t.lines().filter_map(|l| l.trim().parse().ok()).collect())
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for Namespace {
+    fn drop(&mut self) {
+        let pids = self.alive(&self.recorded_pids());
+        for pid in &pids {
+            let _ = Command::new("kill").arg("-KILL").arg(pid.to_string()).status();
+        }
+        wait_until(Duration::from_secs(5), || self.alive(&pids).is_empty());
+        for path in self.files() {
+            let _ = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+        }
+    }
+}
+
+/// The PIDs listed in a run's `processes.json`.
+pub fn pids_of(processes: &serde_json::Value) -> Vec<u32> {
+    processes["processes"].as_array().map(|a| a.iter().filter_map(|p| p["pid"].as_u64()).map(|p| p as u32).collect()).unwrap_or_default()
+}

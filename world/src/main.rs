@@ -1,7 +1,7 @@
 //! The `world` binary: the world process of a multi-process swarm. It owns the flow, the
 //! physics, the clock and the metrics, and writes the run's results as it goes
 //! (`world::swarm`). The harness starts it; its stdout is a line protocol for the harness:
-//! `ready`, `connected <ms>`, `progress <tick> <ticks> <t> <rmse>`, `done <status> <misses>`.
+//! `ready`, `connected <ms>`, `progress <tick> <ticks> <t> <rmse>`, `done <status> <misses> <tick p50 ms> <tick p99 ms> <tick max ms>`.
 //!
 //! Exit codes: 0 when the run completed, 130 when a signal stopped it (results so far are
 //! kept), 1 on any failure (the message on stderr says what failed).
@@ -79,9 +79,9 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
             Progress::Ready => "ready".to_string(),
             Progress::Connected { ms } => format!("connected {ms}"),
             Progress::Tick { tick, ticks, t, rmse } => format!("progress {tick} {ticks} {t} {rmse}"),
-            Progress::Done { status, misses } => {
+            Progress::Done { status, misses, tick_p50_ms, tick_p99_ms, tick_max_ms } => {
                 let status = if status == Status::Interrupted { "interrupted" } else { "completed" };
-                format!("done {status} {misses}")
+                format!("done {status} {misses} {tick_p50_ms} {tick_p99_ms} {tick_max_ms}")
             }
         };
         // The harness reads these; if it is gone, the run goes on and the results stay.

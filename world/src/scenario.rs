@@ -375,7 +375,7 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     if let Err(e) = Schedule::new(c.t_a, c.t_c, control_dt) {
         return Err(match e {
             agent::ScheduleError::AuctionPeriod { .. } => {
-                bad("controller.T_a", &c.t_a, &format!("must be a whole number of control periods ({control_dt})"))
+                bad("controller.T_a", &c.t_a, &format!("must be a whole number of at least two control periods ({control_dt})"))
             }
             agent::ScheduleError::ActuationWindow { .. } => {
                 bad("controller.T_c", &c.t_c, &format!("must lie in [0, controller.T_a = {}]", c.t_a))

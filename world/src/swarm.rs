@@ -39,7 +39,7 @@ pub enum Progress {
     /// Tick `tick` of `ticks` is done.
     Tick { tick: u64, ticks: u64, t: f64, rmse: f64 },
     /// The results are written; the robots are told to stop next.
-    Done { status: Status, misses: u64 },
+    Done { status: Status, misses: u64, tick_p50_ms: f64, tick_p99_ms: f64, tick_max_ms: f64 },
 }
 
 /// Why the world process failed.
@@ -63,12 +63,28 @@ pub enum SwarmError {
     Io(#[from] std::io::Error),
 }
 
-/// Per-run counters that are about the transport, not the science (they are not in
-/// `summary.json`, which must equal the in-process run's).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// Per-run figures about the transport, not the science (they are not in `summary.json`,
+/// which must equal the in-process run's).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct LinkStats {
     /// Robot-ticks in which a robot's command (or readiness) missed the deadline.
     pub misses: u64,
+    /// Wall time of each control tick's exchange with the robots (first sample sent to last
+    /// command received), in microseconds.
+    pub tick_us: Vec<u32>,
+}
+
+impl LinkStats {
+    /// The `q`-quantile (0..=1) of the tick times, in ms (nearest rank); 0 with no ticks.
+    pub fn tick_ms(&self, q: f64) -> f64 {
+        if self.tick_us.is_empty() {
+            return 0.0;
+        }
+        let mut sorted = self.tick_us.clone();
+        sorted.sort_unstable();
+        let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+        f64::from(sorted[rank - 1]) / 1000.0
+    }
 }
 
 /// Run `scenario` as the world process of the run in `ns`, writing results into `out`.
@@ -123,7 +139,10 @@ pub fn run_world(
 
     while world.tick() < ticks {
         let tick = world.tick();
-        match world_tick(&mut world, &mut link, &mut waiting, &mut commands, &mut stats, schedule, deadlines.command, stop) {
+        let tick_started = Instant::now();
+        let exchanged = world_tick(&mut world, &mut link, &mut waiting, &mut commands, &mut stats, schedule, deadlines.command, stop);
+        stats.tick_us.push(tick_started.elapsed().as_micros().min(u128::from(u32::MAX)) as u32);
+        match exchanged {
             Ok(leaving) => {
                 for q in world.advance(&commands) {
                     log_quarantine(&q);
@@ -145,7 +164,13 @@ pub fn run_world(
         status = Status::Interrupted;
     }
     let summary = rec.finish(&world, status)?;
-    report(Progress::Done { status: summary.status, misses: stats.misses });
+    report(Progress::Done {
+        status: summary.status,
+        misses: stats.misses,
+        tick_p50_ms: stats.tick_ms(0.5),
+        tick_p99_ms: stats.tick_ms(0.99),
+        tick_max_ms: stats.tick_ms(1.0),
+    });
     stop_robots(&mut link, n);
     Ok((summary, stats))
 }

@@ -38,6 +38,9 @@ use super::names;
 use crate::msg::Bid;
 
 type Srv = ipc::Service;
+type BidsFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, Bid, ()>;
+type SetFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, [Bid], ()>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Srv>;
 
 /// A cell-bus failure, naming the service.
 #[derive(Debug, thiserror::Error)]
@@ -64,6 +67,10 @@ pub struct CellBus {
 /// A robot's membership of one cell's bus, and the auctioneer role if it holds it.
 pub struct Membership {
     cell: CellId,
+    // The cell's services, opened once at join (an open costs far more than a port).
+    bids: BidsFactory,
+    set: SetFactory,
+    ready: EventFactory,
     bids_out: Publisher<Srv, Bid, ()>,
     set_in: Subscriber<Srv, [Bid], ()>,
     set_ready: Listener<Srv>,
@@ -127,7 +134,7 @@ impl CellBus {
             .map_err(|x| e(format!("{x:?}")))
     }
 
-    fn set_ready(&self, node: &Node<Srv>, cell: CellId) -> Result<iceoryx2::service::port_factory::event::PortFactory<Srv>, CellError> {
+    fn set_ready(&self, node: &Node<Srv>, cell: CellId) -> Result<EventFactory, CellError> {
         let name = names::cell_set_ready(cell);
         let e = err(name.clone());
         node.service_builder(&names::service(&name).map_err(&e)?)
@@ -142,47 +149,53 @@ impl CellBus {
 
     /// Join `cell`'s bus as a member (publisher of bids, subscriber of sets).
     pub fn join(&self, node: &Node<Srv>, cell: CellId) -> Result<Membership, CellError> {
-        let bids_out = self
-            .bids(node, cell)?
+        let bids = self.bids(node, cell)?;
+        let set = self.set(node, cell)?;
+        let ready = self.set_ready(node, cell)?;
+        let bids_out = bids
             .publisher_builder()
             .max_loaned_samples(1)
             .create()
             .map_err(|x| CellError { service: names::cell_bids(cell), message: format!("cannot create the publisher: {x:?}") })?;
-        let set_in = self
-            .set(node, cell)?
+        let set_in = set
             .subscriber_builder()
             .create()
             .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the subscriber: {x:?}") })?;
-        let set_ready = self
-            .set_ready(node, cell)?
+        let set_ready = ready
             .listener_builder()
             .create()
             .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the listener: {x:?}") })?;
-        Ok(Membership { cell, bids_out, set_in, set_ready, auctioneer: None })
+        Ok(Membership { cell, bids, set, ready, bids_out, set_in, set_ready, auctioneer: None })
     }
 
     /// Take `member`'s cell's auctioneer role unless another member holds it. True when
     /// `member` holds it afterwards.
-    pub fn claim(&self, node: &Node<Srv>, member: &mut Membership) -> Result<bool, CellError> {
+    pub fn claim(&self, member: &mut Membership) -> Result<bool, CellError> {
+        use iceoryx2::service::port_factory::PortFactory as _;
         if member.auctioneer.is_some() {
             return Ok(true);
         }
+        // Cheap look first (a read of the service's shared state); the creation below is the
+        // atomic claim that settles a race.
+        if member.bids.dynamic_config().number_of_subscribers() > 0 {
+            return Ok(false);
+        }
         let cell = member.cell;
-        let bids_in = match self.bids(node, cell)?.subscriber_builder().create() {
+        let bids_in = match member.bids.subscriber_builder().create() {
             Ok(s) => s,
             Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers) => return Ok(false),
             Err(x) => return Err(CellError { service: names::cell_bids(cell), message: format!("cannot create the subscriber: {x:?}") }),
         };
-        let set_out = self
-            .set(node, cell)?
+        let set_out = member
+            .set
             .publisher_builder()
             .initial_max_slice_len(INITIAL_SET_LEN)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(1)
             .create()
             .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the publisher: {x:?}") })?;
-        let set_ready = self
-            .set_ready(node, cell)?
+        let set_ready = member
+            .ready
             .notifier_builder()
             .create()
             .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the notifier: {x:?}") })?;
@@ -247,5 +260,113 @@ impl Membership {
                 Err(x) => return Err(err(names::cell_set_ready(cell))(format!("cannot wait: {x:?}"))),
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::{Arc, Condvar, Mutex};
+
+    use super::*;
+    use crate::ipc::RunNamespace;
+
+    /// A namespace of this test's own, removed on drop (also when the test fails).
+    struct Scratch(RunNamespace);
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let _ = self.0.remove();
+        }
+    }
+
+    fn scratch(tag: &str, robots: u32) -> Scratch {
+        let ns = RunNamespace::new(&format!("cbt{}{tag}", std::process::id()), robots, 1);
+        let _ = ns.remove();
+        ns.create_root().expect("root");
+        Scratch(ns)
+    }
+
+    /// A barrier that gives up (panics) after 10 s, so a failing thread cannot hang the test.
+    struct Gate {
+        parties: usize,
+        state: Mutex<(usize, usize)>,
+        turned: Condvar,
+    }
+
+    impl Gate {
+        fn new(parties: usize) -> Gate {
+            Gate { parties, state: Mutex::new((0, 0)), turned: Condvar::new() }
+        }
+
+        fn wait(&self) {
+            let mut s = self.state.lock().expect("gate");
+            let generation = s.1;
+            s.0 += 1;
+            if s.0 == self.parties {
+                *s = (0, generation + 1);
+                self.turned.notify_all();
+                return;
+            }
+            let (s, timeout) = self.turned.wait_timeout_while(s, Duration::from_secs(10), |s| s.1 == generation).expect("gate");
+            assert!(!timeout.timed_out() || s.1 != generation, "a peer thread never reached the gate");
+        }
+    }
+
+    fn bid(robot: u32, round: u64) -> Bid {
+        Bid { tick: round * 100, sent_ns: 0, robot, cell: 0, round, distance: f64::from(robot) }
+    }
+
+    #[test]
+    fn racing_members_elect_one_auctioneer_and_all_receive_the_same_sorted_round_set() {
+        const P: usize = 8;
+        let ns = scratch("race", 16);
+        let barrier = Arc::new(Gate::new(P));
+        let threads: Vec<_> = (0..P)
+            .map(|i| {
+                let ns = ns.0.clone();
+                let barrier = Arc::clone(&barrier);
+                std::thread::spawn(move || {
+                    // iceoryx2 ports are per thread: each "robot" has its own node.
+                    let node = crate::ipc::link::node(&ns, &format!("t{i}")).expect("node");
+                    let bus = CellBus::new(16);
+                    let mut member = bus.join(&node, CellId(0)).expect("join");
+                    barrier.wait();
+                    let auctioneer = bus.claim(&mut member).expect("claim");
+                    barrier.wait();
+                    let robot = (P - 1 - i) as u32;
+                    if i == 0 {
+                        member.publish(&bid(robot, 2)).expect("stale bid");
+                    }
+                    assert_eq!(member.publish(&bid(robot, 3)).expect("bid"), 1, "each bid reaches the one auctioneer");
+                    barrier.wait();
+                    let mut set = Vec::new();
+                    let got = member.round_set(3, Instant::now() + Duration::from_secs(5), &mut set).expect("set");
+                    // As in a run, nobody lets go of the bus before every member has the set.
+                    barrier.wait();
+                    assert!(got, "member {i} got no set");
+                    (auctioneer, set)
+                })
+            })
+            .collect();
+        let results: Vec<(bool, Vec<Bid>)> = threads.into_iter().map(|t| t.join().expect("thread")).collect();
+        assert_eq!(results.iter().filter(|(a, _)| *a).count(), 1, "exactly one auctioneer");
+        let expected: Vec<Bid> = (0..P as u32).map(|r| bid(r, 3)).collect();
+        for (_, set) in &results {
+            assert_eq!(set, &expected, "every member sees the round's bids, sorted, without the stale one");
+        }
+    }
+
+    #[test]
+    fn the_role_is_free_again_once_its_holder_leaves() {
+        let ns = scratch("free", 4);
+        let node = crate::ipc::link::node(&ns.0, "n").expect("node");
+        let bus = CellBus::new(4);
+        let mut a = bus.join(&node, CellId(0)).expect("join");
+        let mut b = bus.join(&node, CellId(0)).expect("join");
+        assert!(bus.claim(&mut a).expect("claim"));
+        assert!(!bus.claim(&mut b).expect("claim"), "taken");
+        drop(a);
+        assert!(bus.claim(&mut b).expect("claim"), "free after the holder left");
+        assert!(b.is_auctioneer());
     }
 }

@@ -47,13 +47,13 @@ pub enum LinkError {
     Receive { service: String, message: String },
     #[error("the world did not answer robot {robot} for {waited_ms} ms and its process is gone")]
     WorldGone { robot: u32, waited_ms: u64 },
-    #[error("the world never connected robot {robot}'s link within {waited_ms} ms")]
+    #[error("the world's server did not take robot {robot}'s request within {waited_ms} ms")]
     NoServer { robot: u32, waited_ms: u64 },
     #[error("stopped by a signal")]
     Stopped,
 }
 
-fn node(ns: &RunNamespace, name: &str) -> Result<Node<Srv>, LinkError> {
+pub(crate) fn node(ns: &RunNamespace, name: &str) -> Result<Node<Srv>, LinkError> {
     let config = ns.config().map_err(LinkError::Setup)?;
     NodeBuilder::new()
         .name(&names::node(name).map_err(LinkError::Setup)?)
@@ -73,7 +73,9 @@ fn link_service(node: &Node<Srv>, robot: RobotId, create: bool) -> Result<LinkFa
         .max_clients(1)
         .max_servers(1)
         .max_nodes(2)
-        .max_active_requests_per_client(2)
+        // One request is in flight per tick, but the robot may see its response and send the
+        // next request before the world has let go of the one it answered: room for that.
+        .max_active_requests_per_client(4)
         .max_response_buffer_size(2)
         .max_loaned_requests(1)
         .max_borrowed_responses_per_pending_response(1)
@@ -173,7 +175,13 @@ impl WorldLink {
             }
             self.ids.clear();
             let ids = &mut self.ids;
-            match self.replies.timed_wait(|ev| ids.push(ev.id.as_value()), (deadline - now).min(SLICE)) {
+            let each = |ev: iceoryx2::port::EventActivation| {
+                // One request per notification: a robot has one in flight.
+                for _ in 0..ev.count.min(4) {
+                    ids.push(ev.id.as_value());
+                }
+            };
+            match self.replies.timed_wait(each, (deadline - now).min(SLICE)) {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
                 Err(e) => return Err(LinkError::Receive { service: names::REPLY.into(), message: format!("{e:?}") }),
             }
@@ -264,8 +272,9 @@ impl RobotLink {
         &self.node
     }
 
-    /// Send `message` to the world and tell it so. The first message (hello) waits, up to
-    /// `connect`, until the world's server is connected.
+    /// Send `message` to the world and tell it so. A request the server cannot take yet (it
+    /// has not let go of the one it just answered, or, for the hello, it is not connected yet)
+    /// is sent again until `connect` has passed.
     pub fn send(&mut self, message: ToWorld, connect: Duration) -> Result<(), LinkError> {
         let send_err = |e: String| LinkError::Send { service: names::robot_link(self.robot), message: e };
         self.pending = None;
@@ -279,7 +288,7 @@ impl RobotLink {
             if started.elapsed() >= connect {
                 return Err(LinkError::NoServer { robot: self.robot.0, waited_ms: started.elapsed().as_millis() as u64 });
             }
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(Duration::from_micros(200));
         };
         self.pending = Some(pending);
         self.reply.notify().map(|_| ()).map_err(|e| LinkError::Send { service: names::REPLY.into(), message: format!("{e:?}") })
@@ -288,9 +297,18 @@ impl RobotLink {
     /// Wait for the world's answer to the last request. Blocks on the wake event; after each
     /// `patience` without one it asks `world_alive`, and gives up when the world is gone or
     /// `stop` is set.
+    ///
+    /// It waits first and looks second: the world wakes the robots only after answering them,
+    /// and a robot asks again only after it has waited and read, so a wake is never left over
+    /// from an answer already read, and one look per wake is enough.
     pub fn recv(&mut self, patience: Duration, stop: &AtomicBool, mut world_alive: impl FnMut() -> bool) -> Result<ToRobot, LinkError> {
         let started = Instant::now();
         loop {
+            let woken = match self.wake.timed_wait(|_| {}, patience) {
+                Ok(n) => n > 0,
+                Err(ListenerWaitError::InterruptSignal) => false,
+                Err(e) => return Err(LinkError::Receive { service: names::WAKE.into(), message: format!("{e:?}") }),
+            };
             if let Some(pending) = &self.pending
                 && let Some(response) = pending
                     .receive()
@@ -301,14 +319,8 @@ impl RobotLink {
             if stop.load(Ordering::Relaxed) {
                 return Err(LinkError::Stopped);
             }
-            match self.wake.timed_wait(|_| {}, patience) {
-                Ok(0) => {
-                    if !world_alive() {
-                        return Err(LinkError::WorldGone { robot: self.robot.0, waited_ms: started.elapsed().as_millis() as u64 });
-                    }
-                }
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(LinkError::Receive { service: names::WAKE.into(), message: format!("{e:?}") }),
+            if !woken && !world_alive() {
+                return Err(LinkError::WorldGone { robot: self.robot.0, waited_ms: started.elapsed().as_millis() as u64 });
             }
         }
     }

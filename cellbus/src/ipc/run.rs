@@ -15,7 +15,7 @@ use iceoryx2::prelude::*;
 /// Where a run's iceoryx2 files live, and the sizes its services are made for.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunNamespace {
-    /// A short id, unique on this machine: `gs<harness pid>x<counter>`.
+    /// A short id, unique on this machine: `gs<harness pid>x<counter>` unless given.
     pub id: String,
     /// The parent of the private root, `/dev/shm` unless a test says otherwise.
     pub shm: PathBuf,
@@ -56,7 +56,8 @@ impl RunNamespace {
         Ok(config)
     }
 
-    /// Every file of this run: the root directory and the prefixed files beside it.
+    /// Every file of this run: the root directory, and the prefixed shared-memory segments,
+    /// which POSIX puts in `/dev/shm` whatever the root.
     pub fn files(&self) -> Vec<PathBuf> {
         let mut out = Vec::new();
         let root = self.root();
@@ -64,10 +65,16 @@ impl RunNamespace {
             out.push(root);
         }
         let prefix = self.prefix();
-        if let Ok(entries) = std::fs::read_dir(&self.shm) {
-            for e in entries.flatten() {
-                if e.file_name().to_string_lossy().starts_with(&prefix) {
-                    out.push(e.path());
+        let mut dirs = vec![PathBuf::from("/dev/shm")];
+        if self.shm != dirs[0] {
+            dirs.push(self.shm.clone());
+        }
+        for dir in dirs {
+            if let Ok(entries) = std::fs::read_dir(&dir) {
+                for e in entries.flatten() {
+                    if e.file_name().to_string_lossy().starts_with(&prefix) {
+                        out.push(e.path());
+                    }
                 }
             }
         }

@@ -29,6 +29,10 @@ pub struct Args {
     /// missed (u = 0 that tick), in ms.
     #[arg(long, value_name = "MS", default_value_t = 5000)]
     pub deadline_ms: u64,
+    /// Multi-process runs: the iceoryx2 namespace id (default: from the harness's pid). For
+    /// tests, which clean up by it.
+    #[arg(long, hide = true)]
+    pub namespace: Option<String>,
     /// Output directory. Default: runs/<scenario>-<UTC time>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -65,6 +69,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             shm: std::path::PathBuf::from("/dev/shm"),
             deadline: std::time::Duration::from_millis(args.deadline_ms),
             progress,
+            namespace: args.namespace.clone(),
         };
         let outcome = match swarm::run(&resolved, &opts, &stop) {
             Ok(o) => o,

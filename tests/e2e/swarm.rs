@@ -1,0 +1,144 @@
+//! `harness run` as a real multi-process swarm: equivalence with the in-process run, and a
+//! clean end (no process, no shared-memory file of the run left) however the run ends.
+//! Every test names its run's namespace, so its guard cleans up even when the test fails.
+
+use std::process::Output;
+use std::time::Duration;
+
+use gyreswarm_tests::{Namespace, Sandbox, code, pids_of, stderr, wait_until};
+
+const DEADLINE: Duration = Duration::from_secs(240);
+
+fn run(sb: &Sandbox, ns: Option<&Namespace>, args: &[&str]) -> Output {
+    let mut cmd = sb.harness();
+    cmd.arg("run").args(args);
+    if let Some(ns) = ns {
+        cmd.args(["--namespace", ns.id()]);
+    }
+    sb.run(&mut cmd, DEADLINE)
+}
+
+/// No process of the run is alive and none of its files is in /dev/shm.
+fn assert_clean(sb: &Sandbox, ns: &Namespace, out: &str) {
+    let processes = sb.json(format!("{out}/processes.json"));
+    let pids = pids_of(&processes);
+    assert!(!pids.is_empty(), "processes.json lists the run's processes");
+    assert!(wait_until(Duration::from_secs(5), || ns.alive(&pids).is_empty()), "left running: {:?}", ns.alive(&pids));
+    assert!(ns.files().is_empty(), "left in /dev/shm: {:?}", ns.files());
+}
+
+fn without_wall(sb: &Sandbox, dir: &str) -> serde_json::Value {
+    let mut s = sb.json(format!("{dir}/summary.json"));
+    s.as_object_mut().expect("object").remove("wall_s");
+    s
+}
+
+/// Run `args` both ways and check the files are identical.
+fn assert_equivalent(robots: &str, t_end: &str, min_moves: u64) {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let common = ["--robots", robots, "--set", t_end, "--seed", "7", "--quiet"];
+    let multi = run(&sb, Some(&ns), &[&common[..], &["--out", "multi"]].concat());
+    assert_eq!(code(&multi.status), Some(0), "stderr: {}", stderr(&multi));
+    let single = run(&sb, None, &[&common[..], &["--out", "single", "--in-process"]].concat());
+    assert_eq!(code(&single.status), Some(0), "stderr: {}", stderr(&single));
+
+    for file in ["population.csv", "positions_final.csv", "scenario.toml"] {
+        assert!(sb.read(format!("multi/{file}")) == sb.read(format!("single/{file}")), "{file} differs between the modes");
+    }
+    assert_eq!(without_wall(&sb, "multi"), without_wall(&sb, "single"));
+    // The run must have exercised the auction: robots changed cells many times.
+    let summary = sb.json("multi/summary.json");
+    let moves: u64 = summary["transitions"].as_array().expect("array").iter().map(|t| t["count"].as_u64().expect("count")).sum();
+    assert!(moves >= min_moves, "only {moves} cell changes");
+
+    let processes = sb.json("multi/processes.json");
+    assert_eq!(processes["ended"], "completed");
+    assert_eq!(processes["misses"], 0);
+    let list = processes["processes"].as_array().expect("array");
+    assert_eq!(list.len(), robots.parse::<usize>().expect("N") + 1);
+    for p in list {
+        assert_eq!(p["exit"]["code"], 0, "{p}");
+    }
+    assert_clean(&sb, &ns, "multi");
+}
+
+#[test]
+fn multi_process_and_in_process_give_identical_results_at_40_robots() {
+    // 60 time units: six auctions, dozens of cell changes.
+    assert_equivalent("40", "t_end=60", 30);
+}
+
+#[test]
+fn multi_process_and_in_process_give_identical_results_at_200_robots() {
+    // Three auctions (t = 0, 10, 20).
+    assert_equivalent("200", "t_end=21", 30);
+}
+
+#[test]
+fn sigint_ends_every_process_keeps_the_results_and_removes_the_shared_memory() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let harness = sb.spawn(sb.harness().args(["run", "--robots", "30", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
+    let started = wait_until(DEADLINE, || sb.path().join("r/population.csv").exists() && sb.read("r/population.csv").lines().count() > 5);
+    assert!(started, "the run never got going");
+    harness.signal("INT");
+    let out = harness.wait_output(Duration::from_secs(60));
+    assert_eq!(code(&out.status), Some(130), "stderr: {}", stderr(&out));
+    assert_eq!(sb.json("r/summary.json")["status"], "interrupted");
+    assert_eq!(sb.json("r/processes.json")["ended"], "interrupted by a signal");
+    assert_clean(&sb, &ns, "r");
+}
+
+#[test]
+fn a_robot_that_dies_ends_the_run_with_an_error_naming_it_and_nothing_is_left() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let harness = sb.spawn(sb.harness().args(["run", "--robots", "12", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
+    // The pids file lists the world first, then the robots once all are started.
+    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && sb.path().join("r/population.csv").exists());
+    assert!(ready, "the run never got going");
+    let victim = ns.recorded_pids()[5];
+    assert!(std::process::Command::new("kill").arg("-KILL").arg(victim.to_string()).status().expect("kill").success());
+    let out = harness.wait_output(Duration::from_secs(60));
+    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
+    assert!(stderr(&out).contains("robot 4") && stderr(&out).contains("ended early"), "stderr: {}", stderr(&out));
+    assert_clean(&sb, &ns, "r");
+}
+
+#[test]
+fn a_world_that_dies_ends_the_run_with_an_error_and_nothing_is_left() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let harness = sb.spawn(sb.harness().args(["run", "--robots", "12", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
+    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && sb.path().join("r/population.csv").exists());
+    assert!(ready, "the run never got going");
+    let world = ns.recorded_pids()[0];
+    assert!(std::process::Command::new("kill").arg("-KILL").arg(world.to_string()).status().expect("kill").success());
+    let out = harness.wait_output(Duration::from_secs(60));
+    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
+    assert!(stderr(&out).contains("world process") && stderr(&out).contains("ended early"), "stderr: {}", stderr(&out));
+    assert_clean(&sb, &ns, "r");
+}
+
+#[test]
+fn missing_binaries_are_named_with_the_command_that_builds_them() {
+    let sb = Sandbox::new();
+    let out = sb.run(sb.harness().args(["run", "--robots", "5", "--out", "r"]).env("GYRESWARM_BIN_DIR", sb.path()), DEADLINE);
+    assert_eq!(code(&out.status), Some(1));
+    let err = stderr(&out);
+    assert!(err.contains("cannot find the `world` binary") && err.contains("cargo build --release --workspace --bins"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn a_swarm_the_open_files_limit_cannot_hold_is_refused_before_anything_starts() {
+    let sb = Sandbox::new();
+    let harness = gyreswarm_tests::bin("harness");
+    let script = format!("ulimit -n 256 && exec '{}' run --robots 2000 --set t_end=1 --out r", harness.display());
+    let out = sb.run(std::process::Command::new("sh").arg("-c").arg(script).current_dir(sb.path()), DEADLINE);
+    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.contains("open files") && err.contains("ulimit"), "{err}");
+    assert!(!sb.path().join("r").exists(), "nothing was started or written");
+}
