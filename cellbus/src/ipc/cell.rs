@@ -64,6 +64,17 @@ pub struct CellBus {
     robots: usize,
 }
 
+/// Every cell's services, kept open for the run by the world.
+pub struct CellServices {
+    _held: Vec<(BidsFactory, SetFactory, EventFactory)>,
+}
+
+impl std::fmt::Debug for CellServices {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CellServices").field("cells", &self._held.len()).finish()
+    }
+}
+
 /// A robot's membership of one cell's bus, and the auctioneer role if it holds it.
 pub struct Membership {
     cell: CellId,
@@ -145,6 +156,18 @@ impl CellBus {
             .event_id_max_value(1)
             .open_or_create()
             .map_err(|x| e(format!("{x:?}")))
+    }
+
+    /// Create every cell's services (the world does, once, before any robot starts, so
+    /// robots only open them and never race to create one). The returned handles keep them
+    /// for the run; they hold no ports.
+    pub fn create_services(&self, node: &Node<Srv>, cells: u32) -> Result<CellServices, CellError> {
+        let mut held = Vec::with_capacity(cells as usize);
+        for c in 0..cells {
+            let cell = CellId(c);
+            held.push((self.bids(node, cell)?, self.set(node, cell)?, self.set_ready(node, cell)?));
+        }
+        Ok(CellServices { _held: held })
     }
 
     /// Join `cell`'s bus as a member (publisher of bids, subscriber of sets).

@@ -110,6 +110,7 @@ fn reply_service(node: &Node<Srv>, robots: u32) -> Result<iceoryx2::service::por
 
 /// The world's end: a server per robot, the wake notifier and the reply listener.
 pub struct WorldLink {
+    _cells: super::cell::CellServices,
     _node: Node<Srv>,
     servers: Vec<LinkServer>,
     held: Vec<Option<Held>>,
@@ -128,7 +129,8 @@ impl std::fmt::Debug for WorldLink {
 const SLICE: Duration = Duration::from_millis(50);
 
 impl WorldLink {
-    /// Create every robot's link and both events. Robots may connect once this returns.
+    /// Create every robot's link, both events and every cell's bus services. Robots may
+    /// connect once this returns.
     pub fn create(ns: &RunNamespace) -> Result<WorldLink, LinkError> {
         let node = node(ns, names::world_node())?;
         let mut servers = Vec::with_capacity(ns.robots as usize);
@@ -149,7 +151,10 @@ impl WorldLink {
             .create()
             .map_err(|e| LinkError::Service { service: names::REPLY.into(), message: format!("cannot create the listener: {e:?}") })?;
         let held = (0..ns.robots).map(|_| None).collect();
-        Ok(WorldLink { _node: node, servers, held, wake, replies, ids: Vec::new() })
+        let cells = super::cell::CellBus::new(ns.robots)
+            .create_services(&node, ns.cells)
+            .map_err(|e| LinkError::Service { service: e.service, message: e.message })?;
+        Ok(WorldLink { _cells: cells, _node: node, servers, held, wake, replies, ids: Vec::new() })
     }
 
     /// Wait until every robot with `waiting[i]` has sent a request, or until `deadline`, or

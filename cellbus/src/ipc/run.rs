@@ -52,7 +52,14 @@ impl RunNamespace {
         config.global.node.cleanup_dead_nodes_on_creation = false;
         config.global.node.cleanup_dead_nodes_on_destruction = false;
         config.global.service.cleanup_dead_nodes_on_open = false;
+        // Hundreds of processes open services at once on two cores: a service being created
+        // may take a while to become openable.
+        config.global.creation_timeout = std::time::Duration::from_secs(10);
+        // Each unit of an expired-connection buffer costs heap in every port that receives
+        // (about 468 KiB per port at the default 128): 4 is plenty for a peer that left.
         config.defaults.publish_subscribe.subscriber_expired_connection_buffer = 4;
+        config.defaults.request_response.client_expired_connection_buffer = 4;
+        config.defaults.request_response.server_expired_connection_buffer = 4;
         Ok(config)
     }
 
