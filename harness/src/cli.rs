@@ -20,8 +20,12 @@ pub enum Command {
     Run(command::run::Args),
     /// Print a scenario fully resolved (defaults, file and overrides), as TOML.
     Show(command::show::Args),
-    /// Time the in-process run of a scenario (default: Case I Ring, N=500, t=450).
+    /// Time the in-process run (default: Case I Ring, N=500, t=450), then the multi-process
+    /// swarm at several N beside the machine's bare wake-up limit.
     Bench(command::bench::Args),
+    /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
+    #[command(hide = true)]
+    FanoutChild,
 }
 
 /// Which scenario, and what the command line changes in it.

@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod cli;
 pub mod command;
+pub mod fanout;
 pub mod inproc;
 pub mod spawn;
 pub mod swarm;
@@ -33,5 +34,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Run(args) => command::run::run(&args),
         cli::Command::Show(args) => command::show::run(&args),
         cli::Command::Bench(args) => command::bench::run(&args),
+        cli::Command::FanoutChild => fanout::child().map(|()| ExitCode::SUCCESS),
     }
 }

@@ -60,6 +60,16 @@ pub struct Outcome {
     pub misses: u64,
     /// Wall time of a control tick's exchange (first sample out to last command in).
     pub ticks: TickTimes,
+    /// Resident memory halfway through the run: the world's, and the median and largest of
+    /// the robots', in KiB (None where /proc could not be read).
+    pub world_rss_kib: Option<u64>,
+    pub agent_rss_kib: Option<(u64, u64)>,
+}
+
+/// `VmRSS` of process `pid`, in KiB.
+fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
 /// Percentiles of the tick times the world measured, in ms.
@@ -401,6 +411,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
 
     // The run itself: follow progress until the world says done (or stops).
     let mut sent_stop = false;
+    let (mut world_rss_kib, mut agent_rss_kib) = (None, None);
     let done = loop {
         let stopping = stop.load(Ordering::Relaxed);
         if stopping && !sent_stop {
@@ -409,7 +420,14 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
         match follow.next(Duration::from_millis(100)) {
             Some(line) if line.starts_with("done") => break line,
-            Some(_) => {}
+            Some(_) => {
+                if world_rss_kib.is_none() && follow.progress.tick >= s.ticks() / 2 {
+                    world_rss_kib = swarm.world.as_ref().and_then(|w| rss_kib(w.pid()));
+                    let mut agents: Vec<u64> = swarm.agents.iter().filter_map(|a| rss_kib(a.pid())).collect();
+                    agents.sort_unstable();
+                    agent_rss_kib = agents.last().map(|&max| (agents[agents.len() / 2], max));
+                }
+            }
             None => {
                 if let Some(failure) = check_processes(&mut swarm) {
                     follow.progress.finish();
@@ -441,7 +459,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     }
     let summary = read_summary(&opts.out)?;
     drop(swarm);
-    Ok(Outcome { summary, startup, misses, ticks })
+    Ok(Outcome { summary, startup, misses, ticks, world_rss_kib, agent_rss_kib })
 }
 
 fn interrupted_before_start(mut swarm: Swarm, opts: &Options) -> anyhow::Result<Outcome> {
@@ -554,11 +572,13 @@ struct Progress {
     started: Instant,
     next_line: u64,
     last_line: Instant,
+    /// The last tick the world reported.
+    tick: u64,
 }
 
 impl Progress {
     fn new(mode: ProgressMode, ticks: u64) -> Progress {
-        Progress { mode, ticks, bar: None, started: Instant::now(), next_line: 0, last_line: Instant::now() }
+        Progress { mode, ticks, bar: None, started: Instant::now(), next_line: 0, last_line: Instant::now(), tick: 0 }
     }
 
     fn start(&mut self) {
@@ -573,6 +593,7 @@ impl Progress {
     }
 
     fn update(&mut self, tick: u64, t: f64, rmse: f64) {
+        self.tick = tick;
         let rate = tick as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
         match self.mode {
             ProgressMode::Bar => {
