@@ -27,10 +27,13 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("GYRESWARM_LOG").unwrap_or_else(|_| "warn".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    // A plain level, not an EnvFilter: the filter's regex engine alone would add a megabyte
+    // to every robot's resident memory. GYRESWARM_LOG=debug etc. still works.
+    let level = std::env::var("GYRESWARM_LOG")
+        .ok()
+        .and_then(|v| v.rsplit([',', '=']).next().and_then(|l| l.trim().parse::<tracing::Level>().ok()))
+        .unwrap_or(tracing::Level::WARN);
+    tracing_subscriber::fmt().with_max_level(level).with_writer(std::io::stderr).init();
     cellbus::ipc::init_logging();
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

@@ -192,36 +192,24 @@ fn world_tick(
     }
     let tick = world.tick();
     let n = waiting.len();
-    let mut awaited = 0;
-    for (i, w) in waiting.iter_mut().enumerate() {
-        let robot = RobotId(i as u32);
-        let message = match world.sample(robot) {
-            Some(mut s) => {
-                s.sent_ns = now_ns();
-                ToRobot::new(ToRobotKind::Sample, s)
-            }
-            None => ToRobot::new(ToRobotKind::Idle, bare_sample(tick, robot)),
-        };
-        *w = link.respond(robot, message)?;
-        awaited += usize::from(*w);
-    }
+    let awaited = link.answer_all(waiting, |robot| match world.sample(robot) {
+        Some(mut s) => {
+            s.sent_ns = now_ns();
+            ToRobot::new(ToRobotKind::Sample, s)
+        }
+        None => ToRobot::new(ToRobotKind::Idle, bare_sample(tick, robot)),
+    })?;
     stats.misses += (n - awaited) as u64;
-    link.wake()?;
 
+    let mut awaited = awaited;
     if schedule.is_some_and(|s| s.is_auction(tick)) {
         let ready = |_: RobotId, m: &ToWorld| m.kind() == Some(ToWorldKind::Ready) && m.command.tick == tick;
         let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, ready)?;
         if missing > 0 {
             tracing::warn!(tick, missing, "robots missed the auction barrier");
         }
-        awaited = 0;
-        for (i, w) in waiting.iter_mut().enumerate() {
-            let robot = RobotId(i as u32);
-            *w = link.respond(robot, ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))?;
-            awaited += usize::from(*w);
-        }
+        awaited = link.answer_all(waiting, |robot| ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))?;
         stats.misses += (n - awaited) as u64;
-        link.wake()?;
     }
 
     commands.fill([0.0; 2]);
@@ -253,14 +241,8 @@ fn stop_robots(link: &mut WorldLink, n: usize) {
     if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, |_, _| true) {
         tracing::warn!(error = %e, "cannot collect the robots' last requests");
     }
-    for i in 0..n {
-        let robot = RobotId(i as u32);
-        if let Err(e) = link.respond(robot, ToRobot::new(ToRobotKind::Stop, bare_sample(0, robot))) {
-            tracing::warn!(robot = i, error = %e, "cannot tell a robot to stop");
-        }
-    }
-    if let Err(e) = link.wake() {
-        tracing::warn!(error = %e, "cannot wake the robots to stop");
+    if let Err(e) = link.answer_all(&mut waiting, |robot| ToRobot::new(ToRobotKind::Stop, bare_sample(0, robot))) {
+        tracing::warn!(error = %e, "cannot tell the robots to stop");
     }
 }
 

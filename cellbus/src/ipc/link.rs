@@ -2,13 +2,14 @@
 //!
 //! Robot i has its own request-response service `names::robot_link(i)`: the robot is its one
 //! client, the world its one server. A robot sends a request (`ToWorld`: hello, ready or its
-//! command) and notifies the shared `reply` event with its id; the world holds the request
+//! command) and counts itself on the run's tick clock (`clock`); the world holds the request
 //! (`ActiveRequest`) until it has the robot's next sample, responds with it (`ToRobot`) and,
-//! once every robot has its response, notifies the shared `wake` event once. A robot thus maps
-//! only its own link's segments: no other robot's sample is ever in its address space.
+//! once every robot has its response, wakes them all through the clock. A robot thus maps
+//! only its own link's segments and the clock's three counters: no other robot's sample is
+//! ever in its address space.
 //!
-//! Every wait is event-driven (a listener blocked in the kernel, never a spin) and bounded by
-//! a deadline or a liveness check.
+//! Every wait blocks in the kernel (a futex, never a spin) and is bounded by a deadline or a
+//! liveness check.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -16,12 +17,11 @@ use std::time::{Duration, Instant};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 
+use super::clock::{TickClock, Waited};
 use super::names;
 use super::run::RunNamespace;
 use super::wire::{ToRobot, ToWorld};
@@ -84,39 +84,13 @@ fn link_service(node: &Node<Srv>, robot: RobotId, create: bool) -> Result<LinkFa
     made.map_err(|message| LinkError::Service { service: name, message })
 }
 
-fn wake_service(node: &Node<Srv>, robots: u32) -> Result<iceoryx2::service::port_factory::event::PortFactory<Srv>, LinkError> {
-    let n = robots as usize;
-    node.service_builder(&names::service(names::WAKE).map_err(LinkError::Setup)?)
-        .event()
-        .max_listeners(n.max(1))
-        .max_notifiers(1)
-        .max_nodes(n + 1)
-        .event_id_max_value(1)
-        .open_or_create()
-        .map_err(|e| LinkError::Service { service: names::WAKE.into(), message: format!("{e:?}") })
-}
-
-fn reply_service(node: &Node<Srv>, robots: u32) -> Result<iceoryx2::service::port_factory::event::PortFactory<Srv>, LinkError> {
-    let n = robots as usize;
-    node.service_builder(&names::service(names::REPLY).map_err(LinkError::Setup)?)
-        .event()
-        .max_listeners(1)
-        .max_notifiers(n.max(1))
-        .max_nodes(n + 1)
-        .event_id_max_value(n.max(1))
-        .open_or_create()
-        .map_err(|e| LinkError::Service { service: names::REPLY.into(), message: format!("{e:?}") })
-}
-
-/// The world's end: a server per robot, the wake notifier and the reply listener.
+/// The world's end: a server per robot, the cell services, and the tick clock.
 pub struct WorldLink {
     _cells: super::cell::CellServices,
     _node: Node<Srv>,
     servers: Vec<LinkServer>,
     held: Vec<Option<Held>>,
-    wake: Notifier<Srv>,
-    replies: Listener<Srv>,
-    ids: Vec<usize>,
+    clock: TickClock,
 }
 
 impl std::fmt::Debug for WorldLink {
@@ -128,9 +102,14 @@ impl std::fmt::Debug for WorldLink {
 /// A bounded wait slice, so a stop request is seen within this long.
 const SLICE: Duration = Duration::from_millis(50);
 
+/// The clock file in a run's root.
+fn clock_path(ns: &RunNamespace) -> std::path::PathBuf {
+    ns.root().join("clock")
+}
+
 impl WorldLink {
-    /// Create every robot's link, both events and every cell's bus services. Robots may
-    /// connect once this returns.
+    /// Create every robot's link, every cell's bus services and the tick clock. Robots may
+    /// connect once this returns; the clock expects all N hellos.
     pub fn create(ns: &RunNamespace) -> Result<WorldLink, LinkError> {
         let node = node(ns, names::world_node())?;
         let mut servers = Vec::with_capacity(ns.robots as usize);
@@ -142,24 +121,20 @@ impl WorldLink {
             })?;
             servers.push(server);
         }
-        let wake = wake_service(&node, ns.robots)?
-            .notifier_builder()
-            .create()
-            .map_err(|e| LinkError::Service { service: names::WAKE.into(), message: format!("cannot create the notifier: {e:?}") })?;
-        let replies = reply_service(&node, ns.robots)?
-            .listener_builder()
-            .create()
-            .map_err(|e| LinkError::Service { service: names::REPLY.into(), message: format!("cannot create the listener: {e:?}") })?;
         let held = (0..ns.robots).map(|_| None).collect();
         let cells = super::cell::CellBus::new(ns.robots)
             .create_services(&node, ns.cells)
             .map_err(|e| LinkError::Service { service: e.service, message: e.message })?;
-        Ok(WorldLink { _cells: cells, _node: node, servers, held, wake, replies, ids: Vec::new() })
+        let path = clock_path(ns);
+        let clock =
+            TickClock::create(&path).map_err(|e| LinkError::Setup(format!("cannot create the tick clock `{}`: {e}", path.display())))?;
+        clock.expect(ns.robots);
+        Ok(WorldLink { _cells: cells, _node: node, servers, held, clock })
     }
 
     /// Wait until every robot with `waiting[i]` has sent a request, or until `deadline`, or
     /// until `stop` is set. `on(robot, message)` sees each request as it arrives (the request
-    /// is held, to be answered by `respond`), and clears `waiting[i]` by returning true; a
+    /// is held, to be answered by `answer_all`), and clears `waiting[i]` by returning true; a
     /// request it rejects (false: stale or unexpected) is dropped and the robot stays awaited.
     /// Returns how many robots are still awaited.
     pub fn collect(
@@ -170,59 +145,55 @@ impl WorldLink {
         stop: &AtomicBool,
         mut on: impl FnMut(RobotId, &ToWorld) -> bool,
     ) -> Result<usize, LinkError> {
+        let target = missing as u32;
+        let mut looked = false;
         while missing > 0 {
             if stop.load(Ordering::Relaxed) {
                 return Err(LinkError::Stopped);
             }
+            // Note the count before looking: a reply after this makes the wait return at once.
+            let seen = self.clock.replies_now();
             let now = Instant::now();
-            if now >= deadline {
+            if seen >= target || now >= deadline {
+                missing = self.look(waiting, missing, &mut on)?;
+                looked = true;
+            }
+            if missing == 0 || now >= deadline {
                 break;
             }
-            self.ids.clear();
-            let ids = &mut self.ids;
-            let each = |ev: iceoryx2::port::EventActivation| {
-                // One request per notification: a robot has one in flight.
-                for _ in 0..ev.count.min(4) {
-                    ids.push(ev.id.as_value());
-                }
-            };
-            match self.replies.timed_wait(each, (deadline - now).min(SLICE)) {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(LinkError::Receive { service: names::REPLY.into(), message: format!("{e:?}") }),
+            if let Waited::Interrupted = self.clock.wait_replies(seen, (deadline - now).min(SLICE)) {
+                continue;
             }
-            for k in 0..self.ids.len() {
-                let id = self.ids[k];
-                let Some(server) = self.servers.get(id) else {
-                    tracing::warn!(event_id = id, "reply event from an id no robot has; ignored");
-                    continue;
-                };
-                loop {
-                    let request = server
-                        .receive()
-                        .map_err(|e| LinkError::Receive { service: names::robot_link(RobotId(id as u32)), message: format!("{e:?}") })?;
-                    let Some(request) = request else { break };
-                    let message = *request.payload();
-                    if on(RobotId(id as u32), &message) {
-                        self.held[id] = Some(request);
-                        if waiting[id] {
-                            waiting[id] = false;
-                            missing -= 1;
-                        }
-                    }
-                }
-            }
+        }
+        if !looked && missing > 0 {
+            missing = self.look(waiting, missing, &mut on)?;
         }
         Ok(missing)
     }
 
-    /// Answer robot `robot`'s held request with `message`. False when there is none to answer
-    /// (the robot has not asked since its last answer).
-    pub fn respond(&mut self, robot: RobotId, message: ToRobot) -> Result<bool, LinkError> {
-        let Some(request) = self.held.get_mut(robot.index()).and_then(Option::take) else {
-            return Ok(false);
-        };
-        request.send_copy(message).map_err(|e| LinkError::Send { service: names::robot_link(robot), message: format!("{e:?}") })?;
-        Ok(true)
+    /// Take the request of every awaited robot that has one.
+    fn look(
+        &mut self,
+        waiting: &mut [bool],
+        mut missing: usize,
+        on: &mut impl FnMut(RobotId, &ToWorld) -> bool,
+    ) -> Result<usize, LinkError> {
+        for (id, server) in self.servers.iter().enumerate() {
+            if !waiting[id] {
+                continue;
+            }
+            let request = server
+                .receive()
+                .map_err(|e| LinkError::Receive { service: names::robot_link(RobotId(id as u32)), message: format!("{e:?}") })?;
+            let Some(request) = request else { continue };
+            let message = *request.payload();
+            if on(RobotId(id as u32), &message) {
+                self.held[id] = Some(request);
+                waiting[id] = false;
+                missing -= 1;
+            }
+        }
+        Ok(missing)
     }
 
     /// Whether robot `robot` has a request waiting for an answer.
@@ -230,20 +201,35 @@ impl WorldLink {
         self.held.get(robot.index()).is_some_and(Option::is_some)
     }
 
-    /// Wake every robot: their responses are out.
-    pub fn wake(&self) -> Result<(), LinkError> {
-        self.wake.notify().map(|_| ()).map_err(|e| LinkError::Send { service: names::WAKE.into(), message: format!("{e:?}") })
+    /// Answer every robot that has a held request with `answer(robot)`, then wake them all.
+    /// `answered[i]` says who was answered (and so will ask again); returns how many.
+    pub fn answer_all(&mut self, answered: &mut [bool], mut answer: impl FnMut(RobotId) -> ToRobot) -> Result<usize, LinkError> {
+        let count = self.held.iter().filter(|h| h.is_some()).count();
+        // Before any answer goes out, so no reply to it can be counted for the old phase.
+        self.clock.expect(count as u32);
+        for (i, slot) in self.held.iter_mut().enumerate() {
+            answered[i] = false;
+            let Some(request) = slot.take() else { continue };
+            let robot = RobotId(i as u32);
+            request
+                .send_copy(answer(robot))
+                .map_err(|e| LinkError::Send { service: names::robot_link(robot), message: format!("{e:?}") })?;
+            answered[i] = true;
+        }
+        self.clock.wake_all();
+        Ok(count)
     }
 }
 
-/// A robot's end: its link's client, the wake listener and the reply notifier.
+/// A robot's end: its link's client and the tick clock.
 pub struct RobotLink {
     robot: RobotId,
     node: Node<Srv>,
     client: LinkClient,
     pending: Option<Pending>,
-    wake: Listener<Srv>,
-    reply: Notifier<Srv>,
+    clock: TickClock,
+    /// The clock's generation when this robot last read an answer.
+    seen: u32,
 }
 
 impl std::fmt::Debug for RobotLink {
@@ -253,23 +239,18 @@ impl std::fmt::Debug for RobotLink {
 }
 
 impl RobotLink {
-    /// Open robot `robot`'s link, which the world has created.
+    /// Open robot `robot`'s link and the clock, which the world has created.
     pub fn open(ns: &RunNamespace, robot: RobotId) -> Result<RobotLink, LinkError> {
         let node = node(ns, &names::robot_node(robot))?;
         let client = link_service(&node, robot, false)?
             .client_builder()
             .create()
             .map_err(|e| LinkError::Service { service: names::robot_link(robot), message: format!("cannot create the client: {e:?}") })?;
-        let wake = wake_service(&node, ns.robots)?
-            .listener_builder()
-            .create()
-            .map_err(|e| LinkError::Service { service: names::WAKE.into(), message: format!("cannot create the listener: {e:?}") })?;
-        let reply = reply_service(&node, ns.robots)?
-            .notifier_builder()
-            .default_event_id(EventId::new(robot.index()))
-            .create()
-            .map_err(|e| LinkError::Service { service: names::REPLY.into(), message: format!("cannot create the notifier: {e:?}") })?;
-        Ok(RobotLink { robot, node, client, pending: None, wake, reply })
+        let path = clock_path(ns);
+        let clock =
+            TickClock::open(&path).map_err(|e| LinkError::Setup(format!("cannot open the tick clock `{}`: {e}", path.display())))?;
+        let seen = clock.now();
+        Ok(RobotLink { robot, node, client, pending: None, clock, seen })
     }
 
     /// The robot's iceoryx2 node, for its cell bus.
@@ -277,9 +258,9 @@ impl RobotLink {
         &self.node
     }
 
-    /// Send `message` to the world and tell it so. A request the server cannot take yet (it
-    /// has not let go of the one it just answered, or, for the hello, it is not connected yet)
-    /// is sent again until `connect` has passed.
+    /// Send `message` to the world and count it on the clock. A request the server cannot
+    /// take yet (it has not let go of the one it just answered, or, for the hello, it is not
+    /// connected yet) is sent again until `connect` has passed.
     pub fn send(&mut self, message: ToWorld, connect: Duration) -> Result<(), LinkError> {
         let send_err = |e: String| LinkError::Send { service: names::robot_link(self.robot), message: e };
         self.pending = None;
@@ -296,36 +277,38 @@ impl RobotLink {
             std::thread::sleep(Duration::from_micros(200));
         };
         self.pending = Some(pending);
-        self.reply.notify().map(|_| ()).map_err(|e| LinkError::Send { service: names::REPLY.into(), message: format!("{e:?}") })
+        self.clock.replied();
+        Ok(())
     }
 
-    /// Wait for the world's answer to the last request. Blocks on the wake event; after each
-    /// `patience` without one it asks `world_alive`, and gives up when the world is gone or
-    /// `stop` is set.
-    ///
-    /// It waits first and looks second: the world wakes the robots only after answering them,
-    /// and a robot asks again only after it has waited and read, so a wake is never left over
-    /// from an answer already read, and one look per wake is enough.
+    /// Wait for the world's answer to the last request: sleep on the clock until the world
+    /// wakes the robots, then read. After each `patience` without a wake-up it asks
+    /// `world_alive`, and gives up when the world is gone or `stop` is set.
     pub fn recv(&mut self, patience: Duration, stop: &AtomicBool, mut world_alive: impl FnMut() -> bool) -> Result<ToRobot, LinkError> {
         let started = Instant::now();
         loop {
-            let woken = match self.wake.timed_wait(|_| {}, patience) {
-                Ok(n) => n > 0,
-                Err(ListenerWaitError::InterruptSignal) => false,
-                Err(e) => return Err(LinkError::Receive { service: names::WAKE.into(), message: format!("{e:?}") }),
-            };
+            let waited = self.clock.wait_generation(self.seen, patience);
+            let generation = self.clock.now();
             if let Some(pending) = &self.pending
                 && let Some(response) = pending
                     .receive()
                     .map_err(|e| LinkError::Receive { service: names::robot_link(self.robot), message: format!("{e:?}") })?
             {
+                self.seen = generation;
                 return Ok(*response);
             }
             if stop.load(Ordering::Relaxed) {
                 return Err(LinkError::Stopped);
             }
-            if !woken && !world_alive() {
-                return Err(LinkError::WorldGone { robot: self.robot.0, waited_ms: started.elapsed().as_millis() as u64 });
+            match waited {
+                // Woken for answers that were not for this robot (it was late): wait for the next.
+                Waited::Changed => self.seen = generation,
+                Waited::TimedOut => {
+                    if !world_alive() {
+                        return Err(LinkError::WorldGone { robot: self.robot.0, waited_ms: started.elapsed().as_millis() as u64 });
+                    }
+                }
+                Waited::Interrupted => {}
             }
         }
     }

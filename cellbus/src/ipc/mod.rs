@@ -15,6 +15,7 @@
 //!   an auctioneer role held by one of them (see `cell` for the protocol and its cost).
 
 pub mod cell;
+pub mod clock;
 pub mod link;
 pub mod names;
 pub mod run;
