@@ -60,3 +60,23 @@ fn the_scenario_reference_covers_every_field() {
         }
     }
 }
+
+/// The `[dependencies]` names of a workspace member's manifest.
+fn dependencies(manifest: &str) -> Vec<String> {
+    let text = read(manifest);
+    let table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{manifest}: {e}"));
+    table.get("dependencies").and_then(|d| d.as_table()).map(|d| d.keys().cloned().collect()).unwrap_or_default()
+}
+
+#[test]
+fn robots_cannot_reach_the_flow_model_and_only_cellbus_uses_iceoryx2() {
+    // The agent links the protocol and the cell map, never `world` (the flow model); nor does
+    // anything the agent depends on.
+    for manifest in ["agent/Cargo.toml", "cellbus/Cargo.toml", "world/map/Cargo.toml"] {
+        assert!(!dependencies(manifest).iter().any(|d| d == "world"), "{manifest} depends on world");
+    }
+    for manifest in ["agent/Cargo.toml", "world/Cargo.toml", "world/map/Cargo.toml", "harness/Cargo.toml", "tests/Cargo.toml"] {
+        assert!(!dependencies(manifest).iter().any(|d| d == "iceoryx2"), "{manifest} uses iceoryx2 directly");
+    }
+    assert!(dependencies("cellbus/Cargo.toml").iter().any(|d| d == "iceoryx2"));
+}

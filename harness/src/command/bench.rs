@@ -54,8 +54,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         "{:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>7} {:>9} {:>11} {:>10}",
         "N", "ticks/s", "tick p50", "tick p99", "bare p50", "bare p99", "ratio", "start-up", "agent RSS", "world RSS"
     );
-    let stop = AtomicBool::new(false);
+    // SIGINT/SIGTERM end the swarm in order (every process, the shared memory), like `run`.
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
+    }
     for n in sizes {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(ExitCode::from(crate::exit::INTERRUPTED));
+        }
         let control_dt = resolved.scenario.physics.control_dt();
         let mut overrides: Overrides = args.scenario.overrides();
         overrides.robots = Some(n);
@@ -71,6 +78,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             namespace: None,
         };
         let o = swarm::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
+        if o.summary.status != crate::record::Status::Completed {
+            return Ok(ExitCode::from(crate::exit::INTERRUPTED));
+        }
         let bare = fanout::measure(n, args.ticks).with_context(|| format!("the bare fan-out at N = {n} failed"))?;
         let (b50, b99) = (fanout::quantile_ms(&bare.tick_us, 0.5), fanout::quantile_ms(&bare.tick_us, 0.99));
         let mib = |k: Option<u64>| k.map_or("-".to_string(), |k| format!("{:.1} MiB", k as f64 / 1024.0));
