@@ -177,6 +177,12 @@ struct Swarm {
     ns: RunNamespace,
     world: Option<Proc>,
     agents: Vec<Proc>,
+    /// The run directory, for `processes.json`.
+    out: PathBuf,
+    /// Why the run ended, once known; `processes.json` is written from `Drop` if it has not
+    /// been yet (a run that failed while starting has one too).
+    ended: Option<String>,
+    written: bool,
 }
 
 impl Swarm {
@@ -225,6 +231,10 @@ impl Swarm {
 impl Drop for Swarm {
     fn drop(&mut self) {
         self.end_all(Duration::from_secs(2));
+        if !self.written {
+            let ended = self.ended.take().unwrap_or_else(|| "the run failed: see the harness's error message".to_string());
+            write_processes(self, &ended, None, 0, None);
+        }
         if let Err(e) = self.ns.remove() {
             eprintln!(
                 "harness: cannot remove the run's shared memory: {e}; `rm -rf {0}/{1} {0}/{1}_*` removes it",
@@ -323,7 +333,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         bail!("namespace `{}` is in use: `{}` or files prefixed `{}` exist in /dev/shm", ns.id, ns.root().display(), ns.prefix());
     }
     let root = ns.create_root()?;
-    let mut swarm = Swarm { ns: ns.clone(), world: None, agents: Vec::new() };
+    let mut swarm = Swarm { ns: ns.clone(), world: None, agents: Vec::new(), out: opts.out.clone(), ended: None, written: false };
 
     let scenario_path = root.join("scenario.toml");
     std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
@@ -383,8 +393,12 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let mut follow = Follow { lines, progress: Progress::new(opts.progress, s.ticks()) };
     match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l == "ready")? {
         Waited::Line => {}
-        Waited::Stopped => return interrupted_before_start(swarm, opts),
-        Waited::Timeout => bail!("the world process (pid {world_pid}) did not get ready within {} s", connect.as_secs()),
+        Waited::Stopped => return interrupted_before_start(swarm),
+        Waited::Timeout => {
+            let msg = format!("the world process (pid {world_pid}) did not get ready within {} s", connect.as_secs());
+            swarm.ended = Some(msg.clone());
+            bail!(msg)
+        }
     }
     for r in 0..s.robots {
         let mut cmd = Command::new(&agent_bin);
@@ -403,8 +417,12 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     swarm.write_pids();
     let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l.starts_with("connected"))? {
         Waited::Line => started.elapsed(),
-        Waited::Stopped => return interrupted_before_start(swarm, opts),
-        Waited::Timeout => bail!("the robots did not all connect within {} s", connect.as_secs()),
+        Waited::Stopped => return interrupted_before_start(swarm),
+        Waited::Timeout => {
+            let msg = format!("the robots did not all connect within {} s", connect.as_secs());
+            swarm.ended = Some(msg.clone());
+            bail!(msg)
+        }
     };
     tracing::info!(startup_ms = startup.as_millis() as u64, robots = s.robots, "all robots connected");
     follow.progress.start();
@@ -430,8 +448,15 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             }
             None => {
                 if let Some(failure) = check_processes(&mut swarm) {
+                    // A robot ends once the world has told it to stop, which is just after the
+                    // world's `done`: that line may still be on its way through the pipe.
+                    if let Some(done) = follow.wait_for_done(Duration::from_secs(2)) {
+                        break done;
+                    }
+                    // The world's end, if it came meanwhile, is the cause to report.
+                    let failure = check_processes(&mut swarm).filter(|f| f.starts_with("the world")).unwrap_or(failure);
                     follow.progress.finish();
-                    write_processes(&swarm, opts, &failure, Some(startup), 0, None);
+                    write_processes(&mut swarm, &failure, Some(startup), 0, None);
                     bail!("{failure}");
                 }
             }
@@ -453,7 +478,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .take(5)
         .map(|p| format!("robot {} {}", p.robot.unwrap_or(0), describe(p.exit)))
         .collect();
-    write_processes(&swarm, opts, ended, Some(startup), misses, Some(ticks));
+    write_processes(&mut swarm, ended, Some(startup), misses, Some(ticks));
     if !unclean.is_empty() && !done.contains("interrupted") {
         tracing::warn!(?unclean, "some robots did not exit cleanly");
     }
@@ -462,9 +487,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     Ok(Outcome { summary, startup, misses, ticks, world_rss_kib, agent_rss_kib })
 }
 
-fn interrupted_before_start(mut swarm: Swarm, opts: &Options) -> anyhow::Result<Outcome> {
+fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {
     swarm.end_all(Duration::from_secs(2));
-    write_processes(&swarm, opts, "interrupted by a signal before every robot was connected", None, 0, None);
+    write_processes(&mut swarm, "interrupted by a signal before every robot was connected", None, 0, None);
     bail!(Interrupted)
 }
 
@@ -488,8 +513,9 @@ fn check_processes(swarm: &mut Swarm) -> Option<String> {
     None
 }
 
-fn write_processes(swarm: &Swarm, opts: &Options, ended: &str, startup: Option<Duration>, misses: u64, ticks: Option<TickTimes>) {
-    if !opts.out.is_dir() {
+fn write_processes(swarm: &mut Swarm, ended: &str, startup: Option<Duration>, misses: u64, ticks: Option<TickTimes>) {
+    swarm.written = true;
+    if !swarm.out.is_dir() {
         return;
     }
     let file = ProcessesFile {
@@ -500,7 +526,7 @@ fn write_processes(swarm: &Swarm, opts: &Options, ended: &str, startup: Option<D
         ticks,
         processes: swarm.records(),
     };
-    let path = opts.out.join("processes.json");
+    let path = swarm.out.join("processes.json");
     match serde_json::to_string_pretty(&file) {
         Ok(json) => {
             if let Err(e) = std::fs::write(&path, json) {
@@ -542,6 +568,18 @@ impl Follow {
         Some(line)
     }
 
+    /// The world's `done` line if it comes within `grace` (other lines are consumed).
+    fn wait_for_done(&mut self, grace: Duration) -> Option<String> {
+        let until = Instant::now() + grace;
+        while Instant::now() < until {
+            match self.next(Duration::from_millis(50)) {
+                Some(line) if line.starts_with("done") => return Some(line),
+                _ => {}
+            }
+        }
+        None
+    }
+
     /// Wait for a line matching `want`, watching the processes.
     fn until(&mut self, swarm: &mut Swarm, deadline: Instant, stop: &AtomicBool, want: impl Fn(&str) -> bool) -> anyhow::Result<Waited> {
         loop {
@@ -556,7 +594,9 @@ impl Follow {
                 Some(_) => {}
                 None => {
                     if let Some(failure) = check_processes(swarm) {
-                        bail!("the run could not start: {failure}");
+                        let msg = format!("the run could not start: {failure}");
+                        swarm.ended = Some(msg.clone());
+                        bail!(msg);
                     }
                 }
             }
