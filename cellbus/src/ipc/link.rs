@@ -74,9 +74,11 @@ fn link_service(node: &Node<Srv>, robot: RobotId, create: bool) -> Result<LinkFa
         .max_servers(1)
         .max_nodes(2)
         // One request is in flight per tick, but the robot may see its response and send the
-        // next request before the world has let go of the one it answered: room for that.
-        .max_active_requests_per_client(4)
-        .max_response_buffer_size(2)
+        // next request before the world has let go of the one it answered: room for that (and
+        // `RobotLink::send` retries should the server still be full). Every buffer is at its
+        // smallest: larger ones cost time on every send and receive (measured).
+        .max_active_requests_per_client(2)
+        .max_response_buffer_size(1)
         .max_loaned_requests(1)
         .max_borrowed_responses_per_pending_response(1)
         .enable_fire_and_forget_requests(false);
@@ -115,7 +117,7 @@ impl WorldLink {
         let mut servers = Vec::with_capacity(ns.robots as usize);
         for r in 0..ns.robots {
             let service = link_service(&node, RobotId(r), true)?;
-            let server = service.server_builder().create().map_err(|e| LinkError::Service {
+            let server = service.server_builder().max_loaned_responses_per_request(1).create().map_err(|e| LinkError::Service {
                 service: names::robot_link(RobotId(r)),
                 message: format!("cannot create the server: {e:?}"),
             })?;
