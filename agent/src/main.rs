@@ -8,25 +8,60 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use clap::Parser;
+const USAGE: &str = "usage: agent --spec FILE --robot ID [--world-pid PID]
 
-/// One robot of a multi-process swarm. Started by `harness run`, not by hand.
-#[derive(Debug, Parser)]
-#[command(name = "agent", version)]
+One robot of a multi-process swarm, started by `harness run`, not by hand.
+  --spec FILE       the run's agent spec (JSON, written by the harness)
+  --robot ID        this robot's id, 0..N
+  --world-pid PID   the world process, checked whenever the world is silent for a while";
+
+/// The command line. Parsed by hand, not with clap: every robot process would carry clap's
+/// code in its resident memory, and N robots make that count.
+#[derive(Debug)]
 struct Args {
-    /// The run's agent spec (JSON, written by the harness).
-    #[arg(long, value_name = "FILE")]
     spec: PathBuf,
-    /// This robot's id, 0..N.
-    #[arg(long)]
     robot: u32,
-    /// The world process, checked whenever the world is silent for a while.
-    #[arg(long)]
     world_pid: Option<u32>,
 }
 
+fn parse_args() -> Result<Args, String> {
+    let mut spec = None;
+    let mut robot = None;
+    let mut world_pid = None;
+    let mut args = std::env::args().skip(1);
+    while let Some(flag) = args.next() {
+        let mut value = || args.next().ok_or_else(|| format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--spec" => spec = Some(PathBuf::from(value()?)),
+            "--robot" => robot = Some(value()?.parse::<u32>().map_err(|e| format!("--robot: {e}"))?),
+            "--world-pid" => world_pid = Some(value()?.parse::<u32>().map_err(|e| format!("--world-pid: {e}"))?),
+            "--help" | "-h" => return Err(String::new()),
+            "--version" | "-V" => return Err(format!("agent {}", env!("CARGO_PKG_VERSION"))),
+            other => return Err(format!("unexpected argument `{other}`")),
+        }
+    }
+    match (spec, robot) {
+        (Some(spec), Some(robot)) => Ok(Args { spec, robot, world_pid }),
+        _ => Err("--spec and --robot are required".to_string()),
+    }
+}
+
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(msg) if msg.starts_with("agent ") => {
+            println!("{msg}");
+            return ExitCode::SUCCESS;
+        }
+        Err(msg) if msg.is_empty() => {
+            println!("{USAGE}");
+            return ExitCode::SUCCESS;
+        }
+        Err(msg) => {
+            eprintln!("agent: {msg}\n{USAGE}");
+            return ExitCode::from(2);
+        }
+    };
     // A plain level, not an EnvFilter: the filter's regex engine alone would add a megabyte
     // to every robot's resident memory. GYRESWARM_LOG=debug etc. still works.
     let level = std::env::var("GYRESWARM_LOG")

@@ -35,9 +35,13 @@ fn without_wall(sb: &Sandbox, dir: &str) -> serde_json::Value {
 
 /// Run `args` both ways and check the files are identical.
 fn assert_equivalent(robots: &str, t_end: &str, min_moves: u64) {
+    assert_equivalent_with(robots, t_end, &[], min_moves);
+}
+
+fn assert_equivalent_with(robots: &str, t_end: &str, extra: &[&str], min_moves: u64) {
     let sb = Sandbox::new();
     let ns = Namespace::new();
-    let common = ["--robots", robots, "--set", t_end, "--seed", "7", "--quiet"];
+    let common = [&["--robots", robots, "--set", t_end, "--seed", "7", "--quiet"][..], extra].concat();
     let multi = run(&sb, Some(&ns), &[&common[..], &["--out", "multi"]].concat());
     assert_eq!(code(&multi.status), Some(0), "stderr: {}", stderr(&multi));
     let single = run(&sb, None, &[&common[..], &["--out", "single", "--in-process"]].concat());
@@ -73,6 +77,13 @@ fn multi_process_and_in_process_give_identical_results_at_40_robots() {
 fn multi_process_and_in_process_give_identical_results_at_200_robots() {
     // Three auctions (t = 0, 10, 20).
     assert_equivalent("200", "t_end=21", 30);
+}
+
+#[test]
+fn a_swarm_that_starts_in_one_cell_gives_identical_results_too() {
+    // The paper's Case III concentration: every robot in one cell's auction, one auctioneer
+    // for all of them.
+    assert_equivalent_with("150", "t_end=21", &["--set", "initial={cells=[5]}"], 100);
 }
 
 #[test]
