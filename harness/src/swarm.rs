@@ -428,17 +428,35 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     follow.progress.start();
 
     // The run itself: follow progress until the world says done (or stops).
-    let mut sent_stop = false;
     let (mut world_rss_kib, mut agent_rss_kib) = (None, None);
+    // The world reports every 200 ms or after every tick, whichever is later; a tick waits at
+    // most one deadline in each of its (at most three) phases. Silence beyond that, with
+    // room to spare, means the world is stuck.
+    let silence = opts.deadline * 3 + Duration::from_secs(10);
+    let mut last_heard = Instant::now();
+    let mut stop_sent_at: Option<Instant> = None;
     let done = loop {
-        let stopping = stop.load(Ordering::Relaxed);
-        if stopping && !sent_stop {
-            sent_stop = true;
+        if stop.load(Ordering::Relaxed) && stop_sent_at.is_none() {
+            stop_sent_at = Some(Instant::now());
             spawn::signal(world_pid, Signal::TERM);
+        }
+        let stuck = if last_heard.elapsed() > silence {
+            Some(format!("the world process (pid {world_pid}) has reported nothing for {} s: it is stuck", silence.as_secs()))
+        } else if stop_sent_at.is_some_and(|t| t.elapsed() > Duration::from_secs(30)) {
+            Some(format!("the world process (pid {world_pid}) did not end within 30 s of SIGTERM"))
+        } else {
+            None
+        };
+        if let Some(failure) = stuck {
+            follow.progress.finish();
+            swarm.end_all(Duration::from_secs(2));
+            write_processes(&mut swarm, &failure, Some(startup), 0, None);
+            bail!("{failure}; every process was ended");
         }
         match follow.next(Duration::from_millis(100)) {
             Some(line) if line.starts_with("done") => break line,
             Some(_) => {
+                last_heard = Instant::now();
                 if world_rss_kib.is_none() && follow.progress.tick >= s.ticks() / 2 {
                     world_rss_kib = swarm.world.as_ref().and_then(|w| rss_kib(w.pid()));
                     let mut agents: Vec<u64> = swarm.agents.iter().filter_map(|a| rss_kib(a.pid())).collect();

@@ -133,6 +133,24 @@ fn a_world_that_dies_ends_the_run_with_an_error_and_nothing_is_left() {
 }
 
 #[test]
+fn a_world_that_hangs_is_found_out_and_the_run_ends_with_nothing_left() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let args = ["run", "--robots", "8", "--set", "t_end=100000", "--out", "r", "--deadline-ms", "300", "--namespace", ns.id()];
+    let harness = sb.spawn(sb.harness().args(args));
+    // Rows after t = 0: the robots are connected and the run is under way.
+    let ready = wait_until(DEADLINE, || sb.path().join("r/population.csv").exists() && sb.read("r/population.csv").lines().count() > 3);
+    assert!(ready, "the run never got going");
+    let world = ns.recorded_pids()[0];
+    assert!(std::process::Command::new("kill").arg("-STOP").arg(world.to_string()).status().expect("kill").success());
+    // Silence beyond 3 deadlines + 10 s means stuck.
+    let out = harness.wait_output(Duration::from_secs(60));
+    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
+    assert!(stderr(&out).contains("stuck"), "stderr: {}", stderr(&out));
+    assert_clean(&sb, &ns, "r");
+}
+
+#[test]
 fn missing_binaries_are_named_with_the_command_that_builds_them() {
     let sb = Sandbox::new();
     let out = sb.run(sb.harness().args(["run", "--robots", "5", "--out", "r"]).env("GYRESWARM_BIN_DIR", sb.path()), DEADLINE);
