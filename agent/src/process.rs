@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_alive};
+use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_alive};
 use cellbus::{Bid, CellId, Command, Mode, RobotId};
 
 use crate::config::{Policy, Schedule};
@@ -82,11 +82,17 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     // The auction this robot bid in at the previous tick: (cell, round).
     let mut pending: Option<(CellId, u64)> = None;
     let mut bids: Vec<Bid> = Vec::new();
+    // An answer that arrived where another was expected (the robot fell behind and the world
+    // moved on): it starts the next iteration.
+    let mut next: Option<ToRobot> = None;
     loop {
-        let msg = match link.recv(patience, stop, alive) {
-            Ok(m) => m,
-            Err(cellbus::ipc::LinkError::Stopped) => return Ok(End::Signalled),
-            Err(e) => return Err(link_err(e)),
+        let msg = match next.take() {
+            Some(m) => m,
+            None => match link.recv(patience, stop, alive) {
+                Ok(m) => m,
+                Err(cellbus::ipc::LinkError::Stopped) => return Ok(End::Signalled),
+                Err(e) => return Err(link_err(e)),
+            },
         };
         let tick = msg.sample.tick;
         drop(retired.take());
@@ -94,9 +100,29 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             Some(ToRobotKind::Sample) => {}
             Some(ToRobotKind::Stop) => return Ok(End::Stopped),
             Some(ToRobotKind::Idle) => {
-                // Quarantined by the world: no sample, no step, no auction.
-                pending = None;
+                // Quarantined by the world: no sample, no step, no bid. Its last bid still
+                // counts for its cell-mates (as in the in-process run), so an auctioneer
+                // publishes the round's set before it lets go of the bus.
+                if let Some((cell, round)) = pending.take()
+                    && let Some(m) = member.as_mut().filter(|m| m.cell() == cell && m.is_auctioneer())
+                {
+                    m.round_set(round, Instant::now(), &mut bids).map_err(cell_err)?;
+                }
                 retired = member.take();
+                // It keeps in step with the barrier of auction ticks like every robot.
+                if schedule.is_some_and(|s| s.is_auction(tick)) {
+                    link.send(ToWorld::new(ToWorldKind::Ready, quiet(tick)), SEND_PATIENCE).map_err(link_err)?;
+                    match link.recv(patience, stop, alive) {
+                        Ok(m) if m.kind() == Some(ToRobotKind::Go) => {}
+                        Ok(m) if m.kind() == Some(ToRobotKind::Stop) => return Ok(End::Stopped),
+                        Ok(m) => {
+                            next = Some(m);
+                            continue;
+                        }
+                        Err(cellbus::ipc::LinkError::Stopped) => return Ok(End::Signalled),
+                        Err(e) => return Err(link_err(e)),
+                    }
+                }
                 link.send(ToWorld::new(ToWorldKind::Command, quiet(tick)), SEND_PATIENCE).map_err(link_err)?;
                 continue;
             }
@@ -145,7 +171,14 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             match go.kind() {
                 Some(ToRobotKind::Go) => {}
                 Some(ToRobotKind::Stop) => return Ok(End::Stopped),
-                _ => return Err(AgentError::Protocol { robot: r, tick, kind: go.kind, expected: "go" }),
+                Some(ToRobotKind::Sample | ToRobotKind::Idle) => {
+                    // Too late for this tick's barrier: the world has moved on. Skip the tick
+                    // (no step, no bid) and take the new one.
+                    tracing::warn!(robot = r, tick, "missed the auction barrier; skipping to tick {}", go.sample.tick);
+                    next = Some(go);
+                    continue;
+                }
+                None => return Err(AgentError::Protocol { robot: r, tick, kind: go.kind, expected: "go" }),
             }
         }
 

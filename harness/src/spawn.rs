@@ -16,11 +16,16 @@ use rustix::process::{Pid, Signal};
 /// Spawn `command` as described above.
 pub fn spawn(command: &mut Command) -> std::io::Result<Child> {
     command.process_group(0);
+    let parent = rustix::process::getpid();
     // SAFETY: the closure runs in the forked child before exec and only makes two system
     // calls, both async-signal-safe; it touches no memory shared with the parent.
     unsafe {
-        command.pre_exec(|| {
+        command.pre_exec(move || {
             rustix::process::set_parent_process_death_signal(Some(Signal::TERM))?;
+            // Had the harness died before that call, no signal would come: stop here.
+            if rustix::process::getppid() != Some(parent) {
+                return Err(std::io::Error::other("the harness died while starting this process"));
+            }
             // Mark every fd above stderr close-on-exec rather than closing it, so std's own
             // exec-error pipe (already close-on-exec) keeps working.
             let rc = libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, libc::CLOSE_RANGE_CLOEXEC);

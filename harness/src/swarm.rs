@@ -348,7 +348,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         desired: desired.to_vec(),
         namespace: ns.id.clone(),
         shm: ns.shm.clone(),
-        set_wait_ms: opts.deadline.as_millis() as u64,
+        // Well inside the command deadline: a member that waits in vain for its cell's set
+        // still answers in time.
+        set_wait_ms: (opts.deadline / 2).as_millis() as u64,
         patience_ms: 500,
     };
     spec.write(&spec_path).with_context(|| format!("cannot write `{}`", spec_path.display()))?;
@@ -401,6 +403,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
     }
     for r in 0..s.robots {
+        if stop.load(Ordering::Relaxed) {
+            swarm.write_pids();
+            return interrupted_before_start(swarm);
+        }
         let mut cmd = Command::new(&agent_bin);
         cmd.arg("--spec")
             .arg(&spec_path)
@@ -498,7 +504,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .collect();
     write_processes(&mut swarm, ended, Some(startup), misses, Some(ticks));
     if !unclean.is_empty() && !done.contains("interrupted") {
-        tracing::warn!(?unclean, "some robots did not exit cleanly");
+        // The results are complete and kept, but a robot that did not end cleanly is a fault
+        // of the run worth an error.
+        bail!("the run completed and its results are in `{}`, but robots did not exit cleanly: {}", opts.out.display(), unclean.join(", "));
     }
     let summary = read_summary(&opts.out)?;
     drop(swarm);

@@ -27,6 +27,11 @@ fn assert_clean(sb: &Sandbox, ns: &Namespace, out: &str) {
     assert!(ns.files().is_empty(), "left in /dev/shm: {:?}", ns.files());
 }
 
+/// Lines of a run's `population.csv` so far (0 if it does not exist yet).
+fn rows(sb: &Sandbox, dir: &str) -> usize {
+    std::fs::read_to_string(sb.path().join(dir).join("population.csv")).map_or(0, |t| t.lines().count())
+}
+
 fn without_wall(sb: &Sandbox, dir: &str) -> serde_json::Value {
     let mut s = sb.json(format!("{dir}/summary.json"));
     s.as_object_mut().expect("object").remove("wall_s");
@@ -106,8 +111,9 @@ fn a_robot_that_dies_ends_the_run_with_an_error_naming_it_and_nothing_is_left() 
     let sb = Sandbox::new();
     let ns = Namespace::new();
     let harness = sb.spawn(sb.harness().args(["run", "--robots", "12", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
-    // The pids file lists the world first, then the robots once all are started.
-    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && sb.path().join("r/population.csv").exists());
+    // The pids file lists the world first, then the robots once all are started; rows after
+    // t = 0 mean the run is under way.
+    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && rows(&sb, "r") > 3);
     assert!(ready, "the run never got going");
     let victim = ns.recorded_pids()[5];
     assert!(std::process::Command::new("kill").arg("-KILL").arg(victim.to_string()).status().expect("kill").success());
@@ -122,7 +128,7 @@ fn a_world_that_dies_ends_the_run_with_an_error_and_nothing_is_left() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
     let harness = sb.spawn(sb.harness().args(["run", "--robots", "12", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
-    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && sb.path().join("r/population.csv").exists());
+    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && rows(&sb, "r") > 3);
     assert!(ready, "the run never got going");
     let world = ns.recorded_pids()[0];
     assert!(std::process::Command::new("kill").arg("-KILL").arg(world.to_string()).status().expect("kill").success());
@@ -139,7 +145,7 @@ fn a_world_that_hangs_is_found_out_and_the_run_ends_with_nothing_left() {
     let args = ["run", "--robots", "8", "--set", "t_end=100000", "--out", "r", "--deadline-ms", "300", "--namespace", ns.id()];
     let harness = sb.spawn(sb.harness().args(args));
     // Rows after t = 0: the robots are connected and the run is under way.
-    let ready = wait_until(DEADLINE, || sb.path().join("r/population.csv").exists() && sb.read("r/population.csv").lines().count() > 3);
+    let ready = wait_until(DEADLINE, || rows(&sb, "r") > 3);
     assert!(ready, "the run never got going");
     let world = ns.recorded_pids()[0];
     assert!(std::process::Command::new("kill").arg("-STOP").arg(world.to_string()).status().expect("kill").success());
@@ -147,6 +153,50 @@ fn a_world_that_hangs_is_found_out_and_the_run_ends_with_nothing_left() {
     let out = harness.wait_output(Duration::from_secs(60));
     assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
     assert!(stderr(&out).contains("stuck"), "stderr: {}", stderr(&out));
+    assert_clean(&sb, &ns, "r");
+}
+
+#[test]
+fn a_robot_stalled_past_its_deadlines_rejoins_and_the_run_completes() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    // 30,000 ticks: a few seconds of run around a stall of 0.3 s.
+    let args = ["run", "--robots", "10", "--set", "t_end=3000", "--out", "r", "--deadline-ms", "50", "--namespace", ns.id()];
+    let harness = sb.spawn(sb.harness().args(args));
+    assert!(wait_until(DEADLINE, || ns.recorded_pids().len() == 11 && rows(&sb, "r") > 3), "the run never got going");
+    let robot = ns.recorded_pids()[3].to_string();
+    let kill = |sig: &str| assert!(std::process::Command::new("kill").arg(sig).arg(&robot).status().expect("kill").success());
+    kill("-STOP");
+    std::thread::sleep(Duration::from_millis(300));
+    kill("-CONT");
+    let out = harness.wait_output(DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let processes = sb.json("r/processes.json");
+    let misses = processes["misses"].as_u64().expect("misses");
+    // It missed the ticks of its stall (the world goes on without it: u = 0), not every tick
+    // after it: once it answers again it is served again.
+    assert!((1..15_000).contains(&misses), "{misses} missed robot-ticks of 30000");
+    for p in processes["processes"].as_array().expect("array") {
+        assert_eq!(p["exit"]["code"], 0, "{p}");
+    }
+    assert_eq!(sb.json("r/summary.json")["status"], "completed");
+    assert_clean(&sb, &ns, "r");
+}
+
+#[test]
+fn quarantined_robots_keep_in_step_and_end_cleanly() {
+    // A flow this strong makes every position non-finite at once: the world quarantines the
+    // whole swarm, answers `Idle` from then on, and every robot must still end with 0.
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let out = run(&sb, Some(&ns), &["--robots", "6", "--set", "t_end=21", "--set", "flow.A=1e308", "--out", "r", "--quiet"]);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let processes = sb.json("r/processes.json");
+    assert_eq!(processes["misses"], 0);
+    for p in processes["processes"].as_array().expect("array") {
+        assert_eq!(p["exit"]["code"], 0, "{p}");
+    }
+    assert_eq!(sb.json("r/summary.json")["quarantined"].as_array().map(Vec::len), Some(6));
     assert_clean(&sb, &ns, "r");
 }
 

@@ -192,12 +192,16 @@ fn world_tick(
     }
     let tick = world.tick();
     let n = waiting.len();
-    let awaited = link.answer_all(waiting, |robot| match world.sample(robot) {
-        Some(mut s) => {
-            s.sent_ns = now_ns();
-            ToRobot::new(ToRobotKind::Sample, s)
-        }
-        None => ToRobot::new(ToRobotKind::Idle, bare_sample(tick, robot)),
+    // Every held request gets this tick's sample, also one left over from a tick the robot
+    // missed: that brings it back into step.
+    let awaited = link.answer_all(waiting, |robot, _| {
+        Some(match world.sample(robot) {
+            Some(mut s) => {
+                s.sent_ns = now_ns();
+                ToRobot::new(ToRobotKind::Sample, s)
+            }
+            None => ToRobot::new(ToRobotKind::Idle, bare_sample(tick, robot)),
+        })
     })?;
     stats.misses += (n - awaited) as u64;
 
@@ -208,7 +212,12 @@ fn world_tick(
         if missing > 0 {
             tracing::warn!(tick, missing, "robots missed the auction barrier");
         }
-        awaited = link.answer_all(waiting, |robot| ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))?;
+        // Only this tick's `Ready`s get `Go`; anything else stays held for the next tick.
+        let go = |robot: RobotId, m: &ToWorld| {
+            (m.kind() == Some(ToWorldKind::Ready) && m.command.tick == tick)
+                .then(|| ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))
+        };
+        awaited = link.answer_all(waiting, go)?;
         stats.misses += (n - awaited) as u64;
     }
 
@@ -241,7 +250,7 @@ fn stop_robots(link: &mut WorldLink, n: usize) {
     if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, |_, _| true) {
         tracing::warn!(error = %e, "cannot collect the robots' last requests");
     }
-    if let Err(e) = link.answer_all(&mut waiting, |robot| ToRobot::new(ToRobotKind::Stop, bare_sample(0, robot))) {
+    if let Err(e) = link.answer_all(&mut waiting, |robot, _| Some(ToRobot::new(ToRobotKind::Stop, bare_sample(0, robot)))) {
         tracing::warn!(error = %e, "cannot tell the robots to stop");
     }
 }

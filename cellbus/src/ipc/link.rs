@@ -92,6 +92,7 @@ pub struct WorldLink {
     _node: Node<Srv>,
     servers: Vec<LinkServer>,
     held: Vec<Option<Held>>,
+    answers: Vec<Option<ToRobot>>,
     clock: TickClock,
 }
 
@@ -131,25 +132,28 @@ impl WorldLink {
         let clock =
             TickClock::create(&path).map_err(|e| LinkError::Setup(format!("cannot create the tick clock `{}`: {e}", path.display())))?;
         clock.expect(ns.robots);
-        Ok(WorldLink { _cells: cells, _node: node, servers, held, clock })
+        Ok(WorldLink { _cells: cells, _node: node, servers, held, answers: Vec::new(), clock })
     }
 
-    /// Wait until every robot with `waiting[i]` has sent a request, or until `deadline`, or
-    /// until `stop` is set. `on(robot, message)` sees each request as it arrives (the request
-    /// is held, to be answered by `answer_all`), and clears `waiting[i]` by returning true; a
-    /// request it rejects (false: stale or unexpected) is dropped and the robot stays awaited.
-    /// Returns how many robots are still awaited.
+    /// Wait until every robot with `waiting[i]` has sent a request `on` accepts, or until
+    /// `deadline`, or until `stop` is set. `on(robot, message)` judges each request as it
+    /// arrives; true clears `waiting[i]`. Every request is held, accepted or not, so no robot
+    /// is ever left without an answer: a rejected one (late, from an earlier phase) is answered
+    /// at the next `answer_all`, which brings that robot back into step. A robot whose
+    /// request was rejected is no longer awaited (it will not send another). Returns how many
+    /// awaited robots gave no accepted request.
     pub fn collect(
         &mut self,
         waiting: &mut [bool],
-        mut missing: usize,
+        missing: usize,
         deadline: Instant,
         stop: &AtomicBool,
         mut on: impl FnMut(RobotId, &ToWorld) -> bool,
     ) -> Result<usize, LinkError> {
         let target = missing as u32;
+        let mut tally = Tally { missing, rejected: 0 };
         let mut looked = false;
-        while missing > 0 {
+        while tally.missing > 0 {
             if stop.load(Ordering::Relaxed) {
                 return Err(LinkError::Stopped);
             }
@@ -157,31 +161,26 @@ impl WorldLink {
             let seen = self.clock.replies_now();
             let now = Instant::now();
             if seen >= target || now >= deadline {
-                missing = self.look(waiting, missing, &mut on)?;
+                self.look(waiting, &mut tally, &mut on)?;
                 looked = true;
             }
-            if missing == 0 || now >= deadline {
+            if tally.missing == 0 || now >= deadline {
                 break;
             }
             if let Waited::Interrupted = self.clock.wait_replies(seen, (deadline - now).min(SLICE)) {
                 continue;
             }
         }
-        if !looked && missing > 0 {
-            missing = self.look(waiting, missing, &mut on)?;
+        if !looked {
+            self.look(waiting, &mut tally, &mut on)?;
         }
-        Ok(missing)
+        Ok(tally.missing + tally.rejected)
     }
 
-    /// Take the request of every awaited robot that has one.
-    fn look(
-        &mut self,
-        waiting: &mut [bool],
-        mut missing: usize,
-        on: &mut impl FnMut(RobotId, &ToWorld) -> bool,
-    ) -> Result<usize, LinkError> {
+    /// Take the request of every robot that has one and is not held yet.
+    fn look(&mut self, waiting: &mut [bool], tally: &mut Tally, on: &mut impl FnMut(RobotId, &ToWorld) -> bool) -> Result<(), LinkError> {
         for (id, server) in self.servers.iter().enumerate() {
-            if !waiting[id] {
+            if self.held[id].is_some() {
                 continue;
             }
             let request = server
@@ -189,13 +188,17 @@ impl WorldLink {
                 .map_err(|e| LinkError::Receive { service: names::robot_link(RobotId(id as u32)), message: format!("{e:?}") })?;
             let Some(request) = request else { continue };
             let message = *request.payload();
-            if on(RobotId(id as u32), &message) {
-                self.held[id] = Some(request);
+            let accepted = on(RobotId(id as u32), &message);
+            self.held[id] = Some(request);
+            if waiting[id] {
                 waiting[id] = false;
-                missing -= 1;
+                tally.missing -= 1;
+                if !accepted {
+                    tally.rejected += 1;
+                }
             }
         }
-        Ok(missing)
+        Ok(())
     }
 
     /// Whether robot `robot` has a request waiting for an answer.
@@ -203,24 +206,38 @@ impl WorldLink {
         self.held.get(robot.index()).is_some_and(Option::is_some)
     }
 
-    /// Answer every robot that has a held request with `answer(robot)`, then wake them all.
-    /// `answered[i]` says who was answered (and so will ask again); returns how many.
-    pub fn answer_all(&mut self, answered: &mut [bool], mut answer: impl FnMut(RobotId) -> ToRobot) -> Result<usize, LinkError> {
-        let count = self.held.iter().filter(|h| h.is_some()).count();
+    /// Answer held requests, then wake every robot: `answer(robot, request)` gives the answer,
+    /// or None to keep that request held for a later phase. `answered[i]` says who was
+    /// answered (and so will ask again); returns how many.
+    pub fn answer_all(
+        &mut self,
+        answered: &mut [bool],
+        mut answer: impl FnMut(RobotId, &ToWorld) -> Option<ToRobot>,
+    ) -> Result<usize, LinkError> {
+        self.answers.clear();
+        for (i, slot) in self.held.iter().enumerate() {
+            self.answers.push(slot.as_ref().and_then(|request| answer(RobotId(i as u32), request.payload())));
+        }
+        let count = self.answers.iter().filter(|a| a.is_some()).count();
         // Before any answer goes out, so no reply to it can be counted for the old phase.
         self.clock.expect(count as u32);
         for (i, slot) in self.held.iter_mut().enumerate() {
             answered[i] = false;
+            let Some(message) = self.answers[i] else { continue };
             let Some(request) = slot.take() else { continue };
             let robot = RobotId(i as u32);
-            request
-                .send_copy(answer(robot))
-                .map_err(|e| LinkError::Send { service: names::robot_link(robot), message: format!("{e:?}") })?;
+            request.send_copy(message).map_err(|e| LinkError::Send { service: names::robot_link(robot), message: format!("{e:?}") })?;
             answered[i] = true;
         }
         self.clock.wake_all();
         Ok(count)
     }
+}
+
+/// Counts of one `collect`.
+struct Tally {
+    missing: usize,
+    rejected: usize,
 }
 
 /// A robot's end: its link's client and the tick clock.
