@@ -10,6 +10,9 @@ pub enum Policy {
     Auction,
     /// A passive drifter that never actuates (the paper's "no control" runs).
     Passive,
+    /// The paper's comparison: a centrally precomputed optimal allocation, each robot tracking
+    /// a straight line to its target cell's centre with a PID follower (`[controller.baseline]`).
+    Baseline,
 }
 
 /// The scenario's `[controller]` table. Times are in the flow's time units ("s" in the paper).
@@ -33,11 +36,45 @@ pub struct ControllerConfig {
     /// Measured flow speed below which the perpendicular of eq. (3) is undefined and the
     /// controller uses the radial direction from the centroid instead. Default 1e-9.
     pub flow_floor: f64,
+    /// The baseline's trajectory follower (used when `policy = "baseline"`).
+    pub baseline: BaselineConfig,
+}
+
+/// The `[controller.baseline]` table: a straight line from the robot's start to its target
+/// cell's centre at `speed`, followed with u = v_ref + kp e + ki integral(e) + kd de/dt (e =
+/// reference - position; the flow is a disturbance the feedback rejects), |u| <= `u_max`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaselineConfig {
+    /// Speed along the planned line, in length units per time unit. Default 1.
+    pub speed: f64,
+    /// Proportional gain, per time unit. Default 1.
+    pub kp: f64,
+    /// Integral gain, per time unit squared. Default 0.05.
+    pub ki: f64,
+    /// Derivative gain (dimensionless). Default 0.1.
+    pub kd: f64,
+    /// Largest control speed |u|. Default 4 (more than the flow's peak pi A = 1.57 of Case I).
+    pub u_max: f64,
+}
+
+impl Default for BaselineConfig {
+    fn default() -> BaselineConfig {
+        BaselineConfig { speed: 1.0, kp: 1.0, ki: 0.05, kd: 0.1, u_max: 4.0 }
+    }
 }
 
 impl Default for ControllerConfig {
     fn default() -> ControllerConfig {
-        ControllerConfig { policy: Policy::Auction, t_a: 10.0, t_c: 8.0, c: 2.0, d_min: 8.0, flow_floor: 1e-9 }
+        ControllerConfig {
+            policy: Policy::Auction,
+            t_a: 10.0,
+            t_c: 8.0,
+            c: 2.0,
+            d_min: 8.0,
+            flow_floor: 1e-9,
+            baseline: BaselineConfig::default(),
+        }
     }
 }
 
@@ -59,6 +96,9 @@ pub enum ScheduleError {
     /// T_c is negative, not finite, or larger than T_a.
     #[error("T_c = {t_c} must lie in [0, T_a = {t_a}]")]
     ActuationWindow { t_c: f64, t_a: f64 },
+    /// A baseline robot was built without the target cell the plan gives it.
+    #[error("the baseline controller of robot {0} needs its planned target cell")]
+    BaselineTarget(u32),
 }
 
 impl Schedule {

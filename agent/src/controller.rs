@@ -32,16 +32,20 @@ pub struct Output {
 pub enum Controller {
     Auction(Auction),
     Passive(Passive),
+    Baseline(Baseline),
 }
 
 impl Controller {
-    /// The controller for `robot`, for a control period of `control_dt` time units.
+    /// The controller for `robot`, for a control period of `control_dt` time units. `target`
+    /// is the cell the baseline's plan (`cellmap::assign`) gives this robot; the other
+    /// policies ignore it.
     pub fn new(
         robot: RobotId,
         config: &ControllerConfig,
         control_dt: f64,
         map: Arc<CellMap>,
         desired: Arc<[u32]>,
+        target: Option<CellId>,
     ) -> Result<Controller, ScheduleError> {
         Ok(match config.policy {
             Policy::Auction => {
@@ -59,6 +63,18 @@ impl Controller {
                 })
             }
             Policy::Passive => Controller::Passive(Passive { robot }),
+            Policy::Baseline => {
+                let target = target.filter(|c| c.index() < map.len()).ok_or(ScheduleError::BaselineTarget(robot.0))?;
+                Controller::Baseline(Baseline {
+                    robot,
+                    config: config.baseline.clone(),
+                    control_dt,
+                    goal: map.centroid(target),
+                    start: None,
+                    integral: Point::zeros(),
+                    last_error: None,
+                })
+            }
         })
     }
 
@@ -67,6 +83,7 @@ impl Controller {
         match self {
             Controller::Auction(a) => a.step(sample, bids),
             Controller::Passive(p) => p.step(sample),
+            Controller::Baseline(b) => b.step(sample),
         }
     }
 
@@ -75,6 +92,7 @@ impl Controller {
         match self {
             Controller::Auction(a) => a.robot,
             Controller::Passive(p) => p.robot,
+            Controller::Baseline(b) => b.robot,
         }
     }
 }
@@ -88,6 +106,54 @@ pub struct Passive {
 impl Passive {
     fn step(&mut self, sample: &Sample) -> Output {
         let command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: Mode::Passive as u32, u: [0.0; 2] };
+        Output { command, bid: None }
+    }
+}
+
+/// The paper's comparison baseline: its target cell was planned before the run; it tracks a
+/// straight line from where it started to that cell's centre at a fixed speed, with a PID
+/// follower that treats the flow as a disturbance, and then holds station there. It never
+/// bids. Its effort is the world's integral of |u| dt, as for every policy.
+#[derive(Debug, Clone)]
+pub struct Baseline {
+    robot: RobotId,
+    config: crate::config::BaselineConfig,
+    control_dt: f64,
+    goal: Point,
+    /// Where and when the robot started (its first sample).
+    start: Option<(Point, f64)>,
+    integral: Point,
+    last_error: Option<Point>,
+}
+
+impl Baseline {
+    fn step(&mut self, sample: &Sample) -> Output {
+        let pos = Point::new(sample.pos[0], sample.pos[1]);
+        let (p0, t0) = *self.start.get_or_insert((pos, sample.t));
+        let line = self.goal - p0;
+        let length = line.norm();
+        let dir = if length > 0.0 { line / length } else { Point::zeros() };
+        let along = (self.config.speed * (sample.t - t0)).min(length);
+        let reference = p0 + dir * along;
+        let arrived = along >= length;
+        let v_ref = if arrived { Point::zeros() } else { dir * self.config.speed };
+        let error = reference - pos;
+        let derivative = self.last_error.map_or(Point::zeros(), |e| (error - e) / self.control_dt);
+        self.last_error = Some(error);
+        let c = &self.config;
+        let mut u = v_ref + error * c.kp + (self.integral + error * self.control_dt) * c.ki + derivative * c.kd;
+        let speed = u.norm();
+        if speed > c.u_max {
+            // Saturated: clip, and hold the integral (no wind-up).
+            u *= c.u_max / speed;
+        } else {
+            self.integral += error * self.control_dt;
+        }
+        if !u.x.is_finite() || !u.y.is_finite() {
+            u = Point::zeros();
+        }
+        let mode = if arrived { Mode::Hold } else { Mode::Transit };
+        let command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: mode as u32, u: [u.x, u.y] };
         Output { command, bid: None }
     }
 }
@@ -249,7 +315,7 @@ mod tests {
 
     fn controller(robot: u32, desired: Vec<u32>) -> Controller {
         let config = ControllerConfig::default();
-        Controller::new(RobotId(robot), &config, DT, map(), desired.into()).expect("schedule fits")
+        Controller::new(RobotId(robot), &config, DT, map(), desired.into(), None).expect("schedule fits")
     }
 
     fn sample(robot: u32, tick: u64, pos: [f64; 2], flow: [f64; 2]) -> Sample {
@@ -453,11 +519,36 @@ mod tests {
     #[test]
     fn a_passive_drifter_never_actuates_or_bids() {
         let config = ControllerConfig { policy: Policy::Passive, ..ControllerConfig::default() };
-        let mut c = Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into()).expect("passive");
+        let mut c = Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), None).expect("passive");
         for tick in 0..200 {
             let out = c.step(&sample(3, tick, [39.0, 39.0], [1.0, 0.0]), &[]);
             assert_eq!(out.command.u, [0.0, 0.0]);
             assert_eq!(out.bid, None);
         }
+    }
+
+    #[test]
+    fn the_baseline_tracks_its_line_into_its_target_cell_and_holds_there() {
+        // Still water, exact kinematics: x += u dt. From the bottom-left cell to cell 10's
+        // centre (50, 50).
+        let config = ControllerConfig { policy: Policy::Baseline, ..ControllerConfig::default() };
+        let mut c = Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), Some(CellId(10))).expect("target given");
+        let mut pos = Point::new(5.0, 5.0);
+        let mut modes = Vec::new();
+        for tick in 0..1200u64 {
+            let sample = Sample { tick, sent_ns: 0, robot: 3, _pad: 0, t: tick as f64 * DT, pos: [pos.x, pos.y], flow: [0.0; 2] };
+            let out = c.step(&sample, &[]);
+            assert!(out.bid.is_none(), "the baseline never bids");
+            let u = Point::new(out.command.u[0], out.command.u[1]);
+            assert!(u.norm() <= config.baseline.u_max + 1e-12);
+            modes.push(out.command.mode());
+            pos += u * DT;
+        }
+        assert!((pos - Point::new(50.0, 50.0)).norm() < 0.05, "ends at the centre of cell 10, not {pos:?}");
+        assert_eq!(map().locate(pos), Some(CellId(10)));
+        assert_eq!(modes[0], Some(Mode::Transit));
+        assert_eq!(modes.last().copied().flatten(), Some(Mode::Hold));
+        // Without its planned target it refuses to exist rather than guess.
+        assert!(matches!(Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), None), Err(ScheduleError::BaselineTarget(3))));
     }
 }

@@ -11,5 +11,5 @@ pub mod controller;
 pub mod process;
 pub mod spec;
 
-pub use config::{ControllerConfig, Policy, Schedule, ScheduleError};
+pub use config::{BaselineConfig, ControllerConfig, Policy, Schedule, ScheduleError};
 pub use controller::{Controller, Output};

@@ -52,14 +52,15 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let map = Arc::new(spec.cell_map(spec_path)?);
     let desired: Arc<[u32]> = spec.desired.clone().into();
     let r = robot.0;
-    let mut controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(&map), desired)
+    let target = spec.targets.get(robot.index()).map(|&c| CellId(c));
+    let mut controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(&map), desired, target)
         .map_err(|source| AgentError::Controller { robot: r, source })?;
     let schedule = match spec.controller.policy {
         Policy::Auction => Some(
             Schedule::new(spec.controller.t_a, spec.controller.t_c, spec.control_dt)
                 .map_err(|source| AgentError::Controller { robot: r, source })?,
         ),
-        Policy::Passive => None,
+        Policy::Passive | Policy::Baseline => None,
     };
     let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells: map.len() as u32 };
     let link_err = |source| AgentError::Link { robot: r, source };

@@ -25,6 +25,10 @@ pub struct AgentSpec {
     pub bounds: Rect,
     /// N-bar per cell.
     pub desired: Vec<u32>,
+    /// The baseline's plan: robot i's target cell (empty for the other policies). The baseline
+    /// is centralised by nature; this is its precomputed allocation, nothing more.
+    #[serde(default)]
+    pub targets: Vec<u32>,
     /// The run's namespace id and the tmpfs directory its root is in.
     pub namespace: String,
     pub shm: std::path::PathBuf,

@@ -75,11 +75,17 @@ pub enum Mode {
     Leave = 3,
     /// Outside the workspace: no cell, no control, no bid.
     Outside = 4,
+    /// The baseline, on its way along its planned straight line to its target cell's centre.
+    Transit = 5,
+    /// The baseline, holding station at its target cell's centre.
+    Hold = 6,
 }
 
 impl Mode {
     pub fn from_u32(v: u32) -> Option<Mode> {
-        [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside].into_iter().find(|m| *m as u32 == v)
+        [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside, Mode::Transit, Mode::Hold]
+            .into_iter()
+            .find(|m| *m as u32 == v)
     }
 
     pub fn name(self) -> &'static str {
@@ -89,6 +95,8 @@ impl Mode {
             Mode::StayActive => "stay-active",
             Mode::Leave => "leave",
             Mode::Outside => "outside",
+            Mode::Transit => "transit",
+            Mode::Hold => "hold",
         }
     }
 }
@@ -127,7 +135,7 @@ mod tests {
 
     #[test]
     fn modes_round_trip_through_their_wire_value() {
-        for m in [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside] {
+        for m in [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside, Mode::Transit, Mode::Hold] {
             assert_eq!(Mode::from_u32(m as u32), Some(m));
         }
         assert_eq!(Mode::from_u32(99), None);

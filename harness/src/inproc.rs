@@ -31,6 +31,9 @@ pub enum RunError {
     /// T_a or T_c do not fit the control period.
     #[error("cannot build the controllers")]
     Controller(#[from] agent::ScheduleError),
+    /// The baseline's plan cannot be made.
+    #[error("cannot plan the baseline's allocation")]
+    Plan(#[from] cellmap::AssignError),
     /// A result file could not be written; what was written before stays.
     #[error("cannot write results")]
     Io(#[from] std::io::Error),
@@ -54,8 +57,15 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     )?;
     let n = scenario.robots as usize;
     let control_dt = scenario.physics.control_dt();
+    let targets = match scenario.controller.policy {
+        agent::Policy::Baseline => world::plan::baseline_targets(&world, &desired)?,
+        _ => Vec::new(),
+    };
     let mut controllers = (0..scenario.robots)
-        .map(|r| Controller::new(RobotId(r), &scenario.controller, control_dt, Arc::clone(&map), Arc::clone(&desired)))
+        .map(|r| {
+            let target = targets.get(r as usize).copied();
+            Controller::new(RobotId(r), &scenario.controller, control_dt, Arc::clone(&map), Arc::clone(&desired), target)
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let mut bus = LocalBus::new(map.len());
     // The cell each robot bid to at the previous tick: where its deliveries come from.
@@ -218,6 +228,16 @@ mod tests {
         assert!(surplus > 50, "the initial uniform swarm has a surplus in the centre cells");
         assert_eq!(sink.rows[1].leaving, 0, "tick 0 acts on the initial task, STAY");
         assert_eq!(sink.rows[2].leaving, surplus);
+    }
+
+    #[test]
+    fn in_a_noise_free_flow_every_baseline_robot_reaches_its_target_cell() {
+        // The plan gives every cell exactly its desired count, and the PID follower gets each
+        // robot there against the gyres: the final population is the desired one exactly.
+        let (summary, _) = run("baseline", 200, &["t_end=200", "noise.I=0"]);
+        assert_eq!(summary.population_final, summary.desired);
+        assert_eq!(summary.rmse_final, 0.0);
+        assert!(summary.effort_mean > 0.0);
     }
 
     #[test]

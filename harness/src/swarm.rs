@@ -338,7 +338,24 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let scenario_path = root.join("scenario.toml");
     std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
     let spec_path = root.join("agent.json");
+    // The baseline's plan needs the initial positions: the same World the world process
+    // builds, made here only to read them.
+    let targets: Vec<u32> = if s.controller.policy == agent::Policy::Baseline {
+        let world = world::World::new(
+            Box::new(world::MultiGyre::new(s.flow.clone())),
+            std::sync::Arc::new(map.clone()),
+            s.noise.clone(),
+            s.physics.clone(),
+            s.robots,
+            s.seed,
+            &s.initial,
+        )?;
+        world::plan::baseline_targets(&world, &desired)?.into_iter().map(|c| c.0).collect()
+    } else {
+        Vec::new()
+    };
     let spec = AgentSpec {
+        targets,
         robots: s.robots,
         control_dt: s.physics.control_dt(),
         controller: s.controller.clone(),

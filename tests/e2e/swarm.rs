@@ -92,6 +92,13 @@ fn a_swarm_that_starts_in_one_cell_gives_identical_results_too() {
 }
 
 #[test]
+fn the_baseline_gives_identical_results_in_both_modes() {
+    // Its plan is made from the initial state in the harness for the robots and in-process
+    // for the reference: both must agree, and so must the runs.
+    assert_equivalent_with("40", "t_end=30", &["--set", "controller.policy=\"baseline\""], 10);
+}
+
+#[test]
 fn sigint_ends_every_process_keeps_the_results_and_removes_the_shared_memory() {
     let sb = Sandbox::new();
     let ns = Namespace::new();

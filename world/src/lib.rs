@@ -13,6 +13,7 @@
 pub mod flow;
 pub mod metrics;
 pub mod physics;
+pub mod plan;
 pub mod record;
 pub mod rng;
 pub mod scenario;

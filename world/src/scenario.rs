@@ -104,11 +104,12 @@ impl Default for Scenario {
 }
 
 /// The built-in scenarios, embedded from `world/scenarios/`.
-pub const BUILTIN: [(&str, &str); 4] = [
+pub const BUILTIN: [(&str, &str); 5] = [
     ("ring", include_str!("../scenarios/ring.toml")),
     ("block", include_str!("../scenarios/block.toml")),
     ("l-shape", include_str!("../scenarios/l-shape.toml")),
     ("passive", include_str!("../scenarios/passive.toml")),
+    ("baseline", include_str!("../scenarios/baseline.toml")),
 ];
 
 /// The largest swarm a scenario may ask for.
@@ -372,6 +373,11 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     non_negative("controller.d_min", c.d_min)?;
     non_negative("controller.flow_floor", c.flow_floor)?;
     positive("controller.T_a", c.t_a)?;
+    positive("controller.baseline.speed", c.baseline.speed)?;
+    positive("controller.baseline.u_max", c.baseline.u_max)?;
+    non_negative("controller.baseline.kp", c.baseline.kp)?;
+    non_negative("controller.baseline.ki", c.baseline.ki)?;
+    non_negative("controller.baseline.kd", c.baseline.kd)?;
     if let Err(e) = Schedule::new(c.t_a, c.t_c, control_dt) {
         return Err(match e {
             agent::ScheduleError::AuctionPeriod { .. } => {
@@ -380,6 +386,7 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
             agent::ScheduleError::ActuationWindow { .. } => {
                 bad("controller.T_c", &c.t_c, &format!("must lie in [0, controller.T_a = {}]", c.t_a))
             }
+            agent::ScheduleError::BaselineTarget(_) => bad("controller.policy", &"baseline", "has no plan"),
         });
     }
 

@@ -112,7 +112,7 @@ pub fn run_world(
     let control_dt = scenario.physics.control_dt();
     let schedule = match scenario.controller.policy {
         Policy::Auction => Some(Schedule::new(scenario.controller.t_a, scenario.controller.t_c, control_dt)?),
-        Policy::Passive => None,
+        Policy::Passive | Policy::Baseline => None,
     };
     let n = scenario.robots as usize;
     let mut sink = RunDir::create(out, scenario, map.len())?;

@@ -175,8 +175,8 @@ mod tests {
                 capacity[(next() * k as f64) as usize % k] += 1;
             }
             let cells = assign(&positions, &targets, &capacity).expect("assignment");
-            for c in 0..k {
-                assert_eq!(cells.iter().filter(|x| x.index() == c).count() as u32, capacity[c], "case {case}: cell {c} filled exactly");
+            for (c, &room) in capacity.iter().enumerate() {
+                assert_eq!(cells.iter().filter(|x| x.index() == c).count() as u32, room, "case {case}: cell {c} filled exactly");
             }
             let got = cost(&positions, &targets, &cells);
             let best = brute_force(&positions, &targets, &capacity);
