@@ -23,6 +23,9 @@ pub enum Command {
     /// Time the in-process run (default: Case I Ring, N=500, t=450), then the multi-process
     /// swarm at several N beside the machine's bare wake-up limit.
     Bench(command::bench::Args),
+    /// Run a sweep: a base scenario, a grid of field values and seeds, in-process over the
+    /// cores; resumable; writes sweep.csv and aggregate.csv.
+    Sweep(command::sweep::Args),
     /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
     #[command(hide = true)]
     FanoutChild,

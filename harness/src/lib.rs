@@ -9,6 +9,7 @@ pub mod fanout;
 pub mod inproc;
 pub mod spawn;
 pub mod swarm;
+pub mod sweep;
 
 pub use world::{record, scenario};
 
@@ -34,6 +35,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Run(args) => command::run::run(&args),
         cli::Command::Show(args) => command::show::run(&args),
         cli::Command::Bench(args) => command::bench::run(&args),
+        cli::Command::Sweep(args) => command::sweep::run(&args),
         cli::Command::FanoutChild => fanout::child().map(|()| ExitCode::SUCCESS),
     }
 }

@@ -4,3 +4,4 @@ mod bad_input;
 mod docs;
 mod in_process;
 mod swarm;
+mod sweep;

@@ -3,3 +3,4 @@
 pub mod bench;
 pub mod run;
 pub mod show;
+pub mod sweep;
