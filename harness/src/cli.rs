@@ -26,6 +26,8 @@ pub enum Command {
     /// Run a sweep: a base scenario, a grid of field values and seeds, in-process over the
     /// cores; resumable; writes sweep.csv and aggregate.csv.
     Sweep(command::sweep::Args),
+    /// Fit the paper's macroscopic model to a run and compare; writes analysis.json.
+    Analyse(command::analyse::Args),
     /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
     #[command(hide = true)]
     FanoutChild,

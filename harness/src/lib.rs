@@ -36,6 +36,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Show(args) => command::show::run(&args),
         cli::Command::Bench(args) => command::bench::run(&args),
         cli::Command::Sweep(args) => command::sweep::run(&args),
+        cli::Command::Analyse(args) => command::analyse::run(&args),
         cli::Command::FanoutChild => fanout::child().map(|()| ExitCode::SUCCESS),
     }
 }

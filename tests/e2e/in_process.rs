@@ -116,3 +116,32 @@ fn show_prints_the_fully_resolved_scenario() {
         assert!(text.contains(needle), "missing `{needle}` in:\n{text}");
     }
 }
+
+#[test]
+fn analyse_fits_the_macroscopic_model_to_a_run_and_writes_its_json() {
+    let sb = Sandbox::new();
+    let run =
+        sb.run(sb.harness().args(["run", "passive", "--in-process", "--robots", "200", "--set", "t_end=100", "--out", "p"]), DEADLINE);
+    assert_eq!(code(&run.status), Some(0), "stderr: {}", stderr(&run));
+    let out = sb.run(sb.harness().args(["analyse", "p"]), DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    assert!(stdout(&out).contains("constant-rate model"), "{}", stdout(&out));
+    let a = sb.json("p/analysis.json");
+    let matrix = a["a"].as_array().expect("A");
+    assert_eq!(matrix.len(), 16);
+    for j in 0..16 {
+        let column: f64 = matrix.iter().map(|row| row[j].as_f64().expect("number")).sum();
+        assert!(column.abs() < 1e-9, "column {j} of A sums to {column}");
+    }
+    for r in a["rates"].as_array().expect("rates") {
+        let (lo, rate, hi) = (r["lower"].as_f64().expect("lower"), r["rate"].as_f64().expect("rate"), r["upper"].as_f64().expect("upper"));
+        assert!(lo <= rate && rate <= hi, "{r}");
+    }
+    let steady: f64 = a["steady_state"].as_array().expect("steady state").iter().map(|v| v.as_f64().expect("n")).sum();
+    assert!((steady - 200.0).abs() < 1e-6, "the steady state keeps the 200 robots: {steady}");
+    assert!(a["curve_rmse"].as_f64().expect("rmse").is_finite());
+    // Not a run directory: a clear error, no panic.
+    let bad = sb.run(sb.harness().args(["analyse", "nowhere"]), DEADLINE);
+    assert_eq!(code(&bad.status), Some(1));
+    assert!(stderr(&bad).contains("is `nowhere` a run directory?"), "{}", stderr(&bad));
+}

@@ -11,6 +11,7 @@
 //! processes.
 
 pub mod flow;
+pub mod macroscopic;
 pub mod metrics;
 pub mod physics;
 pub mod plan;
