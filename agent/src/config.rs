@@ -58,6 +58,17 @@ pub struct BaselineConfig {
     pub u_max: f64,
 }
 
+impl ControllerConfig {
+    /// The auction schedule when the policy holds auctions (None for the others): the one
+    /// rule the robots and the world share for which ticks are auction ticks.
+    pub fn auction_schedule(&self, control_dt: f64) -> Result<Option<Schedule>, ScheduleError> {
+        match self.policy {
+            Policy::Auction => Schedule::new(self.t_a, self.t_c, control_dt).map(Some),
+            Policy::Passive | Policy::Baseline => Ok(None),
+        }
+    }
+}
+
 impl Default for BaselineConfig {
     fn default() -> BaselineConfig {
         BaselineConfig { speed: 1.0, kp: 1.0, ki: 0.05, kd: 0.1, u_max: 4.0 }

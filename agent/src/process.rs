@@ -13,7 +13,6 @@ use std::time::{Duration, Instant};
 use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_alive};
 use cellbus::{Bid, CellId, Command, Mode, RobotId};
 
-use crate::config::{Policy, Schedule};
 use crate::controller::Controller;
 use crate::spec::AgentSpec;
 
@@ -55,13 +54,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let target = spec.targets.get(robot.index()).map(|&c| CellId(c));
     let mut controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(&map), desired, target)
         .map_err(|source| AgentError::Controller { robot: r, source })?;
-    let schedule = match spec.controller.policy {
-        Policy::Auction => Some(
-            Schedule::new(spec.controller.t_a, spec.controller.t_c, spec.control_dt)
-                .map_err(|source| AgentError::Controller { robot: r, source })?,
-        ),
-        Policy::Passive | Policy::Baseline => None,
-    };
+    let schedule = spec.controller.auction_schedule(spec.control_dt).map_err(|source| AgentError::Controller { robot: r, source })?;
     let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells: map.len() as u32 };
     let link_err = |source| AgentError::Link { robot: r, source };
     let cell_err = |source| AgentError::Cell { robot: r, source };

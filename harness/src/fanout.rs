@@ -131,10 +131,9 @@ pub fn quantile_ms(us: &[u32], q: f64) -> f64 {
     if us.is_empty() {
         return f64::NAN;
     }
-    let mut s = us.to_vec();
-    s.sort_unstable();
-    let rank = ((q * s.len() as f64).ceil() as usize).clamp(1, s.len());
-    f64::from(s[rank - 1]) / 1000.0
+    let mut ms: Vec<f64> = us.iter().map(|&u| f64::from(u) / 1000.0).collect();
+    ms.sort_unstable_by(f64::total_cmp);
+    world::percentile(&ms, q)
 }
 
 #[cfg(test)]

@@ -14,20 +14,13 @@ use cellbus::local::LocalBus;
 use cellbus::{CellId, Mode, RobotId};
 use world::record::{Recorder, Sink, Status, Summary};
 use world::scenario::Scenario;
-use world::{MultiGyre, World};
 
 /// Why an in-process run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// The scenario's gyre grid does not make a cell map.
-    #[error("cannot build the cell map")]
-    Map(#[from] cellmap::MapError),
-    /// The scenario's desired distribution does not fit the map or the swarm.
-    #[error("cannot form the desired distribution")]
-    Desired(#[from] cellmap::DesiredError),
-    /// The initial distribution names cells the map does not have.
-    #[error("cannot build the world")]
-    World(#[from] world::BuildWorldError),
+    /// The map, the desired counts or the world cannot be built.
+    #[error(transparent)]
+    Setup(#[from] world::scenario::SetupError),
     /// T_a or T_c do not fit the control period.
     #[error("cannot build the controllers")]
     Controller(#[from] agent::ScheduleError),
@@ -43,24 +36,10 @@ pub enum RunError {
 /// when `stop` becomes true (checked every 1024 robots, so even a huge tick ends promptly).
 /// `source` names the scenario's origin.
 pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, stop: &AtomicBool) -> Result<Summary, RunError> {
-    let map = Arc::new(scenario.cell_map()?);
-    let desired = scenario.desired_counts(&map)?;
-    let flow = Box::new(MultiGyre::new(scenario.flow.clone()));
-    let mut world = World::new(
-        flow,
-        Arc::clone(&map),
-        scenario.noise.clone(),
-        scenario.physics.clone(),
-        scenario.robots,
-        scenario.seed,
-        &scenario.initial,
-    )?;
+    let world::scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let n = scenario.robots as usize;
     let control_dt = scenario.physics.control_dt();
-    let targets = match scenario.controller.policy {
-        agent::Policy::Baseline => world::plan::baseline_targets(&world, &desired)?,
-        _ => Vec::new(),
-    };
+    let targets = world::plan::targets(scenario.controller.policy, &world, &desired)?;
     let mut controllers = (0..scenario.robots)
         .map(|r| {
             let target = targets.get(r as usize).copied();
@@ -141,7 +120,7 @@ mod tests {
             self.checkpoints += 1;
             Ok(())
         }
-        fn finish(&mut self, summary: &Summary, _: &World) -> std::io::Result<()> {
+        fn finish(&mut self, summary: &Summary, _: &world::World) -> std::io::Result<()> {
             self.finished = Some(summary.clone());
             Ok(())
         }

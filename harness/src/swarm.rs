@@ -317,8 +317,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     if !opts.shm.is_dir() {
         bail!("`{}` does not exist: the multi-process run needs a tmpfs there (or use --in-process)", opts.shm.display());
     }
-    let map = s.cell_map()?;
-    let desired = s.desired_counts(&map)?;
+    let setup = s.setup()?;
     let id = match &opts.namespace {
         Some(id) => {
             if id.is_empty() || id.len() > 40 || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
@@ -328,7 +327,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
         None => namespace_id(),
     };
-    let ns = RunNamespace { id, shm: opts.shm.clone(), robots: s.robots, cells: map.len() as u32 };
+    let ns = RunNamespace { id, shm: opts.shm.clone(), robots: s.robots, cells: setup.map.len() as u32 };
     if !ns.files().is_empty() {
         bail!("namespace `{}` is in use: `{}` or files prefixed `{}` exist in /dev/shm", ns.id, ns.root().display(), ns.prefix());
     }
@@ -338,22 +337,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let scenario_path = root.join("scenario.toml");
     std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
     let spec_path = root.join("agent.json");
-    // The baseline's plan needs the initial positions: the same World the world process
-    // builds, made here only to read them.
-    let targets: Vec<u32> = if s.controller.policy == agent::Policy::Baseline {
-        let world = world::World::new(
-            Box::new(world::MultiGyre::new(s.flow.clone())),
-            std::sync::Arc::new(map.clone()),
-            s.noise.clone(),
-            s.physics.clone(),
-            s.robots,
-            s.seed,
-            &s.initial,
-        )?;
-        world::plan::baseline_targets(&world, &desired)?.into_iter().map(|c| c.0).collect()
-    } else {
-        Vec::new()
-    };
+    // The baseline's plan needs the initial positions: the same initial World the world
+    // process builds.
+    let targets: Vec<u32> = world::plan::targets(s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
     let spec = AgentSpec {
         targets,
         robots: s.robots,
@@ -362,7 +348,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         cols: s.flow.cols,
         rows: s.flow.rows,
         bounds: s.flow.bounds(),
-        desired: desired.to_vec(),
+        desired: setup.desired.to_vec(),
         namespace: ns.id.clone(),
         shm: ns.shm.clone(),
         // Well inside the command deadline: a member that waits in vain for its cell's set

@@ -5,7 +5,7 @@
 use std::process::Output;
 use std::time::Duration;
 
-use gyreswarm_tests::{Namespace, Sandbox, code, pids_of, stderr, wait_until};
+use gyreswarm_tests::{Namespace, Sandbox, Spawned, code, pids_of, stderr, wait_until};
 
 const DEADLINE: Duration = Duration::from_secs(240);
 
@@ -113,54 +113,58 @@ fn sigint_ends_every_process_keeps_the_results_and_removes_the_shared_memory() {
     assert_clean(&sb, &ns, "r");
 }
 
+/// Start a run of `robots` into `r/` and return once it is under way: every process started
+/// (the pids file lists the world, then the robots) and rows after t = 0 written.
+fn start_run(sb: &Sandbox, ns: &Namespace, robots: u32, t_end: &str, deadline_ms: &str) -> Spawned {
+    let n = robots.to_string();
+    let args = ["run", "--robots", &n, "--set", t_end, "--out", "r", "--deadline-ms", deadline_ms, "--namespace", ns.id()];
+    let harness = sb.spawn(sb.harness().args(args));
+    let under_way = wait_until(DEADLINE, || ns.recorded_pids().len() == robots as usize + 1 && rows(sb, "r") > 3);
+    assert!(under_way, "the run never got going");
+    harness
+}
+
+/// Send `signal` (`-KILL`, `-STOP`, ...) to process `pid`, one the test's run started.
+fn signal(pid: u32, signal: &str) {
+    assert!(std::process::Command::new("kill").arg(signal).arg(pid.to_string()).status().expect("kill").success());
+}
+
+/// The run must end with exit 1, an error containing every one of `needles`, and nothing left.
+fn assert_fails_cleanly(sb: &Sandbox, ns: &Namespace, harness: Spawned, needles: &[&str]) {
+    let out = harness.wait_output(Duration::from_secs(60));
+    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
+    for n in needles {
+        assert!(stderr(&out).contains(n), "`{n}` missing from stderr: {}", stderr(&out));
+    }
+    assert_clean(sb, ns, "r");
+}
+
 #[test]
 fn a_robot_that_dies_ends_the_run_with_an_error_naming_it_and_nothing_is_left() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
-    let harness = sb.spawn(sb.harness().args(["run", "--robots", "12", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
-    // The pids file lists the world first, then the robots once all are started; rows after
-    // t = 0 mean the run is under way.
-    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && rows(&sb, "r") > 3);
-    assert!(ready, "the run never got going");
-    let victim = ns.recorded_pids()[5];
-    assert!(std::process::Command::new("kill").arg("-KILL").arg(victim.to_string()).status().expect("kill").success());
-    let out = harness.wait_output(Duration::from_secs(60));
-    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
-    assert!(stderr(&out).contains("robot 4") && stderr(&out).contains("ended early"), "stderr: {}", stderr(&out));
-    assert_clean(&sb, &ns, "r");
+    let harness = start_run(&sb, &ns, 12, "t_end=100000", "5000");
+    signal(ns.recorded_pids()[5], "-KILL");
+    assert_fails_cleanly(&sb, &ns, harness, &["robot 4", "ended early"]);
 }
 
 #[test]
 fn a_world_that_dies_ends_the_run_with_an_error_and_nothing_is_left() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
-    let harness = sb.spawn(sb.harness().args(["run", "--robots", "12", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
-    let ready = wait_until(DEADLINE, || ns.recorded_pids().len() == 13 && rows(&sb, "r") > 3);
-    assert!(ready, "the run never got going");
-    let world = ns.recorded_pids()[0];
-    assert!(std::process::Command::new("kill").arg("-KILL").arg(world.to_string()).status().expect("kill").success());
-    let out = harness.wait_output(Duration::from_secs(60));
-    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
-    assert!(stderr(&out).contains("world process") && stderr(&out).contains("ended early"), "stderr: {}", stderr(&out));
-    assert_clean(&sb, &ns, "r");
+    let harness = start_run(&sb, &ns, 12, "t_end=100000", "5000");
+    signal(ns.recorded_pids()[0], "-KILL");
+    assert_fails_cleanly(&sb, &ns, harness, &["world process", "ended early"]);
 }
 
 #[test]
 fn a_world_that_hangs_is_found_out_and_the_run_ends_with_nothing_left() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
-    let args = ["run", "--robots", "8", "--set", "t_end=100000", "--out", "r", "--deadline-ms", "300", "--namespace", ns.id()];
-    let harness = sb.spawn(sb.harness().args(args));
-    // Rows after t = 0: the robots are connected and the run is under way.
-    let ready = wait_until(DEADLINE, || rows(&sb, "r") > 3);
-    assert!(ready, "the run never got going");
-    let world = ns.recorded_pids()[0];
-    assert!(std::process::Command::new("kill").arg("-STOP").arg(world.to_string()).status().expect("kill").success());
+    let harness = start_run(&sb, &ns, 8, "t_end=100000", "300");
+    signal(ns.recorded_pids()[0], "-STOP");
     // Silence beyond 3 deadlines + 10 s means stuck.
-    let out = harness.wait_output(Duration::from_secs(60));
-    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
-    assert!(stderr(&out).contains("stuck"), "stderr: {}", stderr(&out));
-    assert_clean(&sb, &ns, "r");
+    assert_fails_cleanly(&sb, &ns, harness, &["stuck"]);
 }
 
 #[test]
@@ -168,14 +172,11 @@ fn a_robot_stalled_past_its_deadlines_rejoins_and_the_run_completes() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
     // 30,000 ticks: a few seconds of run around a stall of 0.3 s.
-    let args = ["run", "--robots", "10", "--set", "t_end=3000", "--out", "r", "--deadline-ms", "50", "--namespace", ns.id()];
-    let harness = sb.spawn(sb.harness().args(args));
-    assert!(wait_until(DEADLINE, || ns.recorded_pids().len() == 11 && rows(&sb, "r") > 3), "the run never got going");
-    let robot = ns.recorded_pids()[3].to_string();
-    let kill = |sig: &str| assert!(std::process::Command::new("kill").arg(sig).arg(&robot).status().expect("kill").success());
-    kill("-STOP");
+    let harness = start_run(&sb, &ns, 10, "t_end=3000", "50");
+    let robot = ns.recorded_pids()[3];
+    signal(robot, "-STOP");
     std::thread::sleep(Duration::from_millis(300));
-    kill("-CONT");
+    signal(robot, "-CONT");
     let out = harness.wait_output(DEADLINE);
     assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
     let processes = sb.json("r/processes.json");

@@ -7,6 +7,14 @@ use cellmap::{AssignError, CellId};
 
 use crate::world::World;
 
+/// The plan for `policy`: robot i's target cell for the baseline, nothing for the others.
+pub fn targets(policy: agent::Policy, world: &World, desired: &[u32]) -> Result<Vec<CellId>, AssignError> {
+    match policy {
+        agent::Policy::Baseline => baseline_targets(world, desired),
+        agent::Policy::Auction | agent::Policy::Passive => Ok(Vec::new()),
+    }
+}
+
 /// Robot i's target cell, for the initial state of `world` and the desired counts `desired`.
 pub fn baseline_targets(world: &World, desired: &[u32]) -> Result<Vec<CellId>, AssignError> {
     let map = world.map();

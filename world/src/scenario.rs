@@ -151,6 +151,28 @@ fn builtin_names() -> String {
     BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
 }
 
+/// What `Scenario::setup` builds.
+#[derive(Debug)]
+pub struct Setup {
+    pub map: Arc<CellMap>,
+    pub desired: Arc<[u32]>,
+    pub world: crate::World,
+}
+
+/// Why a validated scenario still cannot be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The scenario's gyre grid does not make a cell map.
+    #[error("cannot build the cell map")]
+    Map(#[from] cellmap::MapError),
+    /// The scenario's desired distribution does not fit the map or the swarm.
+    #[error("cannot form the desired distribution")]
+    Desired(#[from] cellmap::DesiredError),
+    /// The initial distribution names cells the map does not have.
+    #[error("cannot build the world")]
+    World(#[from] crate::BuildWorldError),
+}
+
 /// A scenario and where it came from.
 #[derive(Debug, Clone)]
 pub struct Resolved {
@@ -268,6 +290,17 @@ impl Scenario {
                 Ok(c.clone().into())
             }
         }
+    }
+
+    /// Everything a run starts from: the cell map, N-bar per cell and the world in its
+    /// initial state. Both modes, and the harness planning the baseline, build it here.
+    pub fn setup(&self) -> Result<Setup, SetupError> {
+        let map = Arc::new(self.cell_map()?);
+        let desired = self.desired_counts(&map)?;
+        let flow = Box::new(crate::MultiGyre::new(self.flow.clone()));
+        let world =
+            crate::World::new(flow, Arc::clone(&map), self.noise.clone(), self.physics.clone(), self.robots, self.seed, &self.initial)?;
+        Ok(Setup { map, desired, world })
     }
 
     /// Number of control ticks in the run.

@@ -8,17 +8,16 @@
 //! tick and is counted as a miss. At the end every robot is told `Stop`.
 
 use std::path::Path;
-use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use agent::{Policy, Schedule};
+use agent::Schedule;
 use cellbus::ipc::{LinkError, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, WorldLink, now_ns};
 use cellbus::{Mode, RobotId, Sample};
 
+use crate::World;
 use crate::record::{Recorder, RunDir, Status, Summary, log_quarantine};
 use crate::scenario::Scenario;
-use crate::{MultiGyre, World};
 
 /// How long the world waits.
 #[derive(Debug, Clone, Copy)]
@@ -45,12 +44,8 @@ pub enum Progress {
 /// Why the world process failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SwarmError {
-    #[error("cannot build the cell map")]
-    Map(#[from] cellmap::MapError),
-    #[error("cannot form the desired distribution")]
-    Desired(#[from] cellmap::DesiredError),
-    #[error("cannot build the world")]
-    World(#[from] crate::BuildWorldError),
+    #[error(transparent)]
+    Setup(#[from] crate::scenario::SetupError),
     #[error("T_a or T_c do not fit the control period")]
     Schedule(#[from] agent::ScheduleError),
     #[error(transparent)]
@@ -80,10 +75,9 @@ impl LinkStats {
         if self.tick_us.is_empty() {
             return 0.0;
         }
-        let mut sorted = self.tick_us.clone();
-        sorted.sort_unstable();
-        let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-        f64::from(sorted[rank - 1]) / 1000.0
+        let mut ms: Vec<f64> = self.tick_us.iter().map(|&us| f64::from(us) / 1000.0).collect();
+        ms.sort_unstable_by(f64::total_cmp);
+        crate::metrics::percentile(&ms, q)
     }
 }
 
@@ -97,23 +91,9 @@ pub fn run_world(
     stop: &AtomicBool,
     report: &mut dyn FnMut(Progress),
 ) -> Result<(Summary, LinkStats), SwarmError> {
-    let map = Arc::new(scenario.cell_map()?);
-    let desired = scenario.desired_counts(&map)?;
-    let flow = Box::new(MultiGyre::new(scenario.flow.clone()));
-    let mut world = World::new(
-        flow,
-        Arc::clone(&map),
-        scenario.noise.clone(),
-        scenario.physics.clone(),
-        scenario.robots,
-        scenario.seed,
-        &scenario.initial,
-    )?;
+    let crate::scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let control_dt = scenario.physics.control_dt();
-    let schedule = match scenario.controller.policy {
-        Policy::Auction => Some(Schedule::new(scenario.controller.t_a, scenario.controller.t_c, control_dt)?),
-        Policy::Passive | Policy::Baseline => None,
-    };
+    let schedule = scenario.controller.auction_schedule(control_dt)?;
     let n = scenario.robots as usize;
     let mut sink = RunDir::create(out, scenario, map.len())?;
     let mut link = WorldLink::create(ns)?;
