@@ -36,7 +36,7 @@ pub enum Command {
 /// Which scenario, and what the command line changes in it.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ScenarioArgs {
-    /// A built-in scenario (ring, block, l-shape, passive) or a TOML file. Default: ring.
+    /// A built-in scenario (ring, block, l-shape, passive, baseline) or a TOML file. Default: ring.
     pub scenario: Option<String>,
     /// Override the scenario's seed.
     #[arg(long)]

@@ -27,7 +27,7 @@ pub struct Args {
     pub in_process: bool,
     /// Multi-process runs: how long a robot's command may take in a tick before it counts as
     /// missed (u = 0 that tick), in ms.
-    #[arg(long, value_name = "MS", default_value_t = 5000)]
+    #[arg(long, value_name = "MS", default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
     pub deadline_ms: u64,
     /// Multi-process runs: the iceoryx2 namespace id (default: from the harness's pid). For
     /// tests, which clean up by it.
