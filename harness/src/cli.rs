@@ -28,6 +28,8 @@ pub enum Command {
     Sweep(command::sweep::Args),
     /// Fit the paper's macroscopic model to a run and compare; writes analysis.json.
     Analyse(command::analyse::Args),
+    /// Draw a run's or a sweep's charts (PNG and SVG, a GIF of a run) into DIR/plots/.
+    Plot(command::plot::Args),
     /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
     #[command(hide = true)]
     FanoutChild,

@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use agent::Controller;
 use cellbus::local::LocalBus;
-use cellbus::{CellId, Mode, RobotId};
+use cellbus::{CellId, RobotId};
 use world::record::{Recorder, Sink, Status, Summary};
 use world::scenario::Scenario;
 
@@ -50,6 +50,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     // The cell each robot bid to at the previous tick: where its deliveries come from.
     let mut bid_cell: Vec<Option<CellId>> = vec![None; n];
     let mut commands = vec![[0.0; 2]; n];
+    let mut modes = vec![None; n];
 
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("run", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
@@ -62,7 +63,6 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
             status = Status::Interrupted;
             break;
         }
-        let mut leaving = 0;
         let mut stopped = false;
         for (i, controller) in controllers.iter_mut().enumerate() {
             // A stop mid-tick abandons the tick: the results end at the last whole one.
@@ -72,6 +72,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
             }
             let Some(sample) = world.sample(RobotId(i as u32)) else {
                 commands[i] = [0.0; 2];
+                modes[i] = None;
                 bid_cell[i] = None;
                 continue;
             };
@@ -82,7 +83,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
                 bus.post(bid);
             }
             commands[i] = out.command.u;
-            leaving += u32::from(out.command.mode() == Some(Mode::Leave));
+            modes[i] = out.command.mode();
         }
         if stopped {
             status = Status::Interrupted;
@@ -92,7 +93,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
         for q in world.advance(&commands) {
             world::record::log_quarantine(&q);
         }
-        rec.tick(&world, leaving)?;
+        rec.tick(&world, &modes)?;
     }
     Ok(rec.finish(&world, status)?)
 }

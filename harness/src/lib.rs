@@ -7,6 +7,7 @@ pub mod cli;
 pub mod command;
 pub mod fanout;
 pub mod inproc;
+pub mod plot;
 pub mod spawn;
 pub mod swarm;
 pub mod sweep;
@@ -37,6 +38,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Bench(args) => command::bench::run(&args),
         cli::Command::Sweep(args) => command::sweep::run(&args),
         cli::Command::Analyse(args) => command::analyse::run(&args),
+        cli::Command::Plot(args) => command::plot::run(&args),
         cli::Command::FanoutChild => fanout::child().map(|()| ExitCode::SUCCESS),
     }
 }

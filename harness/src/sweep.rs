@@ -2,8 +2,9 @@
 //! seeds. Every (point, seed) is one in-process run with its own run directory; runs are
 //! spread over the cores, each deterministic by its scenario and seed. A sweep is resumable:
 //! a run whose `summary.json` says `completed` is not run again, and a run cut short is run
-//! again from scratch. `sweep.csv` (a row per run) and `aggregate.csv` (a row per point) are
-//! written from the run directories at the end, so they always cover everything done.
+//! again from scratch. `sweep.csv` (a row per run), `aggregate.csv` (a row per point) and
+//! `sweep.json` (the grid and its run directories, for `harness plot`) are written from the
+//! run directories at the end, so they always cover everything done.
 //!
 //! The sweep file:
 //!
@@ -116,7 +117,9 @@ pub fn plan(path: &Path, out: &Path) -> anyhow::Result<Plan> {
     } else {
         base_dir.join(&sweep.base).display().to_string()
     };
-    let fixed: Vec<String> = flatten("", &sweep.set);
+    // Sweeps keep no swarm snapshots (a few MB a run) unless the file asks for them.
+    let mut fixed: Vec<String> = vec!["snapshot_every_s=0".into()];
+    fixed.extend(flatten("", &sweep.set));
     let mut jobs = Vec::new();
     for (i, point) in points.iter().enumerate() {
         for &seed in &seeds {
@@ -251,6 +254,26 @@ pub fn write_tables(plan: &Plan, out: &Path) -> anyhow::Result<()> {
             show(effort)
         ));
     }
+    let index = crate::plot::SweepIndex {
+        name: plan.name.clone(),
+        keys: plan.keys.clone(),
+        points: plan
+            .points
+            .iter()
+            .enumerate()
+            .map(|(i, values)| crate::plot::SweepPoint {
+                values: values.clone(),
+                runs: plan
+                    .jobs
+                    .iter()
+                    .filter(|j| j.point == i)
+                    .map(|j| (j.seed, j.dir.file_name().map_or(String::new(), |d| d.to_string_lossy().into_owned())))
+                    .collect(),
+            })
+            .collect(),
+    };
+    std::fs::write(out.join("sweep.json"), serde_json::to_string_pretty(&index)?)
+        .with_context(|| format!("cannot write `{}`", out.join("sweep.json").display()))?;
     std::fs::write(out.join("sweep.csv"), runs).with_context(|| format!("cannot write `{}`", out.join("sweep.csv").display()))?;
     std::fs::write(out.join("aggregate.csv"), agg).with_context(|| format!("cannot write `{}`", out.join("aggregate.csv").display()))?;
     Ok(())

@@ -3,5 +3,6 @@
 mod bad_input;
 mod docs;
 mod in_process;
+mod plot;
 mod swarm;
 mod sweep;

@@ -52,7 +52,7 @@ fn assert_equivalent_with(robots: &str, t_end: &str, extra: &[&str], min_moves: 
     let single = run(&sb, None, &[&common[..], &["--out", "single", "--in-process"]].concat());
     assert_eq!(code(&single.status), Some(0), "stderr: {}", stderr(&single));
 
-    for file in ["population.csv", "positions_final.csv", "scenario.toml"] {
+    for file in ["population.csv", "positions_final.csv", "snapshots.csv", "scenario.toml"] {
         assert!(sb.read(format!("multi/{file}")) == sb.read(format!("single/{file}")), "{file} differs between the modes");
     }
     assert_eq!(without_wall(&sb, "multi"), without_wall(&sb, "single"));

@@ -5,6 +5,8 @@
 //! - `scenario.toml`: the fully resolved scenario, seed included, written before the run;
 //! - `population.csv`: one row per record interval, flushed row by row;
 //! - `summary.json`: rewritten atomically at checkpoints (status `running`) and at the end;
+//! - `snapshots.csv`: every robot's position and controller mode every `snapshot_every_s`
+//!   (for the swarm pictures and the animation), appended as the run goes;
 //! - `positions_final.csv`: every robot's final position, exact to the bit.
 
 use std::fs::{self, File};
@@ -12,6 +14,7 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use cellbus::Mode;
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::{Population, RunMetrics, Transition, effort_stats, transitions};
@@ -87,6 +90,11 @@ fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> 
 pub trait Sink {
     /// A row of the population record.
     fn row(&mut self, row: &Row) -> io::Result<()>;
+    /// Every robot's position and the mode of its last command (`None`: no command yet, or
+    /// it missed the tick), at time `t`.
+    fn snapshot(&mut self, _t: f64, _world: &World, _modes: &[Option<Mode>]) -> io::Result<()> {
+        Ok(())
+    }
     /// A summary of the run so far (status `running`), written now and then.
     fn checkpoint(&mut self, summary: &Summary) -> io::Result<()>;
     /// The final summary and the world's final state.
@@ -110,7 +118,7 @@ impl Sink for NullSink {
 }
 
 /// What is recorded when: a row at tick 0, every `record_every_s` and at the last tick; a
-/// checkpoint summary every tenth of the run; the final summary. A run loop calls `start`,
+/// snapshot at tick 0, every `snapshot_every_s` and at the last tick; a checkpoint summary every tenth of the run; the final summary. A run loop calls `start`,
 /// then `tick` after every `World::advance`, then `finish`; both modes use this one recorder,
 /// which is what makes their files identical.
 pub struct Recorder<'s> {
@@ -122,6 +130,8 @@ pub struct Recorder<'s> {
     t_end: f64,
     ticks: u64,
     record_every: u64,
+    /// 0: no snapshots.
+    snapshot_every: u64,
     checkpoint_every: u64,
     metrics: RunMetrics,
     pop: Population,
@@ -150,6 +160,7 @@ impl<'s> Recorder<'s> {
             t_end: scenario.t_end,
             ticks,
             record_every: scenario.record_every_ticks(),
+            snapshot_every: scenario.snapshot_every_ticks(),
             checkpoint_every: (ticks / 10).max(1),
             metrics,
             pop,
@@ -157,6 +168,9 @@ impl<'s> Recorder<'s> {
             started: Instant::now(),
         };
         rec.write_row(world)?;
+        if rec.snapshot_every > 0 {
+            rec.sink.snapshot(world.time(), world, &vec![None; world.robots()])?;
+        }
         Ok(rec)
     }
 
@@ -170,13 +184,17 @@ impl<'s> Recorder<'s> {
         self.metrics.rmse
     }
 
-    /// Record the world after a control period in which `leaving` robots were in LEAVE.
-    pub fn tick(&mut self, world: &World, leaving: u32) -> io::Result<()> {
-        self.leaving = leaving;
+    /// Record the world after a control period whose commands had these modes, robot by
+    /// robot (`None` for a robot that sent no command).
+    pub fn tick(&mut self, world: &World, modes: &[Option<Mode>]) -> io::Result<()> {
+        self.leaving = modes.iter().filter(|m| **m == Some(Mode::Leave)).count() as u32;
         self.pop = self.metrics.observe(world);
         let tick = world.tick();
         if tick.is_multiple_of(self.record_every) || tick == self.ticks {
             self.write_row(world)?;
+        }
+        if self.snapshot_every > 0 && (tick.is_multiple_of(self.snapshot_every) || tick == self.ticks) {
+            self.sink.snapshot(world.time(), world, modes)?;
         }
         if tick.is_multiple_of(self.checkpoint_every) && tick < self.ticks {
             let summary = self.summary(world, Status::Running);
@@ -243,6 +261,7 @@ pub fn log_quarantine(q: &Quarantine) {
 pub struct RunDir {
     dir: PathBuf,
     population: BufWriter<File>,
+    snapshots: Option<BufWriter<File>>,
 }
 
 /// Why an output directory could not be prepared.
@@ -279,7 +298,15 @@ impl RunDir {
             header.push_str(&format!(",cell_{c}"));
         }
         writeln!(population, "{header}").map_err(|e| create(&csv_path, e))?;
-        Ok(RunDir { dir: dir.to_path_buf(), population })
+        let snapshots = if scenario.snapshot_every_ticks() > 0 {
+            let path = dir.join("snapshots.csv");
+            let mut file = BufWriter::new(File::create(&path).map_err(|e| create(&path, e))?);
+            writeln!(file, "t,robot,x,y,mode").map_err(|e| create(&path, e))?;
+            Some(file)
+        } else {
+            None
+        };
+        Ok(RunDir { dir: dir.to_path_buf(), population, snapshots })
     }
 
     pub fn path(&self) -> &Path {
@@ -303,6 +330,19 @@ impl Sink for RunDir {
         }
         writeln!(self.population, "{line}")?;
         self.population.flush()
+    }
+
+    fn snapshot(&mut self, t: f64, world: &World, modes: &[Option<Mode>]) -> io::Result<()> {
+        let Some(out) = self.snapshots.as_mut() else { return Ok(()) };
+        let t = (t * 1e9).round() / 1e9;
+        for (i, v) in world.state().vehicles.iter().enumerate() {
+            let mode = match v.status {
+                RobotStatus::Quarantined { .. } => "quarantined",
+                RobotStatus::Live => modes.get(i).copied().flatten().map_or("none", Mode::name),
+            };
+            writeln!(out, "{t},{i},{},{},{mode}", v.pos[0], v.pos[1])?;
+        }
+        out.flush()
     }
 
     fn checkpoint(&mut self, summary: &Summary) -> io::Result<()> {

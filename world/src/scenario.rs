@@ -28,6 +28,10 @@ pub struct Scenario {
     /// Interval between rows of `population.csv`, in time units; a whole number of control
     /// periods. Default 1.
     pub record_every_s: f64,
+    /// Interval between swarm snapshots in `snapshots.csv` (every robot's position and
+    /// controller mode), in time units; a whole number of control periods, or 0 for none.
+    /// Default 10. Sweeps set it to 0 unless their file sets it.
+    pub snapshot_every_s: f64,
     /// The desired distribution N-bar: a pattern name (`ring`, `block`, `l-shape`,
     /// `uniform`), scaled to N, or an explicit list of counts, one per cell, summing to N.
     /// Default `ring`.
@@ -93,6 +97,7 @@ impl Default for Scenario {
             robots: 500,
             t_end: 450.0,
             record_every_s: 1.0,
+            snapshot_every_s: 10.0,
             desired: Desired::Pattern(Pattern::Ring),
             initial: Initial::default(),
             flow: FlowConfig::default(),
@@ -313,6 +318,11 @@ impl Scenario {
         ((self.record_every_s / self.physics.control_dt()).round() as u64).max(1)
     }
 
+    /// `snapshot_every_s` in control ticks; 0 for no snapshots.
+    pub fn snapshot_every_ticks(&self) -> u64 {
+        (self.snapshot_every_s / self.physics.control_dt()).round() as u64
+    }
+
     /// The resolved scenario as TOML, as written to `scenario.toml`.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_else(|e| format!("# cannot render the scenario: {e}\n"))
@@ -376,6 +386,10 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     whole_periods("t_end", s.t_end)?;
     positive("record_every_s", s.record_every_s)?;
     whole_periods("record_every_s", s.record_every_s)?;
+    if s.snapshot_every_s != 0.0 {
+        positive("snapshot_every_s", s.snapshot_every_s)?;
+        whole_periods("snapshot_every_s", s.snapshot_every_s)?;
+    }
 
     positive("flow.s", s.flow.s)?;
     if s.flow.cols == 0 || s.flow.rows == 0 {

@@ -114,20 +114,22 @@ pub fn run_world(
     let mut rec = Recorder::start(scenario, source, desired.to_vec(), &world, &mut sink)?;
     let mut stats = LinkStats::default();
     let mut commands = vec![[0.0; 2]; n];
+    let mut modes = vec![None; n];
     let mut status = Status::Completed;
     let mut last_report = Instant::now();
 
     while world.tick() < ticks {
         let tick = world.tick();
         let tick_started = Instant::now();
-        let exchanged = world_tick(&mut world, &mut link, &mut waiting, &mut commands, &mut stats, schedule, deadlines.command, stop);
+        let exchanged =
+            world_tick(&mut world, &mut link, &mut waiting, &mut commands, &mut modes, &mut stats, schedule, deadlines.command, stop);
         stats.tick_us.push(tick_started.elapsed().as_micros().min(u128::from(u32::MAX)) as u32);
         match exchanged {
-            Ok(leaving) => {
+            Ok(()) => {
                 for q in world.advance(&commands) {
                     log_quarantine(&q);
                 }
-                rec.tick(&world, leaving)?;
+                rec.tick(&world, &modes)?;
             }
             Err(LinkError::Stopped) => {
                 status = Status::Interrupted;
@@ -155,18 +157,20 @@ pub fn run_world(
     Ok((summary, stats))
 }
 
-/// One control tick's exchange with the robots; returns how many chose LEAVE.
+/// One control tick's exchange with the robots: fills each robot's command and its mode
+/// (zero and `None` for a robot that missed the deadline).
 #[allow(clippy::too_many_arguments)]
 fn world_tick(
     world: &mut World,
     link: &mut WorldLink,
     waiting: &mut [bool],
     commands: &mut [[f64; 2]],
+    modes: &mut [Option<Mode>],
     stats: &mut LinkStats,
     schedule: Option<Schedule>,
     deadline: Duration,
     stop: &AtomicBool,
-) -> Result<u32, LinkError> {
+) -> Result<(), LinkError> {
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
         return Err(LinkError::Stopped);
     }
@@ -202,14 +206,14 @@ fn world_tick(
     }
 
     commands.fill([0.0; 2]);
-    let mut leaving = 0u32;
+    modes.fill(None);
     let take = |robot: RobotId, m: &ToWorld| {
         if m.kind() != Some(ToWorldKind::Command) || m.command.tick != tick || m.command.robot != robot.0 {
             tracing::warn!(robot = robot.0, tick, kind = m.kind, their_tick = m.command.tick, "unexpected message from a robot; ignored");
             return false;
         }
         commands[robot.index()] = m.command.u;
-        leaving += u32::from(m.command.mode() == Some(Mode::Leave));
+        modes[robot.index()] = m.command.mode();
         true
     };
     let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, take)?;
@@ -217,7 +221,7 @@ fn world_tick(
         tracing::warn!(tick, missing, "robots missed the command deadline; they get u = 0 this tick");
         stats.misses += missing as u64;
     }
-    Ok(leaving)
+    Ok(())
 }
 
 /// Tell every robot with a held request that the run is over, after a short wait for those

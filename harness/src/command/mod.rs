@@ -2,6 +2,7 @@
 
 pub mod analyse;
 pub mod bench;
+pub mod plot;
 pub mod run;
 pub mod show;
 pub mod sweep;

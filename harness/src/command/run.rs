@@ -39,6 +39,9 @@ pub struct Args {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Do not draw the run's charts at the end (`harness plot DIR` draws them later).
+    #[arg(long)]
+    pub no_plot: bool,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -89,6 +92,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     if !args.quiet {
         print_summary(&summary, &mode, s.flow.cols, &dir);
+    }
+    // An interrupted run is left as it is, at once; `harness plot DIR` draws what it has.
+    if !args.no_plot && summary.status != Status::Interrupted {
+        super::plot::after(&dir, args.quiet);
     }
     Ok(match summary.status {
         Status::Interrupted => {

@@ -28,6 +28,9 @@ pub struct Args {
     /// Print nothing but errors and the final line.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Do not draw the sweep's charts at the end (`harness plot DIR` draws them later).
+    #[arg(long)]
+    pub no_plot: bool,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -92,6 +95,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         done.failed,
         out.join("sweep.csv").display()
     );
+    if !args.no_plot && !done.interrupted {
+        super::plot::after(&out, args.quiet);
+    }
     Ok(if done.interrupted {
         eprintln!("harness: sweep interrupted; run it again to finish it");
         ExitCode::from(exit::INTERRUPTED)
