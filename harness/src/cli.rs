@@ -30,6 +30,9 @@ pub enum Command {
     Analyse(command::analyse::Args),
     /// Draw a run's or a sweep's charts (PNG and SVG, a GIF of a run) into DIR/plots/.
     Plot(command::plot::Args),
+    /// Reproduce the paper's Cases I and II: sweeps, plots and REPORT.md beside Table 1
+    /// (`--quick` for a small version).
+    Reproduce(command::reproduce::Args),
     /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
     #[command(hide = true)]
     FanoutChild,

@@ -8,6 +8,7 @@ pub mod command;
 pub mod fanout;
 pub mod inproc;
 pub mod plot;
+pub mod reproduce;
 pub mod spawn;
 pub mod swarm;
 pub mod sweep;
@@ -39,6 +40,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Sweep(args) => command::sweep::run(&args),
         cli::Command::Analyse(args) => command::analyse::run(&args),
         cli::Command::Plot(args) => command::plot::run(&args),
+        cli::Command::Reproduce(args) => command::reproduce::run(&args),
         cli::Command::FanoutChild => fanout::child().map(|()| ExitCode::SUCCESS),
     }
 }

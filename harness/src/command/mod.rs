@@ -3,6 +3,7 @@
 pub mod analyse;
 pub mod bench;
 pub mod plot;
+pub mod reproduce;
 pub mod run;
 pub mod show;
 pub mod sweep;

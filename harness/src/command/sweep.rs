@@ -2,7 +2,7 @@
 //! left, with a progress bar; `--dry-run` prints the plan.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -59,34 +59,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create `{}`", out.display()))?;
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let todo = (plan.jobs.len() - done_before) as u64;
-    let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
-        let bar = indicatif::ProgressBar::new(todo);
-        let style = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs, ETA {eta}  {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
-        bar.set_style(style.progress_chars("=> "));
-        bar
-    });
-    let quiet = args.quiet;
-    let progress = |done: usize, failed: usize| {
-        if let Some(bar) = &bar {
-            bar.set_position(done as u64);
-            bar.set_message(format!("{failed} failed"));
-        } else if !quiet && (done as u64 == todo || done.is_multiple_of(10)) {
-            eprintln!("harness: sweep {done}/{todo} runs, {failed} failed");
-        }
-    };
-    let done = sweep::run(&plan, workers, &stop, &progress)?;
-    if let Some(bar) = &bar {
-        bar.finish_and_clear();
-    }
-    sweep::write_tables(&plan, &out)?;
+    let done = execute(&plan, &out, workers, args.quiet, &stop)?;
     println!(
         "sweep `{}`: {} run, {} already done, {} failed; tables in {}",
         plan.name,
@@ -106,4 +84,32 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Run what `plan` still has to do into `out` on `workers` threads, with a progress bar on a
+/// terminal (plain lines otherwise, nothing if `quiet`), then write the sweep's tables.
+pub fn execute(plan: &sweep::Plan, out: &Path, workers: usize, quiet: bool, stop: &AtomicBool) -> anyhow::Result<sweep::Done> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
+    let todo = plan.jobs.iter().filter(|j| sweep::completed(&j.dir).is_none()).count() as u64;
+    let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
+        let bar = indicatif::ProgressBar::new(todo);
+        let style = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs, ETA {eta}  {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+        bar.set_style(style.progress_chars("=> "));
+        bar
+    });
+    let progress = |done: usize, failed: usize| {
+        if let Some(bar) = &bar {
+            bar.set_position(done as u64);
+            bar.set_message(format!("{failed} failed"));
+        } else if !quiet && (done as u64 == todo || done.is_multiple_of(10)) {
+            eprintln!("harness: sweep `{}` {done}/{todo} runs, {failed} failed", plan.name);
+        }
+    };
+    let done = sweep::run(plan, workers, stop, &progress)?;
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    sweep::write_tables(plan, out)?;
+    Ok(done)
 }

@@ -1,0 +1,49 @@
+//! `harness reproduce`: the paper's Cases I and II and their report (`crate::reproduce`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+
+use crate::{exit, reproduce};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// The small version (N = 100, t = 60, 2 seeds, a reduced grid): checks the pipeline in
+    /// seconds; its numbers are not the paper's.
+    #[arg(long)]
+    pub quick: bool,
+    /// Output directory. Default: runs/reproduce/ (runs/reproduce-quick/ with --quick); the
+    /// same each time, so running again resumes.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Runs at once. Default: the number of cores.
+    #[arg(long, short)]
+    pub jobs: Option<usize>,
+    /// Print nothing but errors and the final line.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let study = if args.quick { reproduce::Study::quick() } else { reproduce::Study::full() };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(if args.quick { "runs/reproduce-quick" } else { "runs/reproduce" }));
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
+    }
+    let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let started = std::time::Instant::now();
+    match reproduce::run(&study, &out, workers, args.quiet, &stop)? {
+        Some(report) => {
+            println!("reproduce: report in {} ({:.0} s)", report.display(), started.elapsed().as_secs_f64());
+            Ok(ExitCode::SUCCESS)
+        }
+        None => {
+            eprintln!("harness: reproduce interrupted; run it again to finish (what is done is kept in {})", out.display());
+            Ok(ExitCode::from(exit::INTERRUPTED))
+        }
+    }
+}
