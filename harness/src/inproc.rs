@@ -39,6 +39,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     let world::scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let n = scenario.robots as usize;
     let control_dt = scenario.physics.control_dt();
+    let schedule = scenario.controller.auction_schedule(control_dt)?;
     let targets = world::plan::targets(scenario.controller.policy, &world, &desired)?;
     let mut controllers = (0..scenario.robots)
         .map(|r| {
@@ -54,7 +55,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("run", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
     tracing::info!(ticks, control_dt, "in-process run starts");
-    let mut rec = Recorder::start(scenario, source, desired.to_vec(), &world, sink)?;
+    let mut rec = Recorder::start(scenario, source, desired.to_vec(), schedule, &world, sink)?;
     let mut status = Status::Completed;
 
     while world.tick() < ticks {
@@ -217,6 +218,39 @@ mod tests {
         assert_eq!(summary.population_final, summary.desired);
         assert_eq!(summary.rmse_final, 0.0);
         assert!(summary.effort_mean > 0.0);
+    }
+
+    #[test]
+    fn each_step_is_counted_in_the_regime_of_the_auction_decided_before_it() {
+        // A row every tick, auctions every 100 ticks. Step k (tick k to k + 1) runs on the
+        // decision of the last auction tick a < k: cell i is in surplus if N_i(a) > N-bar_i;
+        // step 0 precedes every decision and counts as no surplus.
+        let (summary, sink) = run("ring", 100, &["t_end=25", "record_every_s=0.1"]);
+        let regimes = summary.regimes.as_ref().expect("an auction run records regimes");
+        assert_eq!((regimes.auction_period, regimes.decision_delay), (10.0, 0.1));
+        let cells = summary.desired.len();
+        let mut robot_ticks = [vec![0u64; cells], vec![0u64; cells]];
+        for k in 0..sink.rows.len() - 1 {
+            let auction = (k > 0).then(|| &sink.rows[(k - 1) / 100 * 100].population.per_cell);
+            for (i, &n) in sink.rows[k].population.per_cell.iter().enumerate() {
+                let surplus = auction.is_some_and(|p| p[i] > summary.desired[i]);
+                robot_ticks[usize::from(surplus)][i] += u64::from(n);
+            }
+        }
+        let exposure = |r: usize| robot_ticks[r].iter().map(|&n| n as f64 * 0.1).collect::<Vec<f64>>();
+        assert_eq!(regimes.no_surplus.exposure, exposure(0));
+        assert_eq!(regimes.surplus.exposure, exposure(1));
+        assert!(regimes.surplus.exposure.iter().sum::<f64>() > 0.0);
+        // Every move out of a cell is in exactly one regime.
+        let mut split = std::collections::BTreeMap::new();
+        for t in regimes.surplus.moves.iter().chain(&regimes.no_surplus.moves) {
+            *split.entry((t.from, t.to)).or_insert(0) += t.count;
+        }
+        let total: std::collections::BTreeMap<_, _> =
+            summary.transitions.iter().filter(|t| t.from.is_some()).map(|t| ((t.from, t.to), t.count)).collect();
+        assert_eq!(split, total);
+        // Without auctions there are no regimes.
+        assert_eq!(run("passive", 20, &["t_end=2"]).0.regimes, None);
     }
 
     #[test]

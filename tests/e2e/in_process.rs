@@ -117,29 +117,55 @@ fn show_prints_the_fully_resolved_scenario() {
     }
 }
 
+/// Every column of the matrix `a` (rows of numbers) sums to zero: robots are conserved.
+fn assert_columns_sum_to_zero(a: &serde_json::Value, cells: usize) {
+    let matrix = a.as_array().expect("A");
+    assert_eq!(matrix.len(), cells);
+    for j in 0..cells {
+        let column: f64 = matrix.iter().map(|row| row[j].as_f64().expect("number")).sum();
+        assert!(column.abs() < 1e-9, "column {j} of A sums to {column}");
+    }
+}
+
 #[test]
-fn analyse_fits_the_macroscopic_model_to_a_run_and_writes_its_json() {
+fn analyse_fits_the_macroscopic_models_to_a_run_and_writes_their_json() {
     let sb = Sandbox::new();
     let run =
         sb.run(sb.harness().args(["run", "passive", "--in-process", "--robots", "200", "--set", "t_end=100", "--out", "p"]), DEADLINE);
     assert_eq!(code(&run.status), Some(0), "stderr: {}", stderr(&run));
     let out = sb.run(sb.harness().args(["analyse", "p"]), DEADLINE);
     assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
-    assert!(stdout(&out).contains("constant-rate model"), "{}", stdout(&out));
+    assert!(stdout(&out).contains("constant-rate") && stdout(&out).contains("without auctions"), "{}", stdout(&out));
     let a = sb.json("p/analysis.json");
-    let matrix = a["a"].as_array().expect("A");
-    assert_eq!(matrix.len(), 16);
-    for j in 0..16 {
-        let column: f64 = matrix.iter().map(|row| row[j].as_f64().expect("number")).sum();
-        assert!(column.abs() < 1e-9, "column {j} of A sums to {column}");
-    }
-    for r in a["rates"].as_array().expect("rates") {
+    let constant = &a["constant_rate"];
+    assert_columns_sum_to_zero(&constant["a"], 16);
+    for r in constant["rates"].as_array().expect("rates") {
         let (lo, rate, hi) = (r["lower"].as_f64().expect("lower"), r["rate"].as_f64().expect("rate"), r["upper"].as_f64().expect("upper"));
         assert!(lo <= rate && rate <= hi, "{r}");
     }
-    let steady: f64 = a["steady_state"].as_array().expect("steady state").iter().map(|v| v.as_f64().expect("n")).sum();
+    let steady: f64 = constant["steady_state"].as_array().expect("steady state").iter().map(|v| v.as_f64().expect("n")).sum();
     assert!((steady - 200.0).abs() < 1e-6, "the steady state keeps the 200 robots: {steady}");
-    assert!(a["curve_rmse"].as_f64().expect("rmse").is_finite());
+    assert!(constant["curve_rmse"].as_f64().expect("rmse").is_finite());
+    assert_eq!(constant["predicted"].as_array().map(Vec::len), a["times"].as_array().map(Vec::len));
+    assert!(a["switched"].is_null(), "a passive run has no regimes: {}", a["switched"]);
+
+    // A controlled run also gets the switched model, reported beside the constant-rate one.
+    let ring = sb.run(sb.harness().args(["run", "--in-process", "--robots", "100", "--set", "t_end=60", "--out", "r"]), DEADLINE);
+    assert_eq!(code(&ring.status), Some(0), "stderr: {}", stderr(&ring));
+    let out = sb.run(sb.harness().args(["analyse", "r"]), DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    assert!(stdout(&out).contains("constant-rate") && stdout(&out).contains("switched"), "{}", stdout(&out));
+    let a = sb.json("r/analysis.json");
+    let switched = &a["switched"];
+    for regime in ["surplus", "no_surplus"] {
+        assert_columns_sum_to_zero(&switched[regime]["a"], 16);
+    }
+    assert!(switched["curve_rmse"].as_f64().expect("switched curve RMSE").is_finite(), "{switched}");
+    assert!(a["constant_rate"]["curve_rmse"].as_f64().expect("constant curve RMSE").is_finite());
+    assert_eq!(switched["predicted"].as_array().map(Vec::len), Some(61));
+    let steady: f64 = switched["steady_state"].as_array().expect("steady state").iter().map(|v| v.as_f64().expect("n")).sum();
+    assert!((steady - 100.0).abs() < 1e-6, "the switched steady state keeps the 100 robots: {steady}");
+
     // Not a run directory: a clear error, no panic.
     let bad = sb.run(sb.harness().args(["analyse", "nowhere"]), DEADLINE);
     assert_eq!(code(&bad.status), Some(1));

@@ -1,7 +1,12 @@
 //! Swarm metrics, as the paper defines them: the population per cell, the population RMSE
 //! `sqrt(mean over cells of (N_i - N-bar_i)^2)`, and the control effort per robot, the
-//! integral of |u| dt.
+//! integral of |u| dt. Also what the macroscopic models are fitted from: the moves between
+//! cells, and (`RegimeMetrics`) robot-time and moves split by each cell's auction regime.
 
+use std::collections::BTreeMap;
+
+use agent::Schedule;
+use cellbus::CellId;
 use serde::{Deserialize, Serialize};
 
 use crate::world::{RobotStatus, World};
@@ -109,6 +114,127 @@ impl RunMetrics {
     /// Mean RMSE over the last 10% of the ticks observed so far (NaN before the tail).
     pub fn rmse_tail_mean(&self) -> f64 {
         if self.tail_n == 0 { f64::NAN } else { self.tail_sum / self.tail_n as f64 }
+    }
+}
+
+/// One regime's share of a run (see `RegimeMetrics`): robot-time per cell and moves out of
+/// each cell, counted while the cell moved from was in this regime.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegimeTally {
+    /// Robot-time per cell: the left-point sum of N_i times the control period over the steps
+    /// in which cell i was in this regime.
+    pub exposure: Vec<f64>,
+    /// Moves out of a cell during those steps, by edge (`to: null` = outside), in (from, to)
+    /// order.
+    pub moves: Vec<Transition>,
+}
+
+/// `summary.json`'s `regimes`: a controlled run's robot-time and moves split by each cell's
+/// regime, surplus (N_i > N-bar_i at the last auction) or not. Null for a run without auctions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegimeCounts {
+    /// Time between auctions, T_a; the auctions are at t = 0, T_a, 2 T_a, ...
+    pub auction_period: f64,
+    /// Time from an auction to the first commands it decides: one control period.
+    pub decision_delay: f64,
+    /// Cells with a surplus: their robots are ranked and the surplus told to leave.
+    pub surplus: RegimeTally,
+    /// Cells without one: every robot stays.
+    pub no_surplus: RegimeTally,
+}
+
+/// Robot-time and moves per regime, accumulated step by step from the world alone (so both
+/// modes record the same).
+///
+/// Which population sets the regime for which steps: step k is the world's advance from tick
+/// k to k + 1 with the commands of tick k. At an auction tick a the regime of cell i becomes
+/// `surplus_i = N_i(a) > N-bar_i`, N_i(a) the live robots in cell i at tick a, which are the
+/// robots that bid in cell i at that auction (in the multi-process run, all of them unless one
+/// misses the auction barrier). The bids are decided on at tick a + 1, so that
+/// regime governs the commands of ticks a + 1 ..= a + T_a, the steps a + 1 ..= a + T_a (a
+/// robot told to leave keeps leaving until the next decision). Step 0 comes before any
+/// decision: every robot starts with the task STAY, as in a cell without surplus, so every
+/// cell is in the no-surplus regime for it. A step's robot-time and its moves out of cell i
+/// go to cell i's regime for that step; moves from outside the workspace belong to no cell
+/// and are left out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegimeMetrics {
+    schedule: Schedule,
+    control_dt: f64,
+    desired: Vec<u32>,
+    /// Per cell: the regime of the current step (true = surplus).
+    in_force: Vec<bool>,
+    /// The regime of the last auction tick, in force from the step after it.
+    decided: Option<Vec<bool>>,
+    /// The world's cumulative move counts at the last observation.
+    seen: BTreeMap<(Option<CellId>, Option<CellId>), u64>,
+    /// Per regime (0 = no surplus, 1 = surplus): robot-ticks per cell and moves per edge.
+    robot_ticks: [Vec<u64>; 2],
+    moves: [BTreeMap<(u32, Option<u32>), u64>; 2],
+}
+
+impl RegimeMetrics {
+    /// Start observing `world`, whose population is `now`, at its current tick, with N-bar
+    /// `desired` per cell.
+    pub fn new(schedule: Schedule, desired: Vec<u32>, world: &World, now: &Population) -> RegimeMetrics {
+        let cells = desired.len();
+        let mut m = RegimeMetrics {
+            schedule,
+            control_dt: world.control_dt(),
+            in_force: vec![false; cells],
+            decided: None,
+            desired,
+            seen: world.state().transitions.clone(),
+            robot_ticks: [vec![0; cells], vec![0; cells]],
+            moves: [BTreeMap::new(), BTreeMap::new()],
+        };
+        m.decide(world.tick(), now);
+        m
+    }
+
+    /// Account for the step that just took `world` from population `before` (at the previous
+    /// tick) to `now` (at its current tick).
+    pub fn observe(&mut self, before: &Population, now: &Population, world: &World) {
+        for (i, &n) in before.per_cell.iter().enumerate() {
+            if let Some(&surplus) = self.in_force.get(i) {
+                self.robot_ticks[usize::from(surplus)][i] += u64::from(n);
+            }
+        }
+        for (&(from, to), &count) in &world.state().transitions {
+            let seen = self.seen.entry((from, to)).or_insert(0);
+            let delta = count.saturating_sub(*seen);
+            *seen = count;
+            if let Some(from) = from
+                && delta > 0
+            {
+                let surplus = self.in_force.get(from.index()).copied().unwrap_or(false);
+                *self.moves[usize::from(surplus)].entry((from.0, to.map(|c| c.0))).or_insert(0) += delta;
+            }
+        }
+        if let Some(decided) = self.decided.take() {
+            self.in_force = decided;
+        }
+        self.decide(world.tick(), now);
+    }
+
+    fn decide(&mut self, tick: u64, pop: &Population) {
+        if self.schedule.is_auction(tick) {
+            self.decided = Some(self.desired.iter().enumerate().map(|(i, &d)| pop.per_cell.get(i).is_some_and(|&n| n > d)).collect());
+        }
+    }
+
+    /// The counts so far.
+    pub fn counts(&self) -> RegimeCounts {
+        let tally = |r: usize| RegimeTally {
+            exposure: self.robot_ticks[r].iter().map(|&n| n as f64 * self.control_dt).collect(),
+            moves: self.moves[r].iter().map(|(&(from, to), &count)| Transition { from: Some(from), to, count }).collect(),
+        };
+        RegimeCounts {
+            auction_period: self.schedule.ticks_per_auction as f64 * self.control_dt,
+            decision_delay: self.control_dt,
+            surplus: tally(1),
+            no_surplus: tally(0),
+        }
     }
 }
 

@@ -12,9 +12,10 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use agent::Schedule;
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{Population, RunMetrics, Transition, effort_stats, transitions};
+use crate::metrics::{Population, RegimeCounts, RegimeMetrics, RunMetrics, Transition, effort_stats, transitions};
 use crate::scenario::Scenario;
 use crate::world::{Quarantine, RobotStatus, World};
 
@@ -72,6 +73,12 @@ pub struct Summary {
     pub outside_final: u32,
     pub desired: Vec<u32>,
     pub transitions: Vec<Transition>,
+    /// Robot-time and moves split by each cell's auction regime, for the switched macroscopic
+    /// model (`RegimeMetrics` says which auction sets the regime of which step). Null for a
+    /// run without auctions (passive, baseline): no regimes there, the constant-rate model is
+    /// the whole story. `default` reads summaries written before this field existed.
+    #[serde(default)]
+    pub regimes: Option<RegimeCounts>,
     pub quarantined: Vec<Quarantine>,
     /// Wall-clock seconds of the simulation loop (the only field that varies between
     /// identical runs).
@@ -110,9 +117,11 @@ impl Sink for NullSink {
 }
 
 /// What is recorded when: a row at tick 0, every `record_every_s` and at the last tick; a
-/// checkpoint summary every tenth of the run; the final summary. A run loop calls `start`,
-/// then `tick` after every `World::advance`, then `finish`; both modes use this one recorder,
-/// which is what makes their files identical.
+/// checkpoint summary every tenth of the run; the final summary, with the run's moves and, for
+/// a run with auctions, its robot-time and moves per regime (`RegimeMetrics`, observed after
+/// every tick from the world alone). A run loop calls `start`, then `tick` after every
+/// `World::advance`, then `finish`; both modes use this one recorder, which is what makes
+/// their files identical.
 pub struct Recorder<'s> {
     sink: &'s mut dyn Sink,
     scenario: String,
@@ -124,6 +133,8 @@ pub struct Recorder<'s> {
     record_every: u64,
     checkpoint_every: u64,
     metrics: RunMetrics,
+    /// Regimes of a run with auctions.
+    regimes: Option<RegimeMetrics>,
     pop: Population,
     leaving: u32,
     started: Instant,
@@ -136,11 +147,21 @@ impl std::fmt::Debug for Recorder<'_> {
 }
 
 impl<'s> Recorder<'s> {
-    /// Observe the initial state and write its row. `desired` is N-bar per cell.
-    pub fn start(scenario: &Scenario, source: &str, desired: Vec<u32>, world: &World, sink: &'s mut dyn Sink) -> io::Result<Recorder<'s>> {
+    /// Observe the initial state and write its row. `desired` is N-bar per cell; `schedule`
+    /// is the run's auction schedule (`ControllerConfig::auction_schedule`), None without
+    /// auctions.
+    pub fn start(
+        scenario: &Scenario,
+        source: &str,
+        desired: Vec<u32>,
+        schedule: Option<Schedule>,
+        world: &World,
+        sink: &'s mut dyn Sink,
+    ) -> io::Result<Recorder<'s>> {
         let ticks = scenario.ticks();
         let mut metrics = RunMetrics::new(desired, ticks);
         let pop = metrics.observe(world);
+        let regimes = schedule.map(|s| RegimeMetrics::new(s, metrics.desired().to_vec(), world, &pop));
         let mut rec = Recorder {
             sink,
             scenario: scenario.name.clone(),
@@ -152,6 +173,7 @@ impl<'s> Recorder<'s> {
             record_every: scenario.record_every_ticks(),
             checkpoint_every: (ticks / 10).max(1),
             metrics,
+            regimes,
             pop,
             leaving: 0,
             started: Instant::now(),
@@ -173,7 +195,10 @@ impl<'s> Recorder<'s> {
     /// Record the world after a control period in which `leaving` robots were in LEAVE.
     pub fn tick(&mut self, world: &World, leaving: u32) -> io::Result<()> {
         self.leaving = leaving;
-        self.pop = self.metrics.observe(world);
+        let before = std::mem::replace(&mut self.pop, self.metrics.observe(world));
+        if let Some(r) = &mut self.regimes {
+            r.observe(&before, &self.pop, world);
+        }
         let tick = world.tick();
         if tick.is_multiple_of(self.record_every) || tick == self.ticks {
             self.write_row(world)?;
@@ -227,6 +252,7 @@ impl<'s> Recorder<'s> {
             outside_final: self.pop.outside,
             desired: self.metrics.desired().to_vec(),
             transitions: transitions(world),
+            regimes: self.regimes.as_ref().map(RegimeMetrics::counts),
             quarantined: world.state().quarantines.clone(),
             wall_s: self.started.elapsed().as_secs_f64(),
         }
@@ -365,6 +391,36 @@ fn utc_stamp(secs: u64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_summary_written_before_regimes_were_recorded_still_reads() {
+        let summary = Summary {
+            scenario: "ring".into(),
+            source: "built-in ring".into(),
+            seed: 1,
+            robots: 2,
+            status: Status::Completed,
+            t_end: 1.0,
+            t_reached: 1.0,
+            ticks: 10,
+            rmse_final: 0.5,
+            rmse_mean: f64::NAN,
+            effort_mean: 0.0,
+            effort_p50: 0.0,
+            effort_p90: 0.0,
+            population_final: vec![1, 1],
+            outside_final: 0,
+            desired: vec![1, 1],
+            transitions: Vec::new(),
+            regimes: None,
+            quarantined: Vec::new(),
+            wall_s: 0.0,
+        };
+        let mut json = serde_json::to_value(&summary).expect("serialises");
+        json.as_object_mut().expect("object").remove("regimes");
+        let back: Summary = serde_json::from_value(json).expect("reads without `regimes`");
+        assert_eq!((back.regimes, back.rmse_final, back.rmse_mean.is_nan()), (None, 0.5, true));
+    }
 
     #[test]
     fn utc_stamps_match_known_dates() {

@@ -111,7 +111,7 @@ pub fn run_world(
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("world", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
     tracing::info!(ticks, control_dt, "multi-process run starts");
-    let mut rec = Recorder::start(scenario, source, desired.to_vec(), &world, &mut sink)?;
+    let mut rec = Recorder::start(scenario, source, desired.to_vec(), schedule, &world, &mut sink)?;
     let mut stats = LinkStats::default();
     let mut commands = vec![[0.0; 2]; n];
     let mut status = Status::Completed;

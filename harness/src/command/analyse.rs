@@ -1,13 +1,16 @@
 //! `harness analyse RUN_DIR`: fit the paper's macroscopic model (Section 4) to a run, from
 //! its recorded moves (`summary.json`) and population (`population.csv`), and compare its
-//! prediction with the run; writes `analysis.json` into the run directory.
+//! prediction with the run; for a run with auctions also fit the switched model (separate
+//! rates for cells with and without a surplus, `world::macroscopic`) from the moves and
+//! robot-time recorded per regime. Writes both into `analysis.json` in the run directory and
+//! prints their errors side by side.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use serde::Serialize;
-use world::macroscopic::{self, Rate};
+use world::macroscopic::{self, Auctions, Rate};
 
 use crate::record::Summary;
 
@@ -17,24 +20,78 @@ pub struct Args {
     pub run_dir: PathBuf,
 }
 
+/// `analysis.json`.
 #[derive(Debug, Serialize)]
 struct Analysis {
-    model: &'static str,
-    /// Robot-time per cell over the record.
+    /// The recorded times, at which every model's `predicted` is given.
+    times: Vec<f64>,
+    final_counts: Vec<f64>,
+    /// One A for the whole run.
+    constant_rate: ConstantRate,
+    /// Null for a run without auctions (passive, baseline) or a summary without regimes.
+    switched: Option<SwitchedModel>,
+}
+
+/// One set of rates and its A.
+#[derive(Debug, Serialize)]
+struct RateSet {
+    /// Robot-time per cell the rates are estimated over.
     exposure: Vec<f64>,
     rates: Vec<Rate>,
     /// A, row by row: dN_i/dt = sum_j A[i][j] N_j.
     a: Vec<Vec<f64>>,
+}
+
+/// What a model predicts and how far that is from the run.
+#[derive(Debug, Serialize)]
+struct Prediction {
     steady_state: Option<Vec<f64>>,
-    final_counts: Vec<f64>,
     /// RMSE over cells between the model's steady state and the run's final counts.
     steady_vs_final_rmse: Option<f64>,
     /// RMSE over every recorded time and cell between the model integrated from the run's
     /// initial counts and the run.
     curve_rmse: f64,
     /// The model's prediction at each recorded time.
-    times: Vec<f64>,
     predicted: Vec<Vec<f64>>,
+}
+
+#[derive(Debug, Serialize)]
+struct ConstantRate {
+    #[serde(flatten)]
+    rates: RateSet,
+    #[serde(flatten)]
+    prediction: Prediction,
+}
+
+/// The switched model; its steady state is the mean over the last 10 of 200 auction periods.
+#[derive(Debug, Serialize)]
+struct SwitchedModel {
+    auctions: Auctions,
+    /// Rates out of a cell with a surplus at the last auction.
+    surplus: RateSet,
+    /// Rates out of a cell without one.
+    no_surplus: RateSet,
+    #[serde(flatten)]
+    prediction: Prediction,
+}
+
+impl RateSet {
+    fn new(exposure: Vec<f64>, model: &macroscopic::Model) -> RateSet {
+        let a = &model.a;
+        RateSet { exposure, rates: model.rates.clone(), a: (0..a.nrows()).map(|i| (0..a.ncols()).map(|j| a[(i, j)]).collect()).collect() }
+    }
+}
+
+impl Prediction {
+    fn new(steady_state: Option<Vec<f64>>, predicted: Vec<Vec<f64>>, counts: &[Vec<f64>]) -> Prediction {
+        let last = counts.last().map(std::slice::from_ref).unwrap_or_default();
+        Prediction {
+            steady_vs_final_rmse: steady_state.as_ref().map(|s| macroscopic::rmse_between(std::slice::from_ref(s), last)),
+            steady_state,
+            curve_rmse: macroscopic::rmse_between(&predicted, counts),
+            predicted,
+        }
+    }
 }
 
 /// The times and per-cell counts of `population.csv`.
@@ -47,7 +104,10 @@ fn read_population(path: &Path) -> anyhow::Result<(Vec<f64>, Vec<Vec<f64>>)> {
     for (k, line) in lines.enumerate() {
         let fields: Vec<&str> = line.split(',').collect();
         let bad = || format!("`{}` line {}: not a population row", path.display(), k + 2);
-        let t: f64 = fields.first().and_then(|v| v.parse().ok()).with_context(bad)?;
+        let t: f64 = fields.first().and_then(|v| v.parse().ok()).filter(|t: &f64| t.is_finite()).with_context(bad)?;
+        if times.last().is_some_and(|&last| t < last) {
+            bail!("`{}` line {}: the time goes backwards", path.display(), k + 2);
+        }
         let n: Vec<f64> =
             fields[first_cell.min(fields.len())..].iter().map(|v| v.parse::<f64>()).collect::<Result<_, _>>().with_context(bad)?;
         times.push(t);
@@ -70,35 +130,50 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if counts.iter().any(|c| c.len() != cells) {
         bail!("`{}` and `{}` disagree on the number of cells", dir.join("population.csv").display(), summary_path.display());
     }
+    let initial = &counts[0];
+
     let model = macroscopic::estimate(cells, &summary.transitions, &times, &counts);
-    let total: f64 = counts[0].iter().sum();
-    let steady = macroscopic::steady_state(&model.a, total);
-    let predicted = macroscopic::integrate(&model.a, &counts[0], &times);
-    let final_counts = counts.last().cloned().unwrap_or_default();
-    let analysis = Analysis {
-        model: "constant-rate",
-        exposure: macroscopic::exposure(&times, &counts, cells),
-        rates: model.rates.clone(),
-        a: (0..cells).map(|i| (0..cells).map(|j| model.a[(i, j)]).collect()).collect(),
-        steady_vs_final_rmse: steady
-            .as_ref()
-            .map(|s| macroscopic::rmse_between(std::slice::from_ref(s), std::slice::from_ref(&final_counts))),
-        steady_state: steady,
-        final_counts,
-        curve_rmse: macroscopic::rmse_between(&predicted, &counts),
-        times,
-        predicted,
+    let steady = macroscopic::steady_state(&model.a, initial.iter().sum());
+    let constant_rate = ConstantRate {
+        rates: RateSet::new(macroscopic::exposure(&times, &counts, cells), &model),
+        prediction: Prediction::new(steady, macroscopic::integrate(&model.a, initial, &times), &counts),
     };
+
+    let switched = match &summary.regimes {
+        Some(r) => {
+            if r.surplus.exposure.len() != cells || r.no_surplus.exposure.len() != cells {
+                bail!("`{}`: `regimes` does not have the {cells} cells of `desired`", summary_path.display());
+            }
+            let model = macroscopic::estimate_switched(cells, &r.surplus, &r.no_surplus);
+            let auctions = Auctions { period: r.auction_period, delay: r.decision_delay };
+            let desired: Vec<f64> = summary.desired.iter().map(|&d| f64::from(d)).collect();
+            let steady = macroscopic::steady_state_switched(&model, &desired, auctions, initial);
+            let predicted = macroscopic::integrate_switched(&model, &desired, auctions, initial, &times);
+            Some(SwitchedModel {
+                auctions,
+                surplus: RateSet::new(r.surplus.exposure.clone(), &model.surplus),
+                no_surplus: RateSet::new(r.no_surplus.exposure.clone(), &model.no_surplus),
+                prediction: Prediction::new(steady, predicted, &counts),
+            })
+        }
+        None => None,
+    };
+
+    let moves: u64 = constant_rate.rates.rates.iter().map(|r| r.moves).sum();
+    let edges = constant_rate.rates.rates.len();
+    let analysis = Analysis { final_counts: counts.last().cloned().unwrap_or_default(), times, constant_rate, switched };
     let out = dir.join("analysis.json");
     std::fs::write(&out, serde_json::to_string_pretty(&analysis)?).with_context(|| format!("cannot write `{}`", out.display()))?;
-    println!(
-        "{}: constant-rate model from {} moves over {} edges: model vs run RMSE {:.2} over the record; steady state vs final counts RMSE {}",
-        dir.display(),
-        analysis.rates.iter().map(|r| r.moves).sum::<u64>(),
-        analysis.rates.len(),
-        analysis.curve_rmse,
-        analysis.steady_vs_final_rmse.map_or("undefined (the cells do not all exchange robots)".to_string(), |v| format!("{v:.2}"))
-    );
+
+    let figure = |v: Option<f64>| v.filter(|v| v.is_finite()).map_or("undefined".to_string(), |v| format!("{v:.2}"));
+    let row = |name: &str, p: &Prediction| format!("  {name:<14}{:>12}{:>24}", figure(Some(p.curve_rmse)), figure(p.steady_vs_final_rmse));
+    println!("{}: macroscopic models fitted to {moves} moves between cells over {edges} edges", dir.display());
+    println!("  {:<14}{:>12}{:>24}", "model", "curve RMSE", "steady vs final RMSE");
+    println!("{}", row("constant-rate", &analysis.constant_rate.prediction));
+    match &analysis.switched {
+        Some(s) => println!("{}", row("switched", &s.prediction)),
+        None => println!("  {:<14}(not fitted: no regimes in summary.json, as in a run without auctions)", "switched"),
+    }
     println!("  written to {}", out.display());
     Ok(ExitCode::SUCCESS)
 }
