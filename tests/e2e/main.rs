@@ -4,5 +4,6 @@ mod bad_input;
 mod docs;
 mod in_process;
 mod plot;
+mod reproduce;
 mod swarm;
 mod sweep;

@@ -138,18 +138,23 @@ impl Figure for Lines {
         let (x0, x1) = if x_lo.is_finite() { (x_lo, x_hi.max(x_lo + 1e-9)) } else { (0.0, 1.0) };
         let (y0, y1) = padded(y_lo, y_hi);
         let y0 = if y_lo >= 0.0 { 0.0 } else { y0 };
+        // Small panels (a grid of charts) get smaller text and margins.
+        let small = root.dim_in_pixel().0 < 450;
+        let (caption, label, desc, legend) = if small { (14, 11, 12, 11) } else { (22, 15, 17, 14) };
         let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, (FONT, 22))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(65)
+            .caption(&self.title, (FONT, caption))
+            .margin(if small { 6 } else { 12 })
+            .x_label_area_size(if small { 34 } else { 45 })
+            .y_label_area_size(if small { 44 } else { 65 })
             .build_cartesian_2d(x0..x1, y0..y1)?;
         chart
             .configure_mesh()
             .x_desc(&self.x_desc)
             .y_desc(&self.y_desc)
-            .label_style((FONT, 15))
-            .axis_desc_style((FONT, 17))
+            .x_labels(if small { 5 } else { 10 })
+            .y_labels(if small { 5 } else { 10 })
+            .label_style((FONT, label))
+            .axis_desc_style((FONT, desc))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()?;
         for (x, label) in &self.marks {
@@ -179,14 +184,35 @@ impl Figure for Lines {
                 chart.draw_series(bars.map(|(&(x, y), &d)| ErrorBar::new_vertical(x, y - d, y, y + d, c.stroke_width(1), 8)))?;
             }
         }
-        if self.series.len() > 1 || self.series.iter().any(|s| !s.label.is_empty()) {
+        if self.series.iter().any(|s| !s.label.is_empty()) {
             chart
                 .configure_series_labels()
                 .position(SeriesLabelPosition::UpperRight)
-                .label_font((FONT, 14))
+                .label_font((FONT, legend))
                 .background_style(WHITE.mix(0.85))
                 .border_style(RGBColor(160, 160, 160))
                 .draw()?;
+        }
+        Ok(())
+    }
+}
+
+/// Line charts side by side in a grid, `cols` to a row, under one title (small multiples, e.g.
+/// one chart per cell laid out like the cells).
+#[derive(Debug, Clone)]
+pub struct Panels {
+    pub title: String,
+    pub cols: usize,
+    pub panels: Vec<Lines>,
+}
+
+impl Figure for Panels {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn<DB> {
+        let root = root.titled(&self.title, (FONT, 22))?;
+        let cols = self.cols.max(1);
+        let rows = self.panels.len().div_ceil(cols).max(1);
+        for (area, panel) in root.split_evenly((rows, cols)).iter().zip(&self.panels) {
+            panel.draw(area)?;
         }
         Ok(())
     }

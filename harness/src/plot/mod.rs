@@ -59,6 +59,9 @@ pub fn read_record(path: &Path) -> anyhow::Result<Record> {
             }
             break;
         }
+        if !fields[t].is_finite() || rec.t.last().is_some_and(|&last| fields[t] < last) {
+            bail!("`{}` line {}: the time is not finite or goes backwards", path.display(), k + 2);
+        }
         rec.t.push(fields[t]);
         rec.rmse.push(fields[rmse]);
         rec.effort.push(fields[effort]);
