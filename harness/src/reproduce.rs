@@ -17,7 +17,7 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 
-use crate::plot::{self, Mean, SweepIndex, figure};
+use crate::plot::{self, Mean, OverTime, SweepIndex, figure};
 use crate::sweep;
 
 /// The paper's Table 1: final RMSE at t = 450 in the time-invariant flow.
@@ -83,6 +83,11 @@ impl Study {
             format!("name = \"{name}\"\nbase = \"{base}\"\nseeds = {seeds}\n[set]\nrobots = {}\nt_end = {}\n", self.robots, self.t_end)
         };
         let centre = (5.0 * PI / 40.0, 5.0);
+        // A Case II sweep: a controller at a fixed T_c over the (omega, eps) grid.
+        let periodic = |name: &str, base: &str, t_c: u32| {
+            let grid = format!("[grid]\n\"flow.omega\" = [{}]\n\"flow.eps\" = [{}]\n", list(&self.omegas), list(&self.epss));
+            (name.to_string(), format!("{}\"controller.T_c\" = {t_c}\n{grid}", head(name, base, self.seeds_case2)))
+        };
         vec![
             (
                 "case1-ring".into(),
@@ -106,24 +111,8 @@ impl Study {
                     head("case1-reference", "ring", self.seeds_case1)
                 ),
             ),
-            (
-                "case2-ring".into(),
-                format!(
-                    "{}\"controller.T_c\" = 8\n[grid]\n\"flow.omega\" = [{}]\n\"flow.eps\" = [{}]\n",
-                    head("case2-ring", "ring", self.seeds_case2),
-                    list(&self.omegas),
-                    list(&self.epss)
-                ),
-            ),
-            (
-                "case2-l-shape".into(),
-                format!(
-                    "{}\"controller.T_c\" = 5\n[grid]\n\"flow.omega\" = [{}]\n\"flow.eps\" = [{}]\n",
-                    head("case2-l-shape", "l-shape", self.seeds_case2),
-                    list(&self.omegas),
-                    list(&self.epss)
-                ),
-            ),
+            periodic("case2-ring", "ring", 8),
+            periodic("case2-l-shape", "l-shape", 5),
             (
                 "case2-reference".into(),
                 format!(
@@ -238,27 +227,9 @@ fn write_report(study: &Study, out: &Path, run_s: f64) -> anyhow::Result<PathBuf
         s.dashed = true;
         effort_series.push(s);
     }
-    let lines = |title: String, y_desc: &str, series: Vec<figure::Series>| figure::Lines {
-        title,
-        x_desc: "t (time units)".into(),
-        y_desc: y_desc.into(),
-        series,
-        marks: Vec::new(),
-    };
-    let rmse_desc = "RMSE (robots per cell)";
-    let effort_desc = "mean integral of |u| dt per robot (length units)";
-    figure::save(
-        &lines("Case I, Ring: RMSE over time (mean over seeds)".into(), rmse_desc, rmse_series),
-        &figures,
-        "case1-ring-rmse",
-        (900, 560),
-    )?;
-    figure::save(
-        &lines("Case I, Ring: cumulative control effort per robot".into(), effort_desc, effort_series),
-        &figures,
-        "case1-ring-effort",
-        (900, 560),
-    )?;
+    let size = (900, 560);
+    figure::save(&OverTime::Rmse.chart("Case I, Ring (mean over seeds)", rmse_series), &figures, "case1-ring-rmse", size)?;
+    figure::save(&OverTime::Effort.chart("Case I, Ring (mean over seeds)", effort_series), &figures, "case1-ring-effort", size)?;
     for (res, name, title) in [(&block, "case1-block-rmse", "Block"), (&lshape, "case1-l-shape-rmse", "L-shape")] {
         let series = ["5", "10"]
             .iter()
@@ -267,7 +238,7 @@ fn write_report(study: &Study, out: &Path, run_s: f64) -> anyhow::Result<PathBuf
                 res.mean("controller.T_c", tc).map(|m| figure::Series::line(format!("{title}, T_c = {tc}"), m.rmse_curve(), i))
             })
             .collect();
-        figure::save(&lines(format!("Case I, {title}: RMSE over time (mean over seeds)"), rmse_desc, series), &figures, name, (900, 560))?;
+        figure::save(&OverTime::Rmse.chart(&format!("Case I, {title} (mean over seeds)"), series), &figures, name, size)?;
     }
     let centre = (5.0 * PI / 40.0, 5.0);
     for (res, name, title) in [(&ring2, "case2-ring-rmse", "Ring, T_c = 8"), (&lshape2, "case2-l-shape-rmse", "L-shape, T_c = 5")] {
@@ -276,12 +247,7 @@ fn write_report(study: &Study, out: &Path, run_s: f64) -> anyhow::Result<PathBuf
             .enumerate()
             .map(|(i, (p, label))| figure::Series::line(label, res.means[p].rmse_curve(), i))
             .collect();
-        figure::save(
-            &lines(format!("Case II, {title}: RMSE over time at selected (omega, eps)"), rmse_desc, series),
-            &figures,
-            name,
-            (900, 560),
-        )?;
+        figure::save(&OverTime::Rmse.chart(&format!("Case II, {title}, selected (omega, eps)"), series), &figures, name, size)?;
     }
     // Final populations of one run each (Fig. 5 and 8): the run directories' own plots.
     let mut population_plots = Vec::new();
@@ -304,7 +270,12 @@ fn write_report(study: &Study, out: &Path, run_s: f64) -> anyhow::Result<PathBuf
     let mut r = String::new();
     let version = if study.quick { "quick version" } else { "full version" };
     writeln!(r, "# Reproduction of Mallory, Hsieh, Forgoston & Schwartz (2013): Cases I and II\n")?;
-    writeln!(r, "Written by `harness reproduce{}` ({version}) in {run_s:.0} s of wall time.\n", if study.quick { " --quick" } else { "" })?;
+    writeln!(
+        r,
+        "Written by `harness reproduce{}` ({version}); this invocation took {run_s:.0} s of wall time (one that resumes a \
+         study reruns nothing already done).\n",
+        if study.quick { " --quick" } else { "" }
+    )?;
     if study.quick {
         writeln!(
             r,
@@ -524,6 +495,14 @@ fn case1_paragraph(ring: &Results, comparisons: &[(String, f64, f64)], base_effo
             );
         }
     }
+    if let Some((_, ours, paper)) = comparisons.iter().find(|(n, _, _)| n == "baseline") {
+        let _ = write!(
+            p,
+            " Our baseline ends at RMSE {ours:.2} against the paper's {paper:.2}: the paper gives neither its PID gains nor its \
+             speed, so ours (README, `[controller.baseline]`) is one choice among many, and one that holds every robot in \
+             its target cell against this noise."
+        );
+    }
     if let Some(m) = passive {
         let _ = write!(p, " Without control the swarm ends at RMSE {:.2}, far from any controlled run.", mean_of(&m.rmse_final));
     }
@@ -563,14 +542,27 @@ fn case2_paragraph(study: &Study, ring2: &Results, lshape2: &Results, ring1: &Re
         study.robots,
         if l_hi <= tenth { "within it" } else { "beyond it" }
     );
-    if let Some(m) = ring1.mean("controller.T_c", "8") {
+    let centre = centre_point(ring2, (5.0 * PI / 40.0, 5.0)).map(|i| mean_of(&ring2.means[i].rmse_final));
+    if let (Some(m), Some(c)) = (ring1.mean("controller.T_c", "8"), centre) {
         let _ = write!(
             p,
-            " In the time-invariant flow the same Ring controller (T_c = 8) ends at {:.2}, so the periodic flow {} the \
-             allocation at the 80% duty cycle.",
-            mean_of(&m.rmse_final),
-            if r_hi <= 1.5 * mean_of(&m.rmse_final) { "barely changes" } else { "degrades" }
+            " At the centre of the grid (omega = 5 pi / 40, eps = 5) the Ring (T_c = 8) ends at {c:.2}, against {:.2} in \
+             the time-invariant flow.",
+            mean_of(&m.rmse_final)
         );
+    }
+    // How the final RMSE moves with eps: the mean of each eps row of the map.
+    for (res, name) in [(ring2, "Ring"), (lshape2, "L-shape")] {
+        let Some(map) = plot::final_rmse_map(&res.index, &res.means) else { continue };
+        let rows: Vec<String> = map
+            .values
+            .iter()
+            .zip(&map.ys)
+            .map(|(row, eps)| (eps, row.iter().flatten().copied().collect::<Vec<f64>>()))
+            .filter(|(_, v)| !v.is_empty())
+            .map(|(eps, v)| format!("{:.2} at eps = {eps}", mean_of(&v)))
+            .collect();
+        let _ = write!(p, " Averaged over omega, the {name}'s final RMSE is {}.", rows.join(", "));
     }
     p
 }

@@ -165,6 +165,11 @@ fn analyse_fits_the_macroscopic_models_to_a_run_and_writes_their_json() {
     assert_eq!(switched["predicted"].as_array().map(Vec::len), Some(61));
     let steady: f64 = switched["steady_state"].as_array().expect("steady state").iter().map(|v| v.as_f64().expect("n")).sum();
     assert!((steady - 100.0).abs() < 1e-6, "the switched steady state keeps the 100 robots: {steady}");
+    // And its plot: one chart per cell, as PNG and SVG.
+    let png = std::fs::read(sb.path().join("r/plots/analysis.png")).expect("analysis.png");
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 5_000, "analysis.png is not drawn");
+    let svg = sb.read("r/plots/analysis.svg");
+    assert!(svg.contains("cell 15") && svg.contains("switched model"), "analysis.svg lacks its panels or legend");
 
     // Not a run directory: a clear error, no panic.
     let bad = sb.run(sb.harness().args(["analyse", "nowhere"]), DEADLINE);

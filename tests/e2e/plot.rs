@@ -38,6 +38,15 @@ fn a_run_draws_its_charts_and_plot_draws_them_again() {
     assert!(stdout(&again).contains("9 files"), "{}", stdout(&again));
     assert_charts(&plots, &charts);
 
+    // Several runs on one chart.
+    let other = ["run", "baseline", "--in-process", "--robots", "60", "--set", "t_end=30", "--out", "b", "--quiet", "--no-plot"];
+    let baseline = sb.run(sb.harness().args(other), DEADLINE);
+    assert_eq!(code(&baseline.status), Some(0), "stderr: {}", stderr(&baseline));
+    let both = sb.run(sb.harness().args(["plot", "r", "b", "--out", "cmp"]), DEADLINE);
+    assert_eq!(code(&both.status), Some(0), "stderr: {}", stderr(&both));
+    assert_charts(&sb.path().join("cmp"), &["rmse", "effort"]);
+    assert!(sb.read("cmp/rmse.svg").contains("baseline"), "the comparison does not name the baseline run");
+
     let none =
         sb.run(sb.harness().args(["run", "--in-process", "--robots", "20", "--set", "t_end=5", "--out", "q", "--no-plot"]), DEADLINE);
     assert_eq!(code(&none.status), Some(0), "stderr: {}", stderr(&none));

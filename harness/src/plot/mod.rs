@@ -26,6 +26,32 @@ use figure::{CellValues, GridValues, Lines, MODES, Series, Swarm};
 const WIDE: (u32, u32) = (900, 560);
 const SQUARE: (u32, u32) = (760, 620);
 
+/// The two quantities charted against time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OverTime {
+    Rmse,
+    Effort,
+}
+
+impl OverTime {
+    /// A chart of this quantity against time for `of` (a run, a sweep, a case).
+    pub fn chart(self, of: &str, series: Vec<Series>) -> Lines {
+        let (title, y_desc) = match self {
+            OverTime::Rmse => ("Population RMSE", "RMSE (robots per cell)"),
+            OverTime::Effort => ("Cumulative control effort per robot", "mean integral of |u| dt (length units)"),
+        };
+        Lines { title: format!("{title}: {of}"), x_desc: "t (time units)".into(), y_desc: y_desc.into(), series, marks: Vec::new() }
+    }
+
+    /// The file stem of its chart.
+    pub fn stem(self) -> &'static str {
+        match self {
+            OverTime::Rmse => "rmse",
+            OverTime::Effort => "effort",
+        }
+    }
+}
+
 /// `population.csv`, column by column.
 #[derive(Debug, Clone, Default)]
 pub struct Record {
@@ -144,23 +170,11 @@ pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     };
     files.extend(figure::save(&population, &out, "population", (1000, 540))?);
 
-    let curve = |v: &[f64]| record.t.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>();
-    let rmse = Lines {
-        title: format!("Population RMSE: {name}"),
-        x_desc: "t (time units)".into(),
-        y_desc: "RMSE (robots per cell)".into(),
-        series: vec![Series::line(controller_label(&scenario), curve(&record.rmse), 0)],
-        marks: Vec::new(),
-    };
-    files.extend(figure::save(&rmse, &out, "rmse", WIDE)?);
-    let effort = Lines {
-        title: format!("Cumulative control effort per robot: {name}"),
-        x_desc: "t (time units)".into(),
-        y_desc: "mean integral of |u| dt (length units)".into(),
-        series: vec![Series::line(controller_label(&scenario), curve(&record.effort), 0)],
-        marks: Vec::new(),
-    };
-    files.extend(figure::save(&effort, &out, "effort", WIDE)?);
+    for (what, values) in [(OverTime::Rmse, &record.rmse), (OverTime::Effort, &record.effort)] {
+        let curve = record.t.iter().copied().zip(values.iter().copied()).collect();
+        let chart = what.chart(&name, vec![Series::line(controller_label(&scenario), curve, 0)]);
+        files.extend(figure::save(&chart, &out, what.stem(), WIDE)?);
+    }
 
     let snapshots = dir.join("snapshots.csv");
     if snapshots.exists() {
@@ -173,6 +187,29 @@ pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
             files.push(figure::save_gif(&all, &out.join("swarm.gif"), (600, 490), 250)?);
         }
     }
+    Ok(files)
+}
+
+/// Several runs' RMSE and effort over time on one chart each, into `out`.
+pub fn compare_runs(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut rmse = Vec::new();
+    let mut effort = Vec::new();
+    for (i, dir) in dirs.iter().enumerate() {
+        let (scenario, _) = read_run(dir)?;
+        let record = read_record(&dir.join("population.csv"))?;
+        let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let label = format!("{name}: {}", controller_label(&scenario));
+        let curve = |v: &[f64]| record.t.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>();
+        let mut s = Series::line(label.clone(), curve(&record.rmse), i);
+        s.dashed = i >= 10;
+        rmse.push(s);
+        let mut s = Series::line(label, curve(&record.effort), i);
+        s.dashed = i >= 10;
+        effort.push(s);
+    }
+    let of = format!("{} runs", dirs.len());
+    let mut files = figure::save(&OverTime::Rmse.chart(&of, rmse), out, "rmse", WIDE)?;
+    files.extend(figure::save(&OverTime::Effort.chart(&of, effort), out, "effort", WIDE)?);
     Ok(files)
 }
 
@@ -292,11 +329,8 @@ pub fn plot_sweep(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         .map(|p| Mean::of(&p.runs.iter().map(|(_, d)| dir.join(d)).collect::<Vec<_>>()))
         .collect::<anyhow::Result<_>>()?;
     let mut files = Vec::new();
-    let lines = |title: &str, y_desc: &str, curve: &dyn Fn(&Mean) -> Vec<(f64, f64)>| Lines {
-        title: format!("{title}: sweep {} (mean over seeds)", index.name),
-        x_desc: "t (time units)".into(),
-        y_desc: y_desc.into(),
-        series: index
+    for (what, curve) in [(OverTime::Rmse, Mean::rmse_curve as fn(&Mean) -> Vec<(f64, f64)>), (OverTime::Effort, Mean::effort_curve)] {
+        let series = index
             .points
             .iter()
             .zip(&means)
@@ -307,16 +341,10 @@ pub fn plot_sweep(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
                 s.dashed = i >= 10;
                 s
             })
-            .collect(),
-        marks: Vec::new(),
-    };
-    files.extend(figure::save(&lines("Population RMSE", "RMSE (robots per cell)", &Mean::rmse_curve), &out, "rmse", WIDE)?);
-    files.extend(figure::save(
-        &lines("Cumulative control effort per robot", "mean integral of |u| dt (length units)", &Mean::effort_curve),
-        &out,
-        "effort",
-        WIDE,
-    )?);
+            .collect();
+        let chart = what.chart(&format!("sweep {} (mean over seeds)", index.name), series);
+        files.extend(figure::save(&chart, &out, what.stem(), WIDE)?);
+    }
     if let Some(fig) = final_rmse_map(&index, &means) {
         files.extend(figure::save(&fig, &out, "final_rmse", SQUARE)?);
     } else if let Some(fig) = final_rmse_line(&index, &means) {
