@@ -474,14 +474,24 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
                 }
             }
             None => {
-                if let Some(failure) = check_processes(&mut swarm) {
-                    // A robot ends once the world has told it to stop, which is just after the
-                    // world's `done`: that line may still be on its way through the pipe.
+                // A robot process that ends is the world's to handle (its vehicle drifts on);
+                // the harness only says so. Only the world ending early ends the run.
+                for a in swarm.agents.iter_mut().filter(|a| a.exit.is_none()) {
+                    if a.poll() {
+                        tracing::warn!(
+                            robot = a.robot.unwrap_or(0),
+                            pid = a.pid(),
+                            "robot process {}; the run goes on without it",
+                            describe(a.exit)
+                        );
+                    }
+                }
+                if let Some(failure) = check_world(&mut swarm) {
+                    // The world may have ended just after writing `done`: that line may still
+                    // be on its way through the pipe.
                     if let Some(done) = follow.wait_for_done(Duration::from_secs(2)) {
                         break done;
                     }
-                    // The world's end, if it came meanwhile, is the cause to report.
-                    let failure = check_processes(&mut swarm).filter(|f| f.starts_with("the world")).unwrap_or(failure);
                     follow.progress.finish();
                     write_processes(&mut swarm, &failure, Some(startup), 0, None);
                     bail!("{failure}");
@@ -498,20 +508,21 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     }
     swarm.end_all(Duration::from_secs(2));
     let ended = if done.contains("interrupted") { "interrupted by a signal" } else { "completed" };
+    write_processes(&mut swarm, ended, Some(startup), misses, Some(ticks));
+    let summary = read_summary(&opts.out)?;
+    // Robots that did not end cleanly: the world found those that died during the run
+    // (`summary.lost`); one that failed only at the end is reported here.
     let unclean: Vec<String> = swarm
         .agents
         .iter()
         .filter(|p| !matches!(p.exit.map(exit_record), Some(ExitRecord::Code(0))))
+        .filter(|p| !summary.lost.iter().any(|l| Some(l.robot) == p.robot))
         .take(5)
         .map(|p| format!("robot {} {}", p.robot.unwrap_or(0), describe(p.exit)))
         .collect();
-    write_processes(&mut swarm, ended, Some(startup), misses, Some(ticks));
     if !unclean.is_empty() && !done.contains("interrupted") {
-        // The results are complete and kept, but a robot that did not end cleanly is a fault
-        // of the run worth an error.
         bail!("the run completed and its results are in `{}`, but robots did not exit cleanly: {}", opts.out.display(), unclean.join(", "));
     }
-    let summary = read_summary(&opts.out)?;
     drop(swarm);
     Ok(Outcome { summary, startup, misses, ticks, world_rss_kib, agent_rss_kib })
 }
@@ -527,12 +538,16 @@ fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {
 #[error("interrupted before the run started")]
 pub struct Interrupted;
 
+/// The world process, if it ended before its time, as a message naming it.
+fn check_world(swarm: &mut Swarm) -> Option<String> {
+    let w = swarm.world.as_mut()?;
+    w.poll().then(|| format!("the world process (pid {}) ended early: it {}", w.pid(), describe(w.exit)))
+}
+
 /// A process that ended before its time, as a message naming it.
 fn check_processes(swarm: &mut Swarm) -> Option<String> {
-    if let Some(w) = swarm.world.as_mut()
-        && w.poll()
-    {
-        return Some(format!("the world process (pid {}) ended early: it {}", w.pid(), describe(w.exit)));
+    if let Some(failure) = check_world(swarm) {
+        return Some(failure);
     }
     for a in &mut swarm.agents {
         if a.poll() {

@@ -140,12 +140,31 @@ fn assert_fails_cleanly(sb: &Sandbox, ns: &Namespace, harness: Spawned, needles:
 }
 
 #[test]
-fn a_robot_that_dies_ends_the_run_with_an_error_naming_it_and_nothing_is_left() {
+fn a_robot_that_dies_is_found_within_half_a_second_and_the_run_goes_on_without_it() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
-    let harness = start_run(&sb, &ns, 12, "t_end=100000", "5000");
+    // A 5 s deadline: finding the death must not wait for it.
+    let harness = start_run(&sb, &ns, 12, "t_end=2000", "5000");
     signal(ns.recorded_pids()[5], "-KILL");
-    assert_fails_cleanly(&sb, &ns, harness, &["robot 4", "ended early"]);
+    let out = harness.wait_output(DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["status"], "completed");
+    let lost = summary["lost"].as_array().expect("lost");
+    assert_eq!(lost.len(), 1, "{lost:?}");
+    assert_eq!(lost[0]["robot"], 4);
+    let ms = lost[0]["detected_ms"].as_f64().expect("detected_ms");
+    assert!(ms < 500.0, "found after {ms} ms");
+    // Its vehicle drifted on: every robot is still counted.
+    let counted: u64 = summary["population_final"].as_array().expect("population").iter().map(|n| n.as_u64().expect("n")).sum();
+    assert_eq!(counted + summary["outside_final"].as_u64().expect("outside"), 12);
+    let processes = sb.json("r/processes.json");
+    let killed = processes["processes"].as_array().expect("array").iter().find(|p| p["robot"] == 4).expect("robot 4").clone();
+    assert_eq!(killed["exit"]["signal"], 9, "{killed}");
+    // Only ticks before it was found count as misses, not every tick after.
+    assert!(processes["misses"].as_u64().expect("misses") <= 2, "{processes}");
+    assert!(stderr(&out).contains("robot process gone") || stderr(&out).contains("run goes on without it"), "{}", stderr(&out));
+    assert_clean(&sb, &ns, "r");
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! directory with a watchdog deadline on every wait, and clean up on `Drop`, also when a test
 //! fails. Processes are only ever signalled by the PIDs this fixture started.
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -55,14 +56,25 @@ impl Sandbox {
 
     /// Run `cmd` to completion within `deadline`, capturing its output.
     pub fn run(&self, cmd: &mut Command, deadline: Duration) -> Output {
-        let child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
-        Spawned { child: Some(child) }.wait_output(deadline)
+        self.spawn(cmd).wait_output(deadline)
     }
 
     /// Start `cmd` in the background; it is killed on drop unless waited for.
     pub fn spawn(&self, cmd: &mut Command) -> Spawned {
-        let child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
-        Spawned { child: Some(child) }
+        let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+        // Drained from the start, so a chatty child never blocks on a full pipe.
+        let drain = |pipe: Option<Box<dyn Read + Send>>| {
+            std::thread::spawn(move || {
+                let mut bytes = Vec::new();
+                if let Some(mut pipe) = pipe {
+                    let _ = pipe.read_to_end(&mut bytes);
+                }
+                bytes
+            })
+        };
+        let stdout = drain(child.stdout.take().map(|p| Box::new(p) as Box<dyn Read + Send>));
+        let stderr = drain(child.stderr.take().map(|p| Box::new(p) as Box<dyn Read + Send>));
+        Spawned { child: Some(child), stdout: Some(stdout), stderr: Some(stderr) }
     }
 
     /// Read a file of the sandbox as text.
@@ -81,6 +93,8 @@ impl Sandbox {
 #[derive(Debug)]
 pub struct Spawned {
     child: Option<Child>,
+    stdout: Option<std::thread::JoinHandle<Vec<u8>>>,
+    stderr: Option<std::thread::JoinHandle<Vec<u8>>>,
 }
 
 impl Spawned {
@@ -98,17 +112,20 @@ impl Spawned {
     pub fn wait_output(mut self, deadline: Duration) -> Output {
         let mut child = self.child.take().expect("running");
         let start = Instant::now();
-        loop {
+        let status = loop {
             match child.try_wait().expect("try_wait") {
-                Some(_) => return child.wait_with_output().expect("output"),
+                Some(status) => break status,
                 None if start.elapsed() > deadline => {
                     let _ = child.kill();
-                    let out = child.wait_with_output().expect("output");
-                    panic!("watchdog: process did not end within {deadline:?}; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
+                    let _ = child.wait();
+                    let stderr = self.stderr.take().map(|t| t.join().unwrap_or_default()).unwrap_or_default();
+                    panic!("watchdog: process did not end within {deadline:?}; stderr:\n{}", String::from_utf8_lossy(&stderr));
                 }
                 None => std::thread::sleep(Duration::from_millis(10)),
             }
-        }
+        };
+        let join = |t: Option<std::thread::JoinHandle<Vec<u8>>>| t.map(|t| t.join().unwrap_or_default()).unwrap_or_default();
+        Output { status, stdout: join(self.stdout.take()), stderr: join(self.stderr.take()) }
     }
 }
 

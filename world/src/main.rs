@@ -78,6 +78,7 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let line = match p {
             Progress::Ready => "ready".to_string(),
             Progress::Connected { ms } => format!("connected {ms}"),
+            Progress::Lost { robot, tick } => format!("lost {robot} {tick}"),
             Progress::Tick { tick, ticks, t, rmse } => format!("progress {tick} {ticks} {t} {rmse}"),
             Progress::Done { status, misses, tick_p50_ms, tick_p99_ms, tick_max_ms } => {
                 let status = if status == Status::Interrupted { "interrupted" } else { "completed" };

@@ -83,6 +83,10 @@ pub struct Summary {
     #[serde(default)]
     pub regimes: Option<RegimeCounts>,
     pub quarantined: Vec<Quarantine>,
+    /// Robots whose process was found dead during the run (multi-process runs only); each
+    /// vehicle drifts with u = 0 from its tick on. Absent in older summaries.
+    #[serde(default)]
+    pub lost: Vec<Lost>,
     /// Wall-clock seconds of the simulation loop (the only field that varies between
     /// identical runs).
     pub wall_s: f64,
@@ -91,6 +95,17 @@ pub struct Summary {
 /// JSON has no NaN: serde_json writes it as null, and this reads null back as NaN.
 fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// A robot whose process died (or vanished) during a multi-process run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Lost {
+    pub robot: u32,
+    /// The tick in which the world found it gone; it got u = 0 from this tick on.
+    pub tick: u64,
+    pub t: f64,
+    /// Wall time from the start of that tick's exchange to the finding, in ms.
+    pub detected_ms: f64,
 }
 
 /// Where a run's results go as they are produced.
@@ -143,6 +158,7 @@ pub struct Recorder<'s> {
     snapshot_every: u64,
     checkpoint_every: u64,
     metrics: RunMetrics,
+    lost: Vec<Lost>,
     /// Regimes of a run with auctions.
     regimes: Option<RegimeMetrics>,
     pop: Population,
@@ -184,6 +200,7 @@ impl<'s> Recorder<'s> {
             snapshot_every: scenario.snapshot_every_ticks(),
             checkpoint_every: (ticks / 10).max(1),
             metrics,
+            lost: Vec::new(),
             regimes,
             pop,
             leaving: 0,
@@ -194,6 +211,17 @@ impl<'s> Recorder<'s> {
             rec.sink.snapshot(world.time(), world, &vec![None; world.robots()])?;
         }
         Ok(rec)
+    }
+
+    /// Note a robot found dead; it is in the summary from now on.
+    pub fn lost(&mut self, lost: Lost) {
+        tracing::warn!(
+            robot = lost.robot,
+            tick = lost.tick,
+            detected_ms = lost.detected_ms,
+            "robot process gone: its vehicle drifts with u = 0 from now on"
+        );
+        self.lost.push(lost);
     }
 
     /// Number of control ticks the run is to have.
@@ -272,6 +300,7 @@ impl<'s> Recorder<'s> {
             transitions: transitions(world),
             regimes: self.regimes.as_ref().map(RegimeMetrics::counts),
             quarantined: world.state().quarantines.clone(),
+            lost: self.lost.clone(),
             wall_s: self.started.elapsed().as_secs_f64(),
         }
     }
@@ -454,6 +483,7 @@ mod tests {
             transitions: Vec::new(),
             regimes: None,
             quarantined: Vec::new(),
+            lost: Vec::new(),
             wall_s: 0.0,
         };
         let mut json = serde_json::to_value(&summary).expect("serialises");

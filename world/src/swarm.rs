@@ -16,7 +16,7 @@ use cellbus::ipc::{LinkError, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWor
 use cellbus::{Mode, RobotId, Sample};
 
 use crate::World;
-use crate::record::{Recorder, RunDir, Status, Summary, log_quarantine};
+use crate::record::{Lost, Recorder, RunDir, Status, Summary, log_quarantine};
 use crate::scenario::Scenario;
 
 /// How long the world waits.
@@ -35,6 +35,8 @@ pub enum Progress {
     Ready,
     /// Every robot has said hello, after `ms` since `Ready`.
     Connected { ms: u64 },
+    /// Robot `robot`'s process was found dead in tick `tick`.
+    Lost { robot: u32, tick: u64 },
     /// Tick `tick` of `ticks` is done.
     Tick { tick: u64, ticks: u64, t: f64, rmse: f64 },
     /// The results are written; the robots are told to stop next.
@@ -115,17 +117,37 @@ pub fn run_world(
     let mut stats = LinkStats::default();
     let mut commands = vec![[0.0; 2]; n];
     let mut modes = vec![None; n];
+    // Robots whose process was found dead: they are not awaited, and their misses not counted.
+    let mut lost = vec![false; n];
     let mut status = Status::Completed;
     let mut last_report = Instant::now();
 
     while world.tick() < ticks {
         let tick = world.tick();
         let tick_started = Instant::now();
-        let exchanged =
-            world_tick(&mut world, &mut link, &mut waiting, &mut commands, &mut modes, &mut stats, schedule, deadlines.command, stop);
+        let exchanged = world_tick(
+            &mut world,
+            &mut link,
+            &mut waiting,
+            &mut commands,
+            &mut modes,
+            &mut stats,
+            n - lost.iter().filter(|l| **l).count(),
+            schedule,
+            deadlines.command,
+            stop,
+        );
         stats.tick_us.push(tick_started.elapsed().as_micros().min(u128::from(u32::MAX)) as u32);
         match exchanged {
             Ok(()) => {
+                for robot in link.take_gone() {
+                    if !lost[robot.index()] {
+                        lost[robot.index()] = true;
+                        let detected_ms = tick_started.elapsed().as_secs_f64() * 1000.0;
+                        rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms });
+                        report(Progress::Lost { robot: robot.0, tick });
+                    }
+                }
                 for q in world.advance(&commands) {
                     log_quarantine(&q);
                 }
@@ -167,6 +189,7 @@ fn world_tick(
     commands: &mut [[f64; 2]],
     modes: &mut [Option<Mode>],
     stats: &mut LinkStats,
+    live: usize,
     schedule: Option<Schedule>,
     deadline: Duration,
     stop: &AtomicBool,
@@ -175,7 +198,6 @@ fn world_tick(
         return Err(LinkError::Stopped);
     }
     let tick = world.tick();
-    let n = waiting.len();
     // Every held request gets this tick's sample, also one left over from a tick the robot
     // missed: that brings it back into step.
     let awaited = link.answer_all(waiting, |robot, _| {
@@ -187,7 +209,7 @@ fn world_tick(
             None => ToRobot::new(ToRobotKind::Idle, bare_sample(tick, robot)),
         })
     })?;
-    stats.misses += (n - awaited) as u64;
+    stats.misses += live.saturating_sub(awaited) as u64;
 
     let mut awaited = awaited;
     if schedule.is_some_and(|s| s.is_auction(tick)) {
@@ -202,7 +224,7 @@ fn world_tick(
                 .then(|| ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))
         };
         awaited = link.answer_all(waiting, go)?;
-        stats.misses += (n - awaited) as u64;
+        stats.misses += live.saturating_sub(awaited) as u64;
     }
 
     commands.fill([0.0; 2]);

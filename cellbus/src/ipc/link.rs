@@ -89,11 +89,15 @@ fn link_service(node: &Node<Srv>, robot: RobotId, create: bool) -> Result<LinkFa
 /// The world's end: a server per robot, the cell services, and the tick clock.
 pub struct WorldLink {
     _cells: super::cell::CellServices,
-    _node: Node<Srv>,
+    node: Node<Srv>,
     servers: Vec<LinkServer>,
     held: Vec<Option<Held>>,
     answers: Vec<Option<ToRobot>>,
     clock: TickClock,
+    /// Each robot's process id, from its latest message (0 until it has sent one).
+    pids: Vec<u32>,
+    /// Robots found dead while awaited, not yet taken by `take_gone`.
+    gone: Vec<RobotId>,
 }
 
 impl std::fmt::Debug for WorldLink {
@@ -104,6 +108,22 @@ impl std::fmt::Debug for WorldLink {
 
 /// A bounded wait slice, so a stop request is seen within this long.
 const SLICE: Duration = Duration::from_millis(50);
+
+/// How long a `collect` waits before it checks whether the robots it still awaits are alive,
+/// and how often after that: a robot that died is found within this of its tick's start.
+const LIVENESS_EVERY: Duration = Duration::from_millis(50);
+
+/// Whether process `pid` is running: it exists and is not a zombie (a robot killed but not
+/// yet reaped by the harness still exists as a zombie, and can never answer).
+pub fn process_running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state is the first field after the parenthesised command name.
+        Ok(stat) => {
+            stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()).is_some_and(|state| state != "Z" && state != "X")
+        }
+        Err(_) => false,
+    }
+}
 
 /// The clock file in a run's root.
 fn clock_path(ns: &RunNamespace) -> std::path::PathBuf {
@@ -132,7 +152,8 @@ impl WorldLink {
         let clock =
             TickClock::create(&path).map_err(|e| LinkError::Setup(format!("cannot create the tick clock `{}`: {e}", path.display())))?;
         clock.expect(ns.robots);
-        Ok(WorldLink { _cells: cells, _node: node, servers, held, answers: Vec::new(), clock })
+        let pids = vec![0; ns.robots as usize];
+        Ok(WorldLink { _cells: cells, node, servers, held, answers: Vec::new(), clock, pids, gone: Vec::new() })
     }
 
     /// Wait until every robot with `waiting[i]` has sent a request `on` accepts, or until
@@ -150,9 +171,11 @@ impl WorldLink {
         stop: &AtomicBool,
         mut on: impl FnMut(RobotId, &ToWorld) -> bool,
     ) -> Result<usize, LinkError> {
-        let target = missing as u32;
+        let mut target = missing as u32;
         let mut tally = Tally { missing, rejected: 0 };
         let mut looked = false;
+        let started = Instant::now();
+        let mut next_check = started + LIVENESS_EVERY;
         while tally.missing > 0 {
             if stop.load(Ordering::Relaxed) {
                 return Err(LinkError::Stopped);
@@ -167,7 +190,18 @@ impl WorldLink {
             if tally.missing == 0 || now >= deadline {
                 break;
             }
-            if let Waited::Interrupted = self.clock.wait_replies(seen, (deadline - now).min(SLICE)) {
+            if now >= next_check {
+                next_check = now + LIVENESS_EVERY;
+                // Still waiting: look once more, then give up on robots whose process is gone.
+                self.look(waiting, &mut tally, &mut on)?;
+                let dead = self.sweep_dead(waiting);
+                tally.missing -= dead;
+                target = target.saturating_sub(dead as u32);
+                if tally.missing == 0 {
+                    break;
+                }
+            }
+            if let Waited::Interrupted = self.clock.wait_replies(seen, (deadline - now).min(SLICE).min(next_check - now)) {
                 continue;
             }
         }
@@ -175,6 +209,40 @@ impl WorldLink {
             self.look(waiting, &mut tally, &mut on)?;
         }
         Ok(tally.missing + tally.rejected)
+    }
+
+    /// Stop awaiting every awaited robot whose process is known and no longer running; they
+    /// are kept for `take_gone`. Returns how many.
+    fn sweep_dead(&mut self, waiting: &mut [bool]) -> usize {
+        let mut dead = 0;
+        for (id, w) in waiting.iter_mut().enumerate() {
+            if *w && self.held[id].is_none() && self.pids[id] != 0 && !process_running(self.pids[id]) {
+                *w = false;
+                dead += 1;
+                self.pids[id] = 0;
+                self.gone.push(RobotId(id as u32));
+            }
+        }
+        dead
+    }
+
+    /// The robots found dead since the last call, in the order found. A robot that sends a
+    /// message again (a new process for the same id) is simply awaited again. When there are
+    /// any, the world removes what every dead node left in the run's iceoryx2 resources, so
+    /// that, above all, a dead auctioneer's hold on its cell's bid service is released and a
+    /// live member can take the role at the next auction (about 0.1 s at N = 500).
+    pub fn take_gone(&mut self) -> Vec<RobotId> {
+        let gone = std::mem::take(&mut self.gone);
+        if !gone.is_empty() {
+            let state = self.node.try_cleanup_dead_nodes();
+            tracing::info!(
+                robots = gone.len(),
+                cleanups = state.cleanups,
+                failed = state.failed_cleanups,
+                "removed the resources of dead robots"
+            );
+        }
+        gone
     }
 
     /// Take the request of every robot that has one and is not held yet.
@@ -188,6 +256,9 @@ impl WorldLink {
                 .map_err(|e| LinkError::Receive { service: names::robot_link(RobotId(id as u32)), message: format!("{e:?}") })?;
             let Some(request) = request else { continue };
             let message = *request.payload();
+            if message.pid != 0 {
+                self.pids[id] = message.pid;
+            }
             let accepted = on(RobotId(id as u32), &message);
             self.held[id] = Some(request);
             if waiting[id] {

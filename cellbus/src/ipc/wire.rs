@@ -58,18 +58,20 @@ pub enum ToWorldKind {
 /// Robot -> world.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("gyreswarm::ToWorld/1")]
+#[type_name("gyreswarm::ToWorld/2")]
 pub struct ToWorld {
     /// `ToWorldKind as u32`.
     pub kind: u32,
-    pub _pad: u32,
+    /// The sending process's id, so the world can tell a robot that died from one that is
+    /// slow (see `WorldLink::collect`).
+    pub pid: u32,
     /// The command (its `tick` and `robot` identify every kind).
     pub command: Command,
 }
 
 impl ToWorld {
     pub fn new(kind: ToWorldKind, command: Command) -> ToWorld {
-        ToWorld { kind: kind as u32, _pad: 0, command }
+        ToWorld { kind: kind as u32, pid: std::process::id(), command }
     }
 
     pub fn kind(&self) -> Option<ToWorldKind> {

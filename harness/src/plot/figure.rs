@@ -261,7 +261,14 @@ impl Figure for CellValues {
                 .x_label_area_size(35)
                 .y_label_area_size(45)
                 .build_cartesian_2d(b.x0..b.x1, b.y0..b.y1)?;
-            chart.configure_mesh().disable_mesh().x_desc("x (length units)").y_desc("y (length units)").label_style((FONT, 13)).axis_desc_style((FONT, 15)).draw()?;
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .x_desc("x (length units)")
+                .y_desc("y (length units)")
+                .label_style((FONT, 13))
+                .axis_desc_style((FONT, 15))
+                .draw()?;
             for (i, &v) in values.iter().enumerate().take(self.map.len()) {
                 let (p0, p1) = rect(&self.map, i);
                 chart.draw_series(std::iter::once(Rectangle::new([p0, p1], count_colour(v, max).filled())))?;
