@@ -1,6 +1,7 @@
 //! The `agent` binary: one robot, one process. The harness starts it; see `agent::process`.
 //!
-//! Exit codes: 0 when the world ended the run, 3 when a signal (SIGTERM, SIGINT) ended it,
+//! Exit codes: 0 when the world ended the run (or on SIGUSR1, the harness's `exit` fault, which
+//! ends it at once without a word to anyone), 3 when a signal (SIGTERM, SIGINT) ended it,
 //! 1 on any failure (the message on stderr names the robot and what failed).
 
 use std::path::PathBuf;
@@ -71,14 +72,22 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt().with_max_level(level).with_writer(std::io::stderr).init();
     cellbus::ipc::init_logging();
     let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+    // SIGUSR1 is the harness's `exit` fault: leave at once, cleanly and without a word.
+    let vanish = Arc::new(AtomicBool::new(false));
+    for (signal, flag) in [
+        (signal_hook::consts::SIGINT, &stop),
+        (signal_hook::consts::SIGTERM, &stop),
+        (signal_hook::consts::SIGUSR1, &stop),
+        (signal_hook::consts::SIGUSR1, &vanish),
+    ] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(flag)) {
             eprintln!("agent {}: cannot install the signal handler: {e}", args.robot);
             return ExitCode::FAILURE;
         }
     }
     match agent::process::run(&args.spec, cellbus::RobotId(args.robot), args.world_pid, &stop) {
         Ok(agent::process::End::Stopped) => ExitCode::SUCCESS,
+        Ok(agent::process::End::Signalled) if vanish.load(std::sync::atomic::Ordering::Relaxed) => ExitCode::SUCCESS,
         Ok(agent::process::End::Signalled) => ExitCode::from(3),
         Err(e) => {
             let mut msg = format!("agent: {e}");

@@ -52,10 +52,14 @@ pub struct ScenarioArgs {
     /// Set any scenario field, dotted for nested tables: --set t_end=60 --set controller.T_c=5.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Inject a fault (repeatable): KIND:at=TIME plus robots=3,7 | fraction=0.2 | cell=5, and
+    /// for=SECONDS for a stall. Kinds: kill, stall, exit. Example: --fault kill:at=20:fraction=0.2.
+    #[arg(long = "fault", value_name = "FAULT")]
+    pub faults: Vec<String>,
 }
 
 impl ScenarioArgs {
     pub fn overrides(&self) -> Overrides {
-        Overrides { seed: self.seed, robots: self.robots, set: self.set.clone() }
+        Overrides { seed: self.seed, robots: self.robots, set: self.set.clone(), faults: self.faults.clone() }
     }
 }

@@ -52,6 +52,8 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     let mut bid_cell: Vec<Option<CellId>> = vec![None; n];
     let mut commands = vec![[0.0; 2]; n];
     let mut modes = vec![None; n];
+    // Robots a fault ended.
+    let mut gone = vec![false; n];
 
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("run", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
@@ -64,6 +66,24 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
             status = Status::Interrupted;
             break;
         }
+        let tick = world.tick();
+        // Faults: a killed or exited robot's controller stops (its vehicle drifts with u = 0,
+        // it bids no more), as in the multi-process run; a stall needs a process, so it is
+        // reported as not injected.
+        for (f, fault) in scenario.faults.iter().enumerate().filter(|(_, fault)| fault.tick(control_dt) == tick) {
+            let robots = fault.targets(f, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
+            let injected = fault.kind.ends_robots();
+            if !injected {
+                tracing::warn!(fault = f, kind = fault.kind.name(), "an in-process run cannot stall a process; the fault is skipped");
+            }
+            rec.fault(fault, tick, &robots, injected);
+            for &r in robots.iter().filter(|_| injected) {
+                if !gone[r.index()] {
+                    gone[r.index()] = true;
+                    rec.lost(world::record::Lost { robot: r.0, tick, t: world.time(), detected_ms: 0.0 }, Some((f, 0.0)));
+                }
+            }
+        }
         let mut stopped = false;
         for (i, controller) in controllers.iter_mut().enumerate() {
             // A stop mid-tick abandons the tick: the results end at the last whole one.
@@ -71,7 +91,8 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
                 stopped = true;
                 break;
             }
-            let Some(sample) = world.sample(RobotId(i as u32)) else {
+            let sample = if gone[i] { None } else { world.sample(RobotId(i as u32)) };
+            let Some(sample) = sample else {
                 commands[i] = [0.0; 2];
                 modes[i] = None;
                 bid_cell[i] = None;

@@ -8,7 +8,7 @@
 //! namespace. `Swarm`'s `Drop` does the ending and the removal, so no early return can leave
 //! a process or a shared-memory file behind.
 
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -154,6 +154,8 @@ struct Proc {
     robot: Option<u32>,
     child: Child,
     exit: Option<ExitStatus>,
+    /// A fault of the schedule was injected into it (its end is expected).
+    faulted: bool,
 }
 
 impl Proc {
@@ -376,11 +378,13 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .arg(connect.as_millis().to_string())
         .arg("--deadline-ms")
         .arg(opts.deadline.as_millis().to_string())
-        .stdin(Stdio::null())
+        .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
     let mut child = spawn::spawn(&mut world_cmd).with_context(|| format!("cannot start `{}`", world_bin.display()))?;
     let world_pid = child.id();
+    // Where the harness confirms the faults it carried out.
+    let mut world_stdin = child.stdin.take();
     let (tx, lines) = mpsc::channel::<String>();
     if let Some(stdout) = child.stdout.take() {
         std::thread::spawn(move || {
@@ -391,7 +395,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             }
         });
     }
-    swarm.world = Some(Proc { role: "world", robot: None, child, exit: None });
+    swarm.world = Some(Proc { role: "world", robot: None, child, exit: None, faulted: false });
     swarm.write_pids();
 
     // The world's services must exist before robots open them.
@@ -421,7 +425,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());
         let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {r} (`{}`)", agent_bin.display()))?;
-        swarm.agents.push(Proc { role: "agent", robot: Some(r), child, exit: None });
+        swarm.agents.push(Proc { role: "agent", robot: Some(r), child, exit: None, faulted: false });
     }
     swarm.write_pids();
     let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l.starts_with("connected"))? {
@@ -464,6 +468,18 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
         match follow.next(Duration::from_millis(100)) {
             Some(line) if line.starts_with("done") => break line,
+            Some(line) if line.starts_with("fault ") => {
+                last_heard = Instant::now();
+                match inject(&mut swarm, &line) {
+                    Ok(index) => {
+                        if let Some(stdin) = world_stdin.as_mut() {
+                            // If the world is gone, its end is noticed below.
+                            let _ = writeln!(stdin, "go {index}").and_then(|()| stdin.flush());
+                        }
+                    }
+                    Err(e) => tracing::warn!(line = %line, "cannot carry out the fault: {e:#}"),
+                }
+            }
             Some(_) => {
                 last_heard = Instant::now();
                 if world_rss_kib.is_none() && follow.progress.tick >= s.ticks() / 2 {
@@ -478,12 +494,12 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
                 // the harness only says so. Only the world ending early ends the run.
                 for a in swarm.agents.iter_mut().filter(|a| a.exit.is_none()) {
                     if a.poll() {
-                        tracing::warn!(
-                            robot = a.robot.unwrap_or(0),
-                            pid = a.pid(),
-                            "robot process {}; the run goes on without it",
-                            describe(a.exit)
-                        );
+                        let (robot, pid, how) = (a.robot.unwrap_or(0), a.pid(), describe(a.exit));
+                        if a.faulted {
+                            tracing::info!(robot, pid, "robot process ended by a fault: it {how}");
+                        } else {
+                            tracing::warn!(robot, pid, "robot process {how}; the run goes on without it");
+                        }
                     }
                 }
                 if let Some(failure) = check_world(&mut swarm) {
@@ -537,6 +553,42 @@ fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {
 #[derive(Debug, thiserror::Error)]
 #[error("interrupted before the run started")]
 pub struct Interrupted;
+
+/// Carry out a fault the world announced: `fault <index> <kind> <tick> <seconds> <robots>`
+/// (robots comma-separated). Returns the index to confirm.
+fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<usize> {
+    let fields: Vec<&str> = line.split_whitespace().collect();
+    let [_, index, kind, tick, seconds, robots @ ..] = fields.as_slice() else { bail!("not a fault line") };
+    let index: usize = index.parse().context("fault index")?;
+    let seconds: f64 = seconds.parse().context("fault duration")?;
+    let robots: Vec<usize> =
+        robots.first().map_or(Ok(Vec::new()), |list| list.split(',').map(str::parse).collect::<Result<_, _>>()).context("fault robots")?;
+    let mut pids = Vec::new();
+    for &r in &robots {
+        if let Some(a) = swarm.agents.get_mut(r).filter(|a| a.exit.is_none()) {
+            a.faulted = true;
+            pids.push(a.pid());
+        }
+    }
+    tracing::info!(fault = index, kind, tick, robots = robots.len(), "injecting a fault");
+    match *kind {
+        "kill" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL)),
+        "exit" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::USR1)),
+        "stall" => {
+            pids.iter().for_each(|&pid| spawn::signal(pid, Signal::STOP));
+            // Resumed on a timer of its own; a process that ends meanwhile is simply gone
+            // (and every process is ended by pid at the end of the run in any case).
+            let pids = pids.clone();
+            let wall = Duration::from_secs_f64(seconds.clamp(0.0, 3600.0));
+            std::thread::spawn(move || {
+                std::thread::sleep(wall);
+                pids.iter().for_each(|&pid| spawn::signal(pid, Signal::CONT));
+            });
+        }
+        other => bail!("unknown fault kind `{other}`"),
+    }
+    Ok(index)
+}
 
 /// The world process, if it ended before its time, as a message naming it.
 fn check_world(swarm: &mut Swarm) -> Option<String> {

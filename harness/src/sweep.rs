@@ -125,7 +125,7 @@ pub fn plan(path: &Path, out: &Path) -> anyhow::Result<Plan> {
         for &seed in &seeds {
             let mut set = fixed.clone();
             set.extend(keys.iter().zip(point).map(|(k, v)| format!("{k}={v}")));
-            let overrides = Overrides { seed: Some(seed), robots: None, set };
+            let overrides = Overrides { seed: Some(seed), robots: None, set, faults: Vec::new() };
             let resolved = scenario::resolve(Some(&base), &overrides).with_context(|| {
                 let at: Vec<String> = keys.iter().zip(point).map(|(k, v)| format!("{k} = {v}")).collect();
                 format!("sweep file `{file}`: the point {} with seed {seed} is not a valid scenario", at.join(", "))

@@ -62,3 +62,25 @@ fn a_missing_scenario_lists_the_builtins() {
     let sb = Sandbox::new();
     fails_with(&sb, &["run", "--in-process", "no-such.toml"], &["no-such.toml", "ring, block, l-shape, passive"]);
 }
+
+#[test]
+fn bad_fault_schedules_name_the_fault_the_field_and_the_fix() {
+    let sb = Sandbox::new();
+    let run = |fault: &str| vec!["run".to_string(), "--in-process".into(), "--robots".into(), "50".into(), "--fault".into(), fault.into()];
+    let cases: [(&str, &[&str]); 8] = [
+        ("kill", &["--fault `kill`", "KIND:at=TIME", "kill:at=20:fraction=0.2"]),
+        ("kill:at=20", &["fault[0].robots/fraction/cell", "exactly one of"]),
+        ("boom:at=20:robots=1", &["fault[0].kind", "unknown variant `boom`"]),
+        ("kill:at=9999:robots=1", &["fault[0].at", "t_end = 450"]),
+        ("kill:at=20:robots=50", &["fault[0].robots", "0 to 49"]),
+        ("kill:at=20:fraction=2", &["fault[0].fraction", "(0, 1]"]),
+        ("stall:at=20:robots=1", &["fault[0].for", "needs its duration"]),
+        ("kill:at=20:robots=1:speed=3", &["fault[0]", "unknown field `speed`"]),
+    ];
+    for (fault, needles) in cases {
+        let args = run(fault);
+        fails_with(&sb, &args.iter().map(String::as_str).collect::<Vec<_>>(), needles);
+    }
+    std::fs::write(sb.path().join("f.toml"), "[[fault]]\nkind = \"kill\"\nat = 5.0\ncell = 99\n").expect("write");
+    fails_with(&sb, &["run", "--in-process", "f.toml"], &["f.toml", "fault[0].cell", "0 to 15"]);
+}

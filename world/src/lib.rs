@@ -10,6 +10,7 @@
 //! `world` binary), which drives the core over `cellbus::ipc` with the robots in their own
 //! processes.
 
+pub mod fault;
 pub mod flow;
 pub mod macroscopic;
 pub mod metrics;

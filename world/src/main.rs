@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use world::record::Status;
-use world::swarm::{Deadlines, Progress};
+use world::swarm::{Deadlines, Harness, Injection, Progress};
 
 /// The world process of a swarm run. Started by `harness run`, not by hand.
 #[derive(Debug, Parser)]
@@ -73,8 +73,21 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let cells = scenario.cell_map()?.len() as u32;
     let ns = cellbus::ipc::RunNamespace { id: args.namespace.clone(), shm: args.shm.clone(), robots: scenario.robots, cells };
     let deadlines = Deadlines { connect: Duration::from_millis(args.connect_ms), command: Duration::from_millis(args.deadline_ms) };
-    let mut stdout = std::io::stdout().lock();
-    let mut report = |p: Progress| {
+    // Faults: the harness carries them out and answers `go <index>` on stdin.
+    let mut harness = Pipes { answers: read_lines(std::io::stdin()) };
+    let (summary, _stats) = world::swarm::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut harness)
+        .with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;
+    Ok(if summary.status == Status::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}
+
+/// The harness at the other end of stdout (reports, fault announcements) and stdin (fault
+/// confirmations).
+struct Pipes {
+    answers: std::sync::mpsc::Receiver<String>,
+}
+
+impl Harness for Pipes {
+    fn report(&mut self, p: Progress) {
         let line = match p {
             Progress::Ready => "ready".to_string(),
             Progress::Connected { ms } => format!("connected {ms}"),
@@ -85,10 +98,45 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 format!("done {status} {misses} {tick_p50_ms} {tick_p99_ms} {tick_max_ms}")
             }
         };
-        // The harness reads these; if it is gone, the run goes on and the results stay.
-        let _ = writeln!(stdout, "{line}").and_then(|()| stdout.flush());
-    };
-    let (summary, _stats) = world::swarm::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut report)
-        .with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;
-    Ok(if summary.status == Status::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+        say(&line);
+    }
+
+    fn inject(&mut self, i: &Injection) -> bool {
+        let robots: Vec<String> = i.robots.iter().map(|r| r.0.to_string()).collect();
+        let duration = i.fault.duration_s.unwrap_or(0.0);
+        say(&format!("fault {} {} {} {} {}", i.index, i.fault.kind.name(), i.tick, duration, robots.join(",")));
+        let want = format!("go {}", i.index);
+        let until = std::time::Instant::now() + FAULT_ANSWER;
+        while let Some(left) = until.checked_duration_since(std::time::Instant::now()) {
+            match self.answers.recv_timeout(left) {
+                Ok(line) if line.trim() == want => return true,
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
+        false
+    }
+}
+
+/// How long the world waits for the harness to carry out a fault.
+const FAULT_ANSWER: Duration = Duration::from_secs(30);
+
+/// A line to the harness; if it is gone, the run goes on and the results stay.
+fn say(line: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}").and_then(|()| out.flush());
+}
+
+/// The lines of `input`, read on a thread of their own.
+fn read_lines(input: impl std::io::Read + Send + 'static) -> std::sync::mpsc::Receiver<String> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufRead::lines(std::io::BufReader::new(input)) {
+            let Ok(line) = line else { return };
+            if tx.send(line).is_err() {
+                return;
+            }
+        }
+    });
+    rx
 }

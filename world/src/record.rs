@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use agent::Schedule;
-use cellbus::Mode;
+use cellbus::{Mode, RobotId};
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::{Population, RegimeCounts, RegimeMetrics, RunMetrics, Transition, effort_stats, transitions};
@@ -87,6 +87,9 @@ pub struct Summary {
     /// vehicle drifts with u = 0 from its tick on. Absent in older summaries.
     #[serde(default)]
     pub lost: Vec<Lost>,
+    /// The faults injected (`[[fault]]`), each with what it did; absent in older summaries.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultReport>,
     /// Wall-clock seconds of the simulation loop (the only field that varies between
     /// identical runs).
     pub wall_s: f64,
@@ -106,6 +109,59 @@ pub struct Lost {
     pub t: f64,
     /// Wall time from the start of that tick's exchange to the finding, in ms.
     pub detected_ms: f64,
+}
+
+/// One fault of the schedule, as it happened.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultReport {
+    pub kind: crate::fault::FaultKind,
+    /// The scheduled time, and the tick it happened before.
+    pub at: f64,
+    pub tick: u64,
+    /// The robots it hit.
+    pub robots: Vec<u32>,
+    /// Whether it was carried out (false: the harness did not confirm it in time, or an
+    /// in-process run, which cannot stall a process, skipped it).
+    pub injected: bool,
+    /// Per robot (kill, exit): wall ms from the injection to the world finding the process
+    /// gone; null if it was not found gone.
+    pub detection_ms: Vec<Option<f64>>,
+    /// Per robot: ticks it missed (no command by the deadline) from the fault on.
+    pub misses: Vec<u64>,
+    pub recovery: Recovery,
+}
+
+/// How the swarm's RMSE took a fault, over the whole population and over the live robots
+/// only (scored against the desired counts scaled to their number).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Recovery {
+    /// Mean RMSE over the T_a (or 10 time units without auctions) before the fault.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rmse_before: f64,
+    /// The highest RMSE after it.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rmse_peak: f64,
+    /// Time units from the fault until the RMSE, after its peak, is back within 10% of
+    /// `rmse_before`; null: not recovered (yet).
+    pub recovered_after: Option<f64>,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub live_rmse_before: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub live_rmse_peak: f64,
+    pub live_recovered_after: Option<f64>,
+}
+
+/// The recovery of a fault at tick `at` from per-tick RMSEs (index = tick).
+fn recovery(rmse: &[f64], at: u64, window: u64, dt: f64) -> (f64, f64, Option<f64>) {
+    let at = (at as usize).min(rmse.len());
+    let from = at.saturating_sub(window.max(1) as usize);
+    let before_slice = &rmse[from..at.max(from + 1).min(rmse.len())];
+    let before = if before_slice.is_empty() { f64::NAN } else { before_slice.iter().sum::<f64>() / before_slice.len() as f64 };
+    let after = &rmse[at.min(rmse.len())..];
+    let (peak_at, peak) =
+        after.iter().copied().enumerate().fold((0, f64::NAN), |(i, p), (j, v)| if p.is_nan() || v > p { (j, v) } else { (i, p) });
+    let back = after.iter().enumerate().skip(peak_at).find(|(_, v)| **v <= before * 1.1).map(|(k, _)| k as f64 * dt);
+    (before, peak, back)
 }
 
 /// Where a run's results go as they are produced.
@@ -159,6 +215,17 @@ pub struct Recorder<'s> {
     checkpoint_every: u64,
     metrics: RunMetrics,
     lost: Vec<Lost>,
+    faults: Vec<FaultReport>,
+    /// Per robot, its misses when each fault happened (to count misses from then on).
+    misses_at_fault: Vec<Vec<u64>>,
+    /// Misses per robot so far (multi-process runs; zeros in-process).
+    misses: Vec<u64>,
+    /// RMSE at every tick, of all robots and of the live ones.
+    rmse_by_tick: Vec<f64>,
+    live_rmse_by_tick: Vec<f64>,
+    /// Ticks before a fault that make its "before" level.
+    fault_window: u64,
+    control_dt: f64,
     /// Regimes of a run with auctions.
     regimes: Option<RegimeMetrics>,
     pop: Population,
@@ -199,8 +266,15 @@ impl<'s> Recorder<'s> {
             record_every: scenario.record_every_ticks(),
             snapshot_every: scenario.snapshot_every_ticks(),
             checkpoint_every: (ticks / 10).max(1),
-            metrics,
             lost: Vec::new(),
+            faults: Vec::new(),
+            misses_at_fault: Vec::new(),
+            misses: vec![0; scenario.robots as usize],
+            rmse_by_tick: vec![metrics.rmse],
+            live_rmse_by_tick: vec![metrics.rmse],
+            fault_window: schedule.map_or_else(|| (10.0 / scenario.physics.control_dt()).round() as u64, |s| s.ticks_per_auction),
+            control_dt: scenario.physics.control_dt(),
+            metrics,
             regimes,
             pop,
             leaving: 0,
@@ -213,15 +287,77 @@ impl<'s> Recorder<'s> {
         Ok(rec)
     }
 
-    /// Note a robot found dead; it is in the summary from now on.
-    pub fn lost(&mut self, lost: Lost) {
-        tracing::warn!(
-            robot = lost.robot,
-            tick = lost.tick,
-            detected_ms = lost.detected_ms,
-            "robot process gone: its vehicle drifts with u = 0 from now on"
-        );
+    /// Note a robot found dead; it is in the summary from now on. `since_fault_ms` is the
+    /// fault that ended it, if one did, and the wall ms from that fault to the finding.
+    pub fn lost(&mut self, lost: Lost, since_fault_ms: Option<(usize, f64)>) {
+        if since_fault_ms.is_some() {
+            tracing::info!(robot = lost.robot, tick = lost.tick, "robot ended by a fault: its vehicle drifts with u = 0 from now on");
+        } else {
+            tracing::warn!(
+                robot = lost.robot,
+                tick = lost.tick,
+                detected_ms = lost.detected_ms,
+                "robot process gone: its vehicle drifts with u = 0 from now on"
+            );
+        }
+        if let Some((f, ms)) = since_fault_ms
+            && let Some(report) = self.faults.get_mut(f)
+            && let Some(k) = report.robots.iter().position(|&r| r == lost.robot)
+        {
+            report.detection_ms[k] = Some(ms);
+        }
         self.lost.push(lost);
+    }
+
+    /// Note a fault of the schedule as it happens (or is skipped: `injected` false).
+    pub fn fault(&mut self, fault: &crate::fault::Fault, tick: u64, robots: &[RobotId], injected: bool) {
+        let robots: Vec<u32> = robots.iter().map(|r| r.0).collect();
+        self.misses_at_fault.push(robots.iter().map(|&r| self.misses.get(r as usize).copied().unwrap_or(0)).collect());
+        let nan = f64::NAN;
+        self.faults.push(FaultReport {
+            kind: fault.kind,
+            at: fault.at,
+            tick,
+            detection_ms: vec![None; robots.len()],
+            misses: vec![0; robots.len()],
+            robots,
+            injected,
+            recovery: Recovery {
+                rmse_before: nan,
+                rmse_peak: nan,
+                recovered_after: None,
+                live_rmse_before: nan,
+                live_rmse_peak: nan,
+                live_recovered_after: None,
+            },
+        });
+    }
+
+    /// The misses per robot so far (multi-process runs).
+    pub fn set_misses(&mut self, misses: &[u64]) {
+        self.misses.clear();
+        self.misses.extend_from_slice(misses);
+    }
+
+    /// The faults with their misses and recovery as of now.
+    fn fault_reports(&self) -> Vec<FaultReport> {
+        let mut reports = self.faults.clone();
+        for (report, at_fault) in reports.iter_mut().zip(&self.misses_at_fault) {
+            for (k, &r) in report.robots.iter().enumerate() {
+                report.misses[k] = self.misses.get(r as usize).copied().unwrap_or(0).saturating_sub(at_fault[k]);
+            }
+            let (before, peak, back) = recovery(&self.rmse_by_tick, report.tick, self.fault_window, self.control_dt);
+            let (live_before, live_peak, live_back) = recovery(&self.live_rmse_by_tick, report.tick, self.fault_window, self.control_dt);
+            report.recovery = Recovery {
+                rmse_before: before,
+                rmse_peak: peak,
+                recovered_after: back,
+                live_rmse_before: live_before,
+                live_rmse_peak: live_peak,
+                live_recovered_after: live_back,
+            };
+        }
+        reports
     }
 
     /// Number of control ticks the run is to have.
@@ -242,6 +378,9 @@ impl<'s> Recorder<'s> {
         if let Some(r) = &mut self.regimes {
             r.observe(&before, &self.pop, world);
         }
+        self.rmse_by_tick.push(self.metrics.rmse);
+        let live = if self.lost.is_empty() { self.metrics.rmse } else { self.live_rmse(world) };
+        self.live_rmse_by_tick.push(live);
         let tick = world.tick();
         if tick.is_multiple_of(self.record_every) || tick == self.ticks {
             self.write_row(world)?;
@@ -278,6 +417,25 @@ impl<'s> Recorder<'s> {
         self.sink.row(&row)
     }
 
+    /// The RMSE of the live robots (not lost) against the desired counts scaled to them.
+    fn live_rmse(&self, world: &World) -> f64 {
+        let mut per_cell = vec![0u32; self.pop.per_cell.len()];
+        let mut live = 0u32;
+        for (i, v) in world.state().vehicles.iter().enumerate() {
+            if self.lost.iter().any(|l| l.robot as usize == i) || !matches!(v.status, RobotStatus::Live) {
+                continue;
+            }
+            live += 1;
+            if let Some(c) = v.cell {
+                per_cell[c.index()] += 1;
+            }
+        }
+        match cellmap::scale_counts(self.metrics.desired(), live) {
+            Ok(desired) => crate::metrics::rmse(&per_cell, &desired),
+            Err(_) => f64::NAN,
+        }
+    }
+
     fn summary(&self, world: &World, status: Status) -> Summary {
         let (effort_mean, effort_p50, effort_p90) = effort_stats(world);
         Summary {
@@ -301,6 +459,7 @@ impl<'s> Recorder<'s> {
             regimes: self.regimes.as_ref().map(RegimeMetrics::counts),
             quarantined: world.state().quarantines.clone(),
             lost: self.lost.clone(),
+            faults: self.fault_reports(),
             wall_s: self.started.elapsed().as_secs_f64(),
         }
     }
@@ -484,6 +643,7 @@ mod tests {
             regimes: None,
             quarantined: Vec::new(),
             lost: Vec::new(),
+            faults: Vec::new(),
             wall_s: 0.0,
         };
         let mut json = serde_json::to_value(&summary).expect("serialises");

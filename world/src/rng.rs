@@ -18,6 +18,8 @@ pub enum Purpose {
     FlowNoise = 2,
     /// Noise on the robot's measurement of the flow.
     Measurement = 3,
+    /// Which robots a fault picks (the "robot" of the stream is the fault's index).
+    Fault = 4,
 }
 
 /// The stream for (seed, robot, purpose).

@@ -42,6 +42,9 @@ pub struct Scenario {
     pub noise: NoiseConfig,
     pub physics: PhysicsConfig,
     pub controller: ControllerConfig,
+    /// Faults to inject, in `[[fault]]` tables (see `world::fault`). Default none.
+    #[serde(rename = "fault", skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<crate::fault::Fault>,
 }
 
 /// The desired distribution as written in a scenario: a pattern name or a list of counts.
@@ -104,6 +107,7 @@ impl Default for Scenario {
             noise: NoiseConfig::default(),
             physics: PhysicsConfig::default(),
             controller: ControllerConfig::default(),
+            faults: Vec::new(),
         }
     }
 }
@@ -141,6 +145,9 @@ pub enum ScenarioError {
     /// A `--set` argument is not `key=value`.
     #[error("--set `{0}`: expected key=value, for example --set controller.T_c=5")]
     SetSyntax(String),
+    /// A `--fault` argument is not `KIND:at=T[:key=value...]`.
+    #[error("{0}")]
+    FaultSyntax(String),
     /// A `--set` key walks through a value that is not a table.
     #[error("--set `{key}`: `{parent}` is not a table, so it has no field `{field}`")]
     SetPath { key: String, parent: String, field: String },
@@ -193,6 +200,8 @@ pub struct Overrides {
     pub robots: Option<u32>,
     /// `key=value` pairs, keys dotted for nested tables.
     pub set: Vec<String>,
+    /// `--fault KIND:at=T[:key=value...]`, each appended to the scenario's `[[fault]]`s.
+    pub faults: Vec<String>,
 }
 
 /// Resolve `name` (a built-in, a TOML file, or the default when `None`) with `overrides`,
@@ -234,6 +243,17 @@ pub fn parse(source: &str, text: &str, overrides: &Overrides) -> Result<Scenario
     }
     for kv in &overrides.set {
         apply_set(&mut table, kv)?;
+    }
+    for text in &overrides.faults {
+        let fault = crate::fault::parse_cli(text).map_err(ScenarioError::FaultSyntax)?;
+        match table.entry("fault").or_insert_with(|| toml::Value::Array(Vec::new())) {
+            toml::Value::Array(list) => list.push(toml::Value::Table(fault)),
+            _ => {
+                return Err(ScenarioError::FaultSyntax(format!(
+                    "--fault `{text}`: the scenario's `fault` is not a list of [[fault]] tables"
+                )));
+            }
+        }
     }
     let value = toml::Value::Table(table);
     serde_path_to_error::deserialize(value).map_err(|e| {
@@ -454,6 +474,11 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
             return Err(bad("initial.cells", &c, &format!("cells are numbered 0..{}", map.len())));
         }
     }
+    for (i, f) in s.faults.iter().enumerate() {
+        if let Err((field, value, allowed)) = f.check(s.robots, map.len(), s.t_end) {
+            return Err(bad(&format!("fault[{i}].{field}"), &value, &allowed));
+        }
+    }
     Ok(())
 }
 
@@ -485,7 +510,12 @@ mod tests {
     fn overrides_reach_nested_fields_and_parse_values() {
         let r = resolve(
             None,
-            &Overrides { seed: Some(9), robots: Some(40), set: vec!["controller.T_c=5".into(), "desired=block".into(), "t_end=60".into()] },
+            &Overrides {
+                seed: Some(9),
+                robots: Some(40),
+                set: vec!["controller.T_c=5".into(), "desired=block".into(), "t_end=60".into()],
+                ..Overrides::default()
+            },
         )
         .expect("valid overrides");
         let s = r.scenario;

@@ -43,6 +43,25 @@ pub enum Progress {
     Done { status: Status, misses: u64, tick_p50_ms: f64, tick_p99_ms: f64, tick_max_ms: f64 },
 }
 
+/// The world's side of its exchange with the harness (the world binary talks over stdout and
+/// stdin).
+pub trait Harness {
+    /// Say how the run goes.
+    fn report(&mut self, progress: Progress);
+    /// Have a fault carried out now; true once the harness confirms it.
+    fn inject(&mut self, injection: &Injection) -> bool;
+}
+
+/// A fault of the schedule for the harness to carry out now, before tick `tick`: the world
+/// waits for `inject` to return (true: done).
+#[derive(Debug)]
+pub struct Injection<'a> {
+    pub index: usize,
+    pub fault: &'a crate::fault::Fault,
+    pub tick: u64,
+    pub robots: &'a [RobotId],
+}
+
 /// Why the world process failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SwarmError {
@@ -91,7 +110,7 @@ pub fn run_world(
     ns: &RunNamespace,
     deadlines: Deadlines,
     stop: &AtomicBool,
-    report: &mut dyn FnMut(Progress),
+    harness: &mut dyn Harness,
 ) -> Result<(Summary, LinkStats), SwarmError> {
     let crate::scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let control_dt = scenario.physics.control_dt();
@@ -99,7 +118,7 @@ pub fn run_world(
     let n = scenario.robots as usize;
     let mut sink = RunDir::create(out, scenario, map.len())?;
     let mut link = WorldLink::create(ns)?;
-    report(Progress::Ready);
+    harness.report(Progress::Ready);
 
     let started = Instant::now();
     let mut waiting = vec![true; n];
@@ -108,7 +127,7 @@ pub fn run_world(
         let first = waiting.iter().enumerate().filter(|(_, w)| **w).map(|(i, _)| i as u32).take(10).collect();
         return Err(SwarmError::NotConnected { missing, robots: n, waited_ms: started.elapsed().as_millis() as u64, first });
     }
-    report(Progress::Connected { ms: started.elapsed().as_millis() as u64 });
+    harness.report(Progress::Connected { ms: started.elapsed().as_millis() as u64 });
 
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("world", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
@@ -119,11 +138,25 @@ pub fn run_world(
     let mut modes = vec![None; n];
     // Robots whose process was found dead: they are not awaited, and their misses not counted.
     let mut lost = vec![false; n];
+    // Ticks each robot sent no command for by the deadline.
+    let mut misses = vec![0u64; n];
+    // Faults that end robots, as carried out: (index, when, robots).
+    let mut injected: Vec<(usize, Instant, Vec<RobotId>)> = Vec::new();
     let mut status = Status::Completed;
     let mut last_report = Instant::now();
 
     while world.tick() < ticks {
         let tick = world.tick();
+        for (i, fault) in scenario.faults.iter().enumerate().filter(|(_, f)| f.tick(control_dt) == tick) {
+            let robots = fault.targets(i, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
+            let done = harness.inject(&Injection { index: i, fault, tick, robots: &robots });
+            if !done {
+                tracing::warn!(fault = i, tick, "the harness did not confirm the fault; it is reported as not injected");
+            } else if fault.kind.ends_robots() {
+                injected.push((i, Instant::now(), robots.clone()));
+            }
+            rec.fault(fault, tick, &robots, done);
+        }
         let tick_started = Instant::now();
         let exchanged = world_tick(
             &mut world,
@@ -140,14 +173,26 @@ pub fn run_world(
         stats.tick_us.push(tick_started.elapsed().as_micros().min(u128::from(u32::MAX)) as u32);
         match exchanged {
             Ok(()) => {
-                for robot in link.take_gone() {
+                for (robot, found) in link.take_gone() {
                     if !lost[robot.index()] {
                         lost[robot.index()] = true;
-                        let detected_ms = tick_started.elapsed().as_secs_f64() * 1000.0;
-                        rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms });
-                        report(Progress::Lost { robot: robot.0, tick });
+                        let detected_ms = found.duration_since(tick_started).as_secs_f64() * 1000.0;
+                        // The fault that ended it, if one did, and the time from it to the finding.
+                        let cause = injected
+                            .iter()
+                            .rev()
+                            .find(|(_, _, robots)| robots.contains(&robot))
+                            .map(|(f, at, _)| (*f, found.duration_since(*at).as_secs_f64() * 1000.0));
+                        rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms }, cause);
+                        harness.report(Progress::Lost { robot: robot.0, tick });
                     }
                 }
+                for (i, m) in modes.iter().enumerate() {
+                    if m.is_none() && !lost[i] {
+                        misses[i] += 1;
+                    }
+                }
+                rec.set_misses(&misses);
                 for q in world.advance(&commands) {
                     log_quarantine(&q);
                 }
@@ -161,14 +206,14 @@ pub fn run_world(
         }
         if last_report.elapsed() >= Duration::from_millis(200) || tick + 1 == ticks {
             last_report = Instant::now();
-            report(Progress::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
+            harness.report(Progress::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
         }
     }
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
         status = Status::Interrupted;
     }
     let summary = rec.finish(&world, status)?;
-    report(Progress::Done {
+    harness.report(Progress::Done {
         status: summary.status,
         misses: stats.misses,
         tick_p50_ms: stats.tick_ms(0.5),
@@ -224,7 +269,8 @@ fn world_tick(
                 .then(|| ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))
         };
         awaited = link.answer_all(waiting, go)?;
-        stats.misses += live.saturating_sub(awaited) as u64;
+        // Robots found dead in the barrier are no misses.
+        stats.misses += live.saturating_sub(link.gone_pending()).saturating_sub(awaited) as u64;
     }
 
     commands.fill([0.0; 2]);

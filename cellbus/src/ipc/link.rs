@@ -96,8 +96,8 @@ pub struct WorldLink {
     clock: TickClock,
     /// Each robot's process id, from its latest message (0 until it has sent one).
     pids: Vec<u32>,
-    /// Robots found dead while awaited, not yet taken by `take_gone`.
-    gone: Vec<RobotId>,
+    /// Robots found dead while awaited, and when, not yet taken by `take_gone`.
+    gone: Vec<(RobotId, Instant)>,
 }
 
 impl std::fmt::Debug for WorldLink {
@@ -220,18 +220,23 @@ impl WorldLink {
                 *w = false;
                 dead += 1;
                 self.pids[id] = 0;
-                self.gone.push(RobotId(id as u32));
+                self.gone.push((RobotId(id as u32), Instant::now()));
             }
         }
         dead
     }
 
-    /// The robots found dead since the last call, in the order found. A robot that sends a
+    /// How many robots were found dead and not yet taken by `take_gone`.
+    pub fn gone_pending(&self) -> usize {
+        self.gone.len()
+    }
+
+    /// The robots found dead since the last call, with when, in the order found. A robot that sends a
     /// message again (a new process for the same id) is simply awaited again. When there are
     /// any, the world removes what every dead node left in the run's iceoryx2 resources, so
     /// that, above all, a dead auctioneer's hold on its cell's bid service is released and a
     /// live member can take the role at the next auction (about 0.1 s at N = 500).
-    pub fn take_gone(&mut self) -> Vec<RobotId> {
+    pub fn take_gone(&mut self) -> Vec<(RobotId, Instant)> {
         let gone = std::mem::take(&mut self.gone);
         if !gone.is_empty() {
             let state = self.node.try_cleanup_dead_nodes();

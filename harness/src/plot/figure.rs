@@ -158,9 +158,10 @@ impl Figure for Lines {
             .light_line_style(RGBColor(235, 235, 235))
             .draw()?;
         for (x, label) in &self.marks {
-            let style = RGBColor(120, 120, 120).stroke_width(1);
-            chart.draw_series(std::iter::once(PathElement::new(vec![(*x, y0), (*x, y1)], style)))?;
-            chart.draw_series(std::iter::once(Text::new(label.clone(), (*x, y1), (FONT, 13).into_font().color(&BLACK))))?;
+            let red = RGBColor(200, 40, 40);
+            chart.draw_series(DashedLineSeries::new(vec![(*x, y0), (*x, y1)], 6, 4, red.stroke_width(2)))?;
+            let style = (FONT, 14).into_font().color(&red).pos(Pos::new(HPos::Left, VPos::Top));
+            chart.draw_series(std::iter::once(Text::new(format!(" {label}"), (*x, y1), style)))?;
         }
         for s in &self.series {
             let c = colour(s.colour);

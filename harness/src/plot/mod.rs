@@ -172,7 +172,9 @@ pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
 
     for (what, values) in [(OverTime::Rmse, &record.rmse), (OverTime::Effort, &record.effort)] {
         let curve = record.t.iter().copied().zip(values.iter().copied()).collect();
-        let chart = what.chart(&name, vec![Series::line(controller_label(&scenario), curve, 0)]);
+        let mut chart = what.chart(&name, vec![Series::line(controller_label(&scenario), curve, 0)]);
+        // Faults as marked times: "kill 12" at the time of a kill of 12 robots.
+        chart.marks = summary.faults.iter().map(|f| (f.at, format!("{} {} robots", f.kind.name(), f.robots.len()))).collect();
         files.extend(figure::save(&chart, &out, what.stem(), WIDE)?);
     }
 

@@ -1,0 +1,125 @@
+//! Fault injection (`--fault`, `[[fault]]`): killed, stalled and exited robots; the run goes
+//! on, every fault is reported with its detection and recovery, and nothing is left behind.
+
+use std::process::Output;
+use std::time::Duration;
+
+use gyreswarm_tests::{Namespace, Sandbox, code, pids_of, stderr, wait_until};
+
+const DEADLINE: Duration = Duration::from_secs(240);
+
+/// A multi-process run of `robots` to `t_end` with the given faults, into `r/`.
+fn run_with(sb: &Sandbox, ns: &Namespace, robots: &str, t_end: &str, extra: &[&str]) -> Output {
+    let args =
+        [&["run", "--robots", robots, "--set", t_end, "--out", "r", "--quiet", "--no-plot", "--namespace", ns.id()][..], extra].concat();
+    sb.run(sb.harness().args(args), DEADLINE)
+}
+
+/// No process of the run is alive and none of its files is in /dev/shm.
+fn assert_clean(sb: &Sandbox, ns: &Namespace) {
+    let pids = pids_of(&sb.json("r/processes.json"));
+    assert!(wait_until(Duration::from_secs(5), || ns.alive(&pids).is_empty()), "left running: {:?}", ns.alive(&pids));
+    assert!(ns.files().is_empty(), "left in /dev/shm: {:?}", ns.files());
+}
+
+fn numbers(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array().expect("array").iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()
+}
+
+#[test]
+fn killing_a_fifth_of_the_swarm_at_once_is_found_reported_and_the_live_swarm_rebalances() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let out = run_with(&sb, &ns, "60", "t_end=120", &["--fault", "kill:at=30:fraction=0.2"]);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["status"], "completed");
+    let fault = &summary["faults"][0];
+    assert_eq!((fault["kind"].as_str(), fault["tick"].as_u64(), fault["injected"].as_bool()), (Some("kill"), Some(300), Some(true)));
+    let robots = fault["robots"].as_array().expect("robots");
+    assert_eq!(robots.len(), 12);
+    // Every killed robot was found, each within half a second of the kill.
+    let found = numbers(&fault["detection_ms"]);
+    assert!(found.iter().all(|ms| (0.0..500.0).contains(ms)), "detection: {found:?}");
+    assert_eq!(summary["lost"].as_array().map(Vec::len), Some(12));
+    // The rest of the swarm re-balances: the live robots' RMSE comes back.
+    let recovery = &fault["recovery"];
+    assert!(recovery["live_rmse_peak"].as_f64().expect("peak").is_finite(), "{recovery}");
+    assert!(recovery["live_recovered_after"].as_f64().is_some(), "the live swarm did not recover: {recovery}");
+    // The killed processes show as such; every other robot ended cleanly.
+    let processes = sb.json("r/processes.json");
+    for p in processes["processes"].as_array().expect("processes").iter().filter(|p| p["role"] == "agent") {
+        let expected = if robots.contains(&p["robot"]) { serde_json::json!({"signal": 9}) } else { serde_json::json!({"code": 0}) };
+        assert_eq!(p["exit"], expected, "{p}");
+    }
+    assert_clean(&sb, &ns);
+}
+
+#[test]
+fn a_stalled_robot_misses_its_deadlines_rejoins_and_the_run_completes() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    // 0.4 s stopped with a 20 ms deadline: many missed ticks.
+    let out = run_with(&sb, &ns, "12", "t_end=300", &["--deadline-ms", "20", "--fault", "stall:at=20:robots=3:for=0.4"]);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let summary = sb.json("r/summary.json");
+    let fault = &summary["faults"][0];
+    assert_eq!(fault["kind"], "stall");
+    let misses = fault["misses"][0].as_u64().expect("misses");
+    assert!(misses >= 5, "only {misses} missed ticks");
+    assert!(summary["lost"].as_array().expect("lost").is_empty(), "a stalled robot is not lost: {}", summary["lost"]);
+    // It came back: it ended like everyone else, when the world told it to.
+    let processes = sb.json("r/processes.json");
+    let robot = processes["processes"].as_array().expect("processes").iter().find(|p| p["robot"] == 3).expect("robot 3").clone();
+    assert_eq!(robot["exit"]["code"], 0, "{robot}");
+    assert_clean(&sb, &ns);
+}
+
+#[test]
+fn a_robot_that_exits_without_a_word_is_found_gone_and_a_scenario_file_can_schedule_it() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let file = "robots = 12\nt_end = 60.0\n[[fault]]\nkind = \"exit\"\nat = 10.0\nrobots = [2, 9]\n";
+    std::fs::write(sb.path().join("exit.toml"), file).expect("write");
+    let out = sb.run(sb.harness().args(["run", "exit.toml", "--out", "r", "--quiet", "--no-plot", "--namespace", ns.id()]), DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let summary = sb.json("r/summary.json");
+    let lost: Vec<u64> = summary["lost"].as_array().expect("lost").iter().map(|l| l["robot"].as_u64().expect("robot")).collect();
+    assert_eq!(lost, [2, 9]);
+    assert!(numbers(&summary["faults"][0]["detection_ms"]).iter().all(|ms| *ms < 500.0));
+    // The schedule is part of the resolved scenario, so the run can be repeated from it.
+    assert!(sb.read("r/scenario.toml").contains("[[fault]]"));
+    assert_clean(&sb, &ns);
+}
+
+#[test]
+fn an_in_process_run_plays_the_same_kills_on_its_controllers() {
+    let sb = Sandbox::new();
+    let out = sb.run(
+        sb.harness().args([
+            "run",
+            "--in-process",
+            "--robots",
+            "60",
+            "--set",
+            "t_end=60",
+            "--fault",
+            "kill:at=30:fraction=0.2",
+            "--out",
+            "r",
+            "--quiet",
+            "--no-plot",
+        ]),
+        DEADLINE,
+    );
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["lost"].as_array().map(Vec::len), Some(12));
+    assert_eq!(summary["faults"][0]["robots"].as_array().map(Vec::len), Some(12));
+    // The same seed picks the same robots in either mode.
+    let (other, ns) = (Sandbox::new(), Namespace::new());
+    let multi = run_with(&other, &ns, "60", "t_end=31", &["--fault", "kill:at=30:fraction=0.2"]);
+    assert_eq!(code(&multi.status), Some(0), "stderr: {}", stderr(&multi));
+    assert_eq!(other.json("r/summary.json")["faults"][0]["robots"], summary["faults"][0]["robots"]);
+    assert_clean(&other, &ns);
+}

@@ -1,0 +1,230 @@
+//! Faults as data: a scenario's `[[fault]]` tables (or the command line's `--fault`), each a
+//! kind, a simulation time and the robots it hits. The world resolves a fault's robots and
+//! the tick it happens at; the harness, which owns the processes, carries it out (see
+//! `world::swarm` for the exchange), and the in-process run plays the same schedule on its
+//! controllers. What happened is reported in `summary.json`'s `faults`.
+//!
+//! ```toml
+//! [[fault]]
+//! kind = "kill"      # kill, stall or exit
+//! at = 20.0          # simulation time; the fault happens before the first tick at or after it
+//! fraction = 0.2     # or robots = [3, 7], or cell = 5 (the robots in that cell at `at`)
+//! # for = 5.0        # stall only: seconds of wall time the processes stay stopped
+//! ```
+//!
+//! On the command line the same fault is `--fault kill:at=20:fraction=0.2`, and
+//! `--fault stall:at=30:robots=3,7:for=5`.
+
+use cellbus::{CellId, RobotId};
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+
+use crate::rng::{Purpose, stream};
+
+/// What a fault does to its robots' processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// SIGKILL: the process is gone; its vehicle drifts with u = 0 from then on.
+    Kill,
+    /// SIGSTOP, then SIGCONT after `for` seconds of wall time: the robot misses the ticks in
+    /// between (u = 0) and rejoins.
+    Stall,
+    /// The agent exits cleanly, without warning (SIGUSR1): gone like a killed one.
+    Exit,
+}
+
+impl FaultKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Kill => "kill",
+            FaultKind::Stall => "stall",
+            FaultKind::Exit => "exit",
+        }
+    }
+
+    /// Whether the robots are gone for good after it.
+    pub fn ends_robots(self) -> bool {
+        matches!(self, FaultKind::Kill | FaultKind::Exit)
+    }
+}
+
+/// One scheduled fault, as written in a scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    pub kind: FaultKind,
+    /// Simulation time; the fault happens just before the first control tick at or after it.
+    pub at: f64,
+    /// Robot ids.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub robots: Vec<u32>,
+    /// A fraction of the robots, picked by the seed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fraction: Option<f64>,
+    /// Every robot in this cell at the fault's tick.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell: Option<u32>,
+    /// Stall: how long the processes stay stopped, in seconds of wall time.
+    #[serde(default, rename = "for", skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+}
+
+impl Fault {
+    /// The control tick the fault happens before.
+    pub fn tick(&self, control_dt: f64) -> u64 {
+        // A time that is a whole number of periods up to rounding is that tick.
+        let ticks = self.at / control_dt;
+        if (ticks - ticks.round()).abs() < 1e-9 { ticks.round() as u64 } else { ticks.ceil() as u64 }
+    }
+
+    /// The robots it hits, in id order: the listed ones, a seeded pick of `fraction` of all
+    /// (at least one), or those whose vehicle `cell_of` puts in `cell`. `index` is the fault's
+    /// place in the schedule, so two faults pick independently.
+    pub fn targets(&self, index: usize, seed: u64, robots: u32, cell_of: impl Fn(RobotId) -> Option<CellId>) -> Vec<RobotId> {
+        let mut picked: Vec<RobotId> = if !self.robots.is_empty() {
+            self.robots.iter().map(|&r| RobotId(r)).collect()
+        } else if let Some(f) = self.fraction {
+            let mut all: Vec<RobotId> = (0..robots).map(RobotId).collect();
+            all.shuffle(&mut stream(seed, RobotId(index as u32), Purpose::Fault));
+            let n = ((f * f64::from(robots)).round() as usize).clamp(1, all.len());
+            all.truncate(n);
+            all
+        } else if let Some(c) = self.cell {
+            (0..robots).map(RobotId).filter(|&r| cell_of(r) == Some(CellId(c))).collect()
+        } else {
+            Vec::new()
+        };
+        picked.sort_unstable();
+        picked.dedup();
+        picked
+    }
+
+    /// Check the fault against the scenario; the message names the field and the fix.
+    pub fn check(&self, robots: u32, cells: usize, t_end: f64) -> Result<(), (String, String, String)> {
+        let bad = |field: &str, value: String, allowed: &str| Err((field.to_string(), value, allowed.to_string()));
+        if !(self.at.is_finite() && self.at >= 0.0 && self.at < t_end) {
+            return bad("at", self.at.to_string(), &format!("a simulation time in [0, t_end = {t_end})"));
+        }
+        let given = usize::from(!self.robots.is_empty()) + usize::from(self.fraction.is_some()) + usize::from(self.cell.is_some());
+        if given != 1 {
+            return bad("robots/fraction/cell", format!("{given} given"), "give exactly one of robots = [ids], fraction = 0..1, cell = id");
+        }
+        if let Some(&r) = self.robots.iter().find(|&&r| r >= robots) {
+            return bad("robots", r.to_string(), &format!("robot ids run from 0 to {}", robots.saturating_sub(1)));
+        }
+        if let Some(f) = self.fraction
+            && !(f > 0.0 && f <= 1.0)
+        {
+            return bad("fraction", f.to_string(), "a fraction in (0, 1]");
+        }
+        if let Some(c) = self.cell
+            && c as usize >= cells
+        {
+            return bad("cell", c.to_string(), &format!("cell ids run from 0 to {}", cells.saturating_sub(1)));
+        }
+        match (self.kind, self.duration_s) {
+            (FaultKind::Stall, Some(d)) if d.is_finite() && d > 0.0 && d <= 3600.0 => Ok(()),
+            (FaultKind::Stall, Some(d)) => bad("for", d.to_string(), "seconds of wall time, in (0, 3600]"),
+            (FaultKind::Stall, None) => bad("for", "missing".into(), "a stall needs its duration: for = seconds of wall time"),
+            (_, Some(d)) => bad("for", d.to_string(), "only a stall has a duration; remove `for`"),
+            (_, None) => Ok(()),
+        }
+    }
+}
+
+/// Read `--fault KIND:at=T[:key=value...]` into the TOML table of a `[[fault]]`; the values
+/// are then checked like a scenario file's. `robots=3,7` is a list.
+pub fn parse_cli(text: &str) -> Result<toml::Table, String> {
+    let usage = || {
+        format!(
+            "--fault `{text}`: expected KIND:at=TIME[:key=value...], for example --fault kill:at=20:fraction=0.2 or \
+             --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit; keys: at, robots, fraction, cell, for)"
+        )
+    };
+    let mut parts = text.split(':');
+    let kind = parts.next().filter(|k| !k.is_empty()).ok_or_else(usage)?;
+    let mut table = toml::Table::new();
+    table.insert("kind".into(), toml::Value::String(kind.to_string()));
+    for part in parts {
+        let (key, value) = part.split_once('=').filter(|(k, v)| !k.is_empty() && !v.is_empty()).ok_or_else(usage)?;
+        let number = |v: &str| -> Result<toml::Value, String> {
+            if let Ok(i) = v.parse::<i64>() {
+                Ok(toml::Value::Integer(i))
+            } else if let Ok(f) = v.parse::<f64>() {
+                Ok(toml::Value::Float(f))
+            } else {
+                Err(format!("--fault `{text}`: `{key}` = `{v}` is not a number"))
+            }
+        };
+        let value =
+            if key == "robots" { toml::Value::Array(value.split(',').map(number).collect::<Result<_, _>>()?) } else { number(value)? };
+        if table.insert(key.to_string(), value).is_some() {
+            return Err(format!("--fault `{text}`: `{key}` is given twice"));
+        }
+    }
+    if !table.contains_key("at") {
+        return Err(usage());
+    }
+    Ok(table)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fault(text: &str) -> Fault {
+        toml::Value::Table(parse_cli(text).expect("parses")).try_into().expect("a fault")
+    }
+
+    #[test]
+    fn the_command_line_form_reads_like_a_scenario_table() {
+        let f = fault("stall:at=30:robots=3,7:for=5");
+        assert_eq!((f.kind, f.at, f.robots.clone(), f.duration_s), (FaultKind::Stall, 30.0, vec![3, 7], Some(5.0)));
+        assert_eq!(f.check(10, 16, 100.0), Ok(()));
+        let f = fault("kill:at=20.5:fraction=0.2");
+        assert_eq!((f.kind, f.fraction), (FaultKind::Kill, Some(0.2)));
+        for bad in ["", "kill", "kill:at", "kill:at=", "kill:at=1:at=2", "kill:at=x", ":at=1", "kill:robots=1"] {
+            assert!(parse_cli(bad).is_err(), "`{bad}` was accepted");
+        }
+    }
+
+    #[test]
+    fn checks_name_the_field_at_fault() {
+        let field = |text: &str| fault(text).check(10, 16, 100.0).expect_err("refused").0;
+        assert_eq!(field("kill:at=100:robots=1"), "at");
+        assert_eq!(field("kill:at=-1:robots=1"), "at");
+        assert_eq!(field("kill:at=1"), "robots/fraction/cell");
+        assert_eq!(field("kill:at=1:robots=1:cell=2"), "robots/fraction/cell");
+        assert_eq!(field("kill:at=1:robots=10"), "robots");
+        assert_eq!(field("kill:at=1:fraction=0"), "fraction");
+        assert_eq!(field("kill:at=1:fraction=1.5"), "fraction");
+        assert_eq!(field("kill:at=1:cell=16"), "cell");
+        assert_eq!(field("stall:at=1:robots=1"), "for");
+        assert_eq!(field("stall:at=1:robots=1:for=0"), "for");
+        assert_eq!(field("kill:at=1:robots=1:for=2"), "for");
+    }
+
+    #[test]
+    fn targets_are_the_listed_robots_a_seeded_fraction_or_a_cell() {
+        let f = fault("kill:at=1:robots=7,3,7");
+        assert_eq!(f.targets(0, 1, 10, |_| None), vec![RobotId(3), RobotId(7)]);
+        let f = fault("kill:at=1:fraction=0.2");
+        let a = f.targets(0, 1, 500, |_| None);
+        assert_eq!(a.len(), 100);
+        assert_eq!(a, f.targets(0, 1, 500, |_| None), "the same seed picks the same robots");
+        assert_ne!(a, f.targets(0, 2, 500, |_| None), "another seed picks others");
+        assert_ne!(a, f.targets(1, 1, 500, |_| None), "another fault picks others");
+        assert_eq!(fault("kill:at=1:fraction=0.0001").targets(0, 1, 10, |_| None).len(), 1);
+        let f = fault("kill:at=1:cell=2");
+        assert_eq!(f.targets(0, 1, 6, |r| Some(CellId(r.0 % 3))), vec![RobotId(2), RobotId(5)]);
+    }
+
+    #[test]
+    fn a_fault_happens_before_the_first_tick_at_or_after_its_time() {
+        assert_eq!(fault("kill:at=2:robots=1").tick(0.1), 20);
+        assert_eq!(fault("kill:at=0.3:robots=1").tick(0.1), 3);
+        assert_eq!(fault("kill:at=2.05:robots=1").tick(0.1), 21);
+        assert_eq!(fault("kill:at=0:robots=1").tick(0.1), 0);
+    }
+}
