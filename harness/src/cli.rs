@@ -33,6 +33,9 @@ pub enum Command {
     /// Reproduce the paper's Cases I and II: sweeps, plots and REPORT.md beside Table 1
     /// (`--quick` for a small version).
     Reproduce(command::reproduce::Args),
+    /// Remove what dead runs (a harness that was SIGKILLed) left in /dev/shm; live runs are
+    /// never touched.
+    Clean(command::clean::Args),
     /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
     #[command(hide = true)]
     FanoutChild,

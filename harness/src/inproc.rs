@@ -279,7 +279,9 @@ mod tests {
     fn results_are_reported_as_the_run_goes() {
         let (summary, sink) = run("ring", 30, &["t_end=20"]);
         assert_eq!(summary.status, Status::Completed);
-        assert_eq!(sink.checkpoints, 9);
+        // One at the start, then one at every tenth but the last (the run takes far less
+        // than the 2 s that would add more).
+        assert_eq!(sink.checkpoints, 10);
         assert_eq!(sink.finished.as_ref(), Some(&summary));
         assert!(summary.rmse_mean.is_finite());
         assert_eq!(summary.population_final.iter().sum::<u32>(), 30);

@@ -3,6 +3,7 @@
 //! logging and calls `run`, which tests can call too.
 
 pub mod bench;
+pub mod clean;
 pub mod cli;
 pub mod command;
 pub mod fanout;
@@ -40,6 +41,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Sweep(args) => command::sweep::run(&args),
         cli::Command::Analyse(args) => command::analyse::run(&args),
         cli::Command::Plot(args) => command::plot::run(&args),
+        cli::Command::Clean(args) => command::clean::run(&args),
         cli::Command::Reproduce(args) => command::reproduce::run(&args),
         cli::Command::FanoutChild => fanout::child().map(|()| ExitCode::SUCCESS),
     }

@@ -334,6 +334,8 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         bail!("namespace `{}` is in use: `{}` or files prefixed `{}` exist in /dev/shm", ns.id, ns.root().display(), ns.prefix());
     }
     let root = ns.create_root()?;
+    // Who owns the namespace, so `harness clean` never touches a live run.
+    crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
     let mut swarm = Swarm { ns: ns.clone(), world: None, agents: Vec::new(), out: opts.out.clone(), ended: None, written: false };
 
     let scenario_path = root.join("scenario.toml");
@@ -464,6 +466,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             follow.progress.finish();
             swarm.end_all(Duration::from_secs(2));
             write_processes(&mut swarm, &failure, Some(startup), 0, None);
+            mark_failed(&opts.out, &failure);
             bail!("{failure}; every process was ended");
         }
         match follow.next(Duration::from_millis(100)) {
@@ -510,6 +513,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
                     }
                     follow.progress.finish();
                     write_processes(&mut swarm, &failure, Some(startup), 0, None);
+                    mark_failed(&opts.out, &failure);
                     bail!("{failure}");
                 }
             }
@@ -588,6 +592,26 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<usize> {
         other => bail!("unknown fault kind `{other}`"),
     }
     Ok(index)
+}
+
+/// Record in the run's `summary.json` (the world's last checkpoint) that the run failed and
+/// why, keeping everything else in it; written atomically. A run with no summary yet keeps
+/// none.
+fn mark_failed(out: &Path, why: &str) {
+    let path = out.join("summary.json");
+    let Ok(text) = std::fs::read_to_string(&path) else { return };
+    let Ok(mut summary) = serde_json::from_str::<serde_json::Value>(&text) else { return };
+    let Some(fields) = summary.as_object_mut() else { return };
+    fields.insert("status".into(), "failed".into());
+    fields.insert("ended".into(), why.into());
+    let tmp = out.join(".summary.json.tmp");
+    let written = serde_json::to_string_pretty(&summary)
+        .map_err(std::io::Error::other)
+        .and_then(|json| std::fs::write(&tmp, json))
+        .and_then(|()| std::fs::rename(&tmp, &path));
+    if let Err(e) = written {
+        tracing::warn!(path = %path.display(), error = %e, "cannot record the failure in the summary");
+    }
 }
 
 /// The world process, if it ended before its time, as a message naming it.

@@ -123,3 +123,24 @@ fn an_in_process_run_plays_the_same_kills_on_its_controllers() {
     assert_eq!(other.json("r/summary.json")["faults"][0]["robots"], summary["faults"][0]["robots"]);
     assert_clean(&other, &ns);
 }
+
+#[test]
+fn clean_removes_what_a_killed_harness_left_and_keeps_live_runs() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let harness = sb.spawn(sb.harness().args(["run", "--robots", "8", "--set", "t_end=100000", "--out", "r", "--namespace", ns.id()]));
+    assert!(wait_until(DEADLINE, || ns.recorded_pids().len() == 9), "the run never got going");
+    let pids = ns.recorded_pids();
+    // While the run lives, clean keeps it.
+    let dry = sb.run(sb.harness().args(["clean", "--dry-run"]), DEADLINE);
+    assert!(gyreswarm_tests::stdout(&dry).contains(&format!("kept {}", ns.id())), "{}", gyreswarm_tests::stdout(&dry));
+    harness.signal("KILL");
+    let _ = harness.wait_output(DEADLINE);
+    // Its children end by the parent-death signal; its namespace stays behind.
+    assert!(wait_until(Duration::from_secs(10), || ns.alive(&pids).is_empty()), "left running: {:?}", ns.alive(&pids));
+    assert!(!ns.files().is_empty(), "nothing was left to clean");
+    let out = sb.run(sb.harness().args(["clean"]), DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    assert!(gyreswarm_tests::stdout(&out).contains(&format!("removed {}", ns.id())), "{}", gyreswarm_tests::stdout(&out));
+    assert!(ns.files().is_empty(), "left in /dev/shm: {:?}", ns.files());
+}

@@ -172,8 +172,18 @@ fn a_world_that_dies_ends_the_run_with_an_error_and_nothing_is_left() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
     let harness = start_run(&sb, &ns, 12, "t_end=100000", "5000");
-    signal(ns.recorded_pids()[0], "-KILL");
+    let pids = ns.recorded_pids();
+    signal(pids[0], "-KILL");
+    let killed = std::time::Instant::now();
+    // Every robot is gone within a second.
+    assert!(wait_until(Duration::from_secs(1), || ns.alive(&pids[1..]).is_empty()), "robots left after 1 s: {:?}", ns.alive(&pids[1..]));
+    assert!(killed.elapsed() < Duration::from_secs(1));
     assert_fails_cleanly(&sb, &ns, harness, &["world process", "ended early"]);
+    // The results so far are on disk, and the summary says why the run ended.
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["status"], "failed");
+    assert!(summary["ended"].as_str().is_some_and(|e| e.contains("world process")), "{}", summary["ended"]);
+    assert!(rows(&sb, "r") > 3);
 }
 
 #[test]

@@ -44,6 +44,9 @@ pub enum Status {
     Completed,
     /// Stopped early by SIGINT or SIGTERM; everything up to then is kept.
     Interrupted,
+    /// The run broke off (the world process died or hung); written by the harness, with
+    /// `ended` saying why. Everything up to the last checkpoint is kept.
+    Failed,
 }
 
 /// `summary.json`. Both modes write the same one for the same scenario and seed; only
@@ -90,6 +93,9 @@ pub struct Summary {
     /// The faults injected (`[[fault]]`), each with what it did; absent in older summaries.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<FaultReport>,
+    /// Why a run that did not complete ended (written by the harness); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ended: Option<String>,
     /// Wall-clock seconds of the simulation loop (the only field that varies between
     /// identical runs).
     pub wall_s: f64,
@@ -164,6 +170,9 @@ fn recovery(rmse: &[f64], at: u64, window: u64, dt: f64) -> (f64, f64, Option<f6
     (before, peak, back)
 }
 
+/// A checkpoint summary is written at least this often (besides every tenth of the run).
+const CHECKPOINT_WALL: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// Where a run's results go as they are produced.
 pub trait Sink {
     /// A row of the population record.
@@ -213,6 +222,8 @@ pub struct Recorder<'s> {
     /// 0: no snapshots.
     snapshot_every: u64,
     checkpoint_every: u64,
+    /// When the last checkpoint was written: one is also due after `CHECKPOINT_WALL`.
+    last_checkpoint: Instant,
     metrics: RunMetrics,
     lost: Vec<Lost>,
     faults: Vec<FaultReport>,
@@ -266,6 +277,7 @@ impl<'s> Recorder<'s> {
             record_every: scenario.record_every_ticks(),
             snapshot_every: scenario.snapshot_every_ticks(),
             checkpoint_every: (ticks / 10).max(1),
+            last_checkpoint: Instant::now(),
             lost: Vec::new(),
             faults: Vec::new(),
             misses_at_fault: Vec::new(),
@@ -284,6 +296,9 @@ impl<'s> Recorder<'s> {
         if rec.snapshot_every > 0 {
             rec.sink.snapshot(world.time(), world, &vec![None; world.robots()])?;
         }
+        // A summary exists from the start, so a run that breaks off early still has one.
+        let summary = rec.summary(world, Status::Running);
+        rec.sink.checkpoint(&summary)?;
         Ok(rec)
     }
 
@@ -388,7 +403,9 @@ impl<'s> Recorder<'s> {
         if self.snapshot_every > 0 && (tick.is_multiple_of(self.snapshot_every) || tick == self.ticks) {
             self.sink.snapshot(world.time(), world, modes)?;
         }
-        if tick.is_multiple_of(self.checkpoint_every) && tick < self.ticks {
+        let due = tick.is_multiple_of(self.checkpoint_every) || self.last_checkpoint.elapsed() >= CHECKPOINT_WALL;
+        if due && tick < self.ticks {
+            self.last_checkpoint = Instant::now();
             let summary = self.summary(world, Status::Running);
             self.sink.checkpoint(&summary)?;
         }
@@ -460,6 +477,7 @@ impl<'s> Recorder<'s> {
             quarantined: world.state().quarantines.clone(),
             lost: self.lost.clone(),
             faults: self.fault_reports(),
+            ended: None,
             wall_s: self.started.elapsed().as_secs_f64(),
         }
     }
@@ -644,6 +662,7 @@ mod tests {
             quarantined: Vec::new(),
             lost: Vec::new(),
             faults: Vec::new(),
+            ended: None,
             wall_s: 0.0,
         };
         let mut json = serde_json::to_value(&summary).expect("serialises");

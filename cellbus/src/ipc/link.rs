@@ -24,6 +24,7 @@ use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 use super::clock::{TickClock, Waited};
 use super::names;
 use super::run::RunNamespace;
+use super::run::process_running;
 use super::wire::{ToRobot, ToWorld};
 use crate::ids::RobotId;
 
@@ -112,18 +113,6 @@ const SLICE: Duration = Duration::from_millis(50);
 /// How long a `collect` waits before it checks whether the robots it still awaits are alive,
 /// and how often after that: a robot that died is found within this of its tick's start.
 const LIVENESS_EVERY: Duration = Duration::from_millis(50);
-
-/// Whether process `pid` is running: it exists and is not a zombie (a robot killed but not
-/// yet reaped by the harness still exists as a zombie, and can never answer).
-pub fn process_running(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        // The state is the first field after the parenthesised command name.
-        Ok(stat) => {
-            stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()).is_some_and(|state| state != "Z" && state != "X")
-        }
-        Err(_) => false,
-    }
-}
 
 /// The clock file in a run's root.
 fn clock_path(ns: &RunNamespace) -> std::path::PathBuf {

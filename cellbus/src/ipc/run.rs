@@ -147,3 +147,15 @@ pub fn process_alive(pid: u32) -> bool {
     let Some(pid) = rustix::process::Pid::from_raw(pid as i32) else { return false };
     rustix::process::test_kill_process(pid).is_ok()
 }
+
+/// Whether process `pid` is running: it exists and is not a zombie (a robot killed but not
+/// yet reaped by the harness still exists as a zombie, and can never answer).
+pub fn process_running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state is the first field after the parenthesised command name.
+        Ok(stat) => {
+            stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()).is_some_and(|state| state != "Z" && state != "X")
+        }
+        Err(_) => false,
+    }
+}

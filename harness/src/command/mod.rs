@@ -2,6 +2,7 @@
 
 pub mod analyse;
 pub mod bench;
+pub mod clean;
 pub mod plot;
 pub mod reproduce;
 pub mod run;
