@@ -80,6 +80,10 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     // moved on): it starts the next iteration.
     let mut next: Option<ToRobot> = None;
     loop {
+        // A signal ends the robot between ticks, even when answers keep coming at once.
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(End::Signalled);
+        }
         let msg = match next.take() {
             Some(m) => m,
             None => match link.recv(patience, stop, alive) {

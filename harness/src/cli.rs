@@ -56,7 +56,7 @@ pub struct ScenarioArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
     /// Inject a fault (repeatable): KIND:at=TIME plus robots=3,7 | fraction=0.2 | cell=5, and
-    /// for=SECONDS for a stall. Kinds: kill, stall, exit. Example: --fault kill:at=20:fraction=0.2.
+    /// for=SECONDS for a stall or restart. Kinds: kill, stall, exit, restart. Example: --fault kill:at=20:fraction=0.2.
     #[arg(long = "fault", value_name = "FAULT")]
     pub faults: Vec<String>,
 }

@@ -12,6 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use agent::Controller;
 use cellbus::local::LocalBus;
 use cellbus::{CellId, RobotId};
+use world::fault::FaultKind;
 use world::record::{Recorder, Sink, Status, Summary};
 use world::scenario::Scenario;
 
@@ -68,8 +69,9 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
         }
         let tick = world.tick();
         // Faults: a killed or exited robot's controller stops (its vehicle drifts with u = 0,
-        // it bids no more), as in the multi-process run; a stall needs a process, so it is
-        // reported as not injected.
+        // it bids no more), as in the multi-process run; a restarted robot gets a new
+        // controller at once (there is no process to wait for); a stall needs a process, so
+        // it is reported as not injected.
         for (f, fault) in scenario.faults.iter().enumerate().filter(|(_, fault)| fault.tick(control_dt) == tick) {
             let robots = fault.targets(f, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
             let injected = fault.kind.ends_robots();
@@ -78,9 +80,15 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
             }
             rec.fault(fault, tick, &robots, injected);
             for &r in robots.iter().filter(|_| injected) {
-                if !gone[r.index()] {
+                if fault.kind == FaultKind::Restart {
+                    let target = targets.get(r.index()).copied();
+                    controllers[r.index()] =
+                        Controller::new(r, &scenario.controller, control_dt, Arc::clone(&map), Arc::clone(&desired), target)?;
+                    bid_cell[r.index()] = None;
+                } else if !gone[r.index()] {
                     gone[r.index()] = true;
-                    rec.lost(world::record::Lost { robot: r.0, tick, t: world.time(), detected_ms: 0.0 }, Some((f, 0.0)));
+                    let lost = world::record::Lost { robot: r.0, tick, t: world.time(), detected_ms: 0.0, rejoined_tick: None };
+                    rec.lost(lost, Some((f, 0.0)));
                 }
             }
         }

@@ -149,6 +149,30 @@ struct ProcessesFile<'a> {
     processes: Vec<ProcessRecord>,
 }
 
+/// How a robot's process is started (at the start, and again for a restart).
+struct Launcher {
+    bin: PathBuf,
+    spec: PathBuf,
+    world_pid: u32,
+}
+
+impl Launcher {
+    fn start(&self, robot: u32) -> anyhow::Result<Proc> {
+        let mut cmd = Command::new(&self.bin);
+        cmd.arg("--spec")
+            .arg(&self.spec)
+            .arg("--robot")
+            .arg(robot.to_string())
+            .arg("--world-pid")
+            .arg(self.world_pid.to_string())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit());
+        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {robot} (`{}`)", self.bin.display()))?;
+        Ok(Proc { role: "agent", robot: Some(robot), child, exit: None, faulted: false })
+    }
+}
+
 struct Proc {
     role: &'static str,
     robot: Option<u32>,
@@ -179,6 +203,12 @@ struct Swarm {
     ns: RunNamespace,
     world: Option<Proc>,
     agents: Vec<Proc>,
+    /// Earlier processes of robots that were restarted.
+    retired: Vec<Proc>,
+    /// Where each robot's process comes from, once the world runs (for restarts).
+    launcher: Option<Launcher>,
+    /// Robots to start again, and when.
+    restarts: Vec<(Instant, usize)>,
     /// The run directory, for `processes.json`.
     out: PathBuf,
     /// Why the run ended, once known; `processes.json` is written from `Drop` if it has not
@@ -190,17 +220,22 @@ struct Swarm {
 impl Swarm {
     /// Ask every live process to end (SIGTERM), wait up to `grace`, then SIGKILL the rest,
     /// and reap all.
+    /// Every process started, the world first.
+    fn all(&mut self) -> impl Iterator<Item = &mut Proc> {
+        self.world.iter_mut().chain(self.agents.iter_mut()).chain(self.retired.iter_mut())
+    }
+
     fn end_all(&mut self, grace: Duration) {
-        for p in self.world.iter_mut().chain(self.agents.iter_mut()) {
+        for p in self.all() {
             if !p.poll() {
                 spawn::signal(p.pid(), Signal::TERM);
             }
         }
         let until = Instant::now() + grace;
-        while Instant::now() < until && self.world.iter_mut().chain(self.agents.iter_mut()).any(|p| !p.poll()) {
+        while Instant::now() < until && self.all().any(|p| !p.poll()) {
             std::thread::sleep(Duration::from_millis(10));
         }
-        for p in self.world.iter_mut().chain(self.agents.iter_mut()) {
+        for p in self.all() {
             if !p.poll() {
                 tracing::warn!(role = p.role, robot = ?p.robot, pid = p.pid(), "did not end in time; killing it");
                 spawn::signal(p.pid(), Signal::KILL);
@@ -214,7 +249,8 @@ impl Swarm {
     /// `<root>/pids`: every process started so far, one pid per line, for whoever has to clean
     /// up after a harness that was killed (`processes.json` is written only at the end).
     fn write_pids(&self) {
-        let pids: String = self.world.iter().chain(self.agents.iter()).map(|p| format!("{}\n", p.pid())).collect();
+        let pids: String =
+            self.world.iter().chain(self.agents.iter()).chain(self.retired.iter()).map(|p| format!("{}\n", p.pid())).collect();
         let path = self.ns.root().join("pids");
         if let Err(e) = std::fs::write(&path, pids) {
             tracing::warn!(path = %path.display(), error = %e, "cannot record the run's pids");
@@ -225,6 +261,7 @@ impl Swarm {
         self.world
             .iter()
             .chain(self.agents.iter())
+            .chain(self.retired.iter())
             .map(|p| ProcessRecord { role: p.role, robot: p.robot, pid: p.pid(), exit: p.exit.map(exit_record) })
             .collect()
     }
@@ -336,7 +373,17 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let root = ns.create_root()?;
     // Who owns the namespace, so `harness clean` never touches a live run.
     crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
-    let mut swarm = Swarm { ns: ns.clone(), world: None, agents: Vec::new(), out: opts.out.clone(), ended: None, written: false };
+    let mut swarm = Swarm {
+        ns: ns.clone(),
+        world: None,
+        agents: Vec::new(),
+        retired: Vec::new(),
+        launcher: None,
+        restarts: Vec::new(),
+        out: opts.out.clone(),
+        ended: None,
+        written: false,
+    };
 
     let scenario_path = root.join("scenario.toml");
     std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
@@ -411,24 +458,16 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             bail!(msg)
         }
     }
+    let launcher = Launcher { bin: agent_bin.clone(), spec: spec_path.clone(), world_pid };
     for r in 0..s.robots {
         if stop.load(Ordering::Relaxed) {
             swarm.write_pids();
             return interrupted_before_start(swarm);
         }
-        let mut cmd = Command::new(&agent_bin);
-        cmd.arg("--spec")
-            .arg(&spec_path)
-            .arg("--robot")
-            .arg(r.to_string())
-            .arg("--world-pid")
-            .arg(world_pid.to_string())
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit());
-        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {r} (`{}`)", agent_bin.display()))?;
-        swarm.agents.push(Proc { role: "agent", robot: Some(r), child, exit: None, faulted: false });
+        let proc = launcher.start(r)?;
+        swarm.agents.push(proc);
     }
+    swarm.launcher = Some(launcher);
     swarm.write_pids();
     let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l.starts_with("connected"))? {
         Waited::Line => started.elapsed(),
@@ -451,6 +490,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let mut last_heard = Instant::now();
     let mut stop_sent_at: Option<Instant> = None;
     let done = loop {
+        start_due_restarts(&mut swarm);
         if stop.load(Ordering::Relaxed) && stop_sent_at.is_none() {
             stop_sent_at = Some(Instant::now());
             spawn::signal(world_pid, Signal::TERM);
@@ -558,6 +598,32 @@ fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {
 #[error("interrupted before the run started")]
 pub struct Interrupted;
 
+/// Start again the robots of `restart` faults whose delay is over; the old process (killed,
+/// and found dead by the world) is kept in the records.
+fn start_due_restarts(swarm: &mut Swarm) {
+    let now = Instant::now();
+    let due: Vec<usize> = swarm.restarts.iter().filter(|(at, _)| *at <= now).map(|(_, r)| *r).collect();
+    if due.is_empty() {
+        return;
+    }
+    swarm.restarts.retain(|(at, _)| *at > now);
+    for r in due {
+        let Some(launcher) = swarm.launcher.as_ref() else { return };
+        match launcher.start(r as u32) {
+            Ok(new) => {
+                if let Some(slot) = swarm.agents.get_mut(r) {
+                    let mut old = std::mem::replace(slot, new);
+                    old.poll();
+                    swarm.retired.push(old);
+                }
+                tracing::info!(robot = r, "robot restarted");
+            }
+            Err(e) => tracing::warn!(robot = r, "cannot restart the robot: {e:#}"),
+        }
+    }
+    swarm.write_pids();
+}
+
 /// Carry out a fault the world announced: `fault <index> <kind> <tick> <seconds> <robots>`
 /// (robots comma-separated). Returns the index to confirm.
 fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<usize> {
@@ -578,6 +644,11 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<usize> {
     match *kind {
         "kill" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL)),
         "exit" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::USR1)),
+        "restart" => {
+            pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL));
+            let due = Instant::now() + Duration::from_secs_f64(seconds.clamp(0.0, 3600.0));
+            swarm.restarts.extend(robots.iter().map(|&r| (due, r)));
+        }
         "stall" => {
             pids.iter().for_each(|&pid| spawn::signal(pid, Signal::STOP));
             // Resumed on a timer of its own; a process that ends meanwhile is simply gone

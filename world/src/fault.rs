@@ -6,10 +6,10 @@
 //!
 //! ```toml
 //! [[fault]]
-//! kind = "kill"      # kill, stall or exit
+//! kind = "kill"      # kill, stall, exit or restart
 //! at = 20.0          # simulation time; the fault happens before the first tick at or after it
 //! fraction = 0.2     # or robots = [3, 7], or cell = 5 (the robots in that cell at `at`)
-//! # for = 5.0        # stall only: seconds of wall time the processes stay stopped
+//! # for = 5.0        # stall: seconds of wall time stopped; restart: seconds until the new process
 //! ```
 //!
 //! On the command line the same fault is `--fault kill:at=20:fraction=0.2`, and
@@ -32,6 +32,9 @@ pub enum FaultKind {
     Stall,
     /// The agent exits cleanly, without warning (SIGUSR1): gone like a killed one.
     Exit,
+    /// SIGKILL, then after `for` seconds of wall time a new process for the same robot: it
+    /// rejoins at the next tick from its sample, in STAY, and bids at the next auction.
+    Restart,
 }
 
 impl FaultKind {
@@ -40,12 +43,18 @@ impl FaultKind {
             FaultKind::Kill => "kill",
             FaultKind::Stall => "stall",
             FaultKind::Exit => "exit",
+            FaultKind::Restart => "restart",
         }
     }
 
-    /// Whether the robots are gone for good after it.
+    /// Whether it ends the robots' processes (for good, but for a restart).
     pub fn ends_robots(self) -> bool {
-        matches!(self, FaultKind::Kill | FaultKind::Exit)
+        matches!(self, FaultKind::Kill | FaultKind::Exit | FaultKind::Restart)
+    }
+
+    /// Whether it takes a duration (`for`).
+    pub fn timed(self) -> bool {
+        matches!(self, FaultKind::Stall | FaultKind::Restart)
     }
 }
 
@@ -123,12 +132,12 @@ impl Fault {
         {
             return bad("cell", c.to_string(), &format!("cell ids run from 0 to {}", cells.saturating_sub(1)));
         }
-        match (self.kind, self.duration_s) {
-            (FaultKind::Stall, Some(d)) if d.is_finite() && d > 0.0 && d <= 3600.0 => Ok(()),
-            (FaultKind::Stall, Some(d)) => bad("for", d.to_string(), "seconds of wall time, in (0, 3600]"),
-            (FaultKind::Stall, None) => bad("for", "missing".into(), "a stall needs its duration: for = seconds of wall time"),
-            (_, Some(d)) => bad("for", d.to_string(), "only a stall has a duration; remove `for`"),
-            (_, None) => Ok(()),
+        match (self.kind.timed(), self.duration_s) {
+            (true, Some(d)) if d.is_finite() && d > 0.0 && d <= 3600.0 => Ok(()),
+            (true, Some(d)) => bad("for", d.to_string(), "seconds of wall time, in (0, 3600]"),
+            (true, None) => bad("for", "missing".into(), &format!("a {} needs its duration: for = seconds of wall time", self.kind.name())),
+            (false, Some(d)) => bad("for", d.to_string(), "only a stall or a restart has a duration; remove `for`"),
+            (false, None) => Ok(()),
         }
     }
 }
@@ -139,7 +148,7 @@ pub fn parse_cli(text: &str) -> Result<toml::Table, String> {
     let usage = || {
         format!(
             "--fault `{text}`: expected KIND:at=TIME[:key=value...], for example --fault kill:at=20:fraction=0.2 or \
-             --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit; keys: at, robots, fraction, cell, for)"
+             --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit, restart; keys: at, robots, fraction, cell, for)"
         )
     };
     let mut parts = text.split(':');

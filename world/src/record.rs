@@ -115,6 +115,10 @@ pub struct Lost {
     pub t: f64,
     /// Wall time from the start of that tick's exchange to the finding, in ms.
     pub detected_ms: f64,
+    /// The tick in which a new process for the robot (a restart) said hello; it is answered
+    /// from the next tick on. Null if it never came back.
+    #[serde(default)]
+    pub rejoined_tick: Option<u64>,
 }
 
 /// One fault of the schedule, as it happened.
@@ -324,6 +328,14 @@ impl<'s> Recorder<'s> {
         self.lost.push(lost);
     }
 
+    /// Note that a lost robot is back (a new process for it).
+    pub fn rejoined(&mut self, robot: RobotId, tick: u64) {
+        tracing::info!(robot = robot.0, tick, "robot back: a new process for it said hello");
+        if let Some(l) = self.lost.iter_mut().rev().find(|l| l.robot == robot.0 && l.rejoined_tick.is_none()) {
+            l.rejoined_tick = Some(tick);
+        }
+    }
+
     /// Note a fault of the schedule as it happens (or is skipped: `injected` false).
     pub fn fault(&mut self, fault: &crate::fault::Fault, tick: u64, robots: &[RobotId], injected: bool) {
         let robots: Vec<u32> = robots.iter().map(|r| r.0).collect();
@@ -394,7 +406,7 @@ impl<'s> Recorder<'s> {
             r.observe(&before, &self.pop, world);
         }
         self.rmse_by_tick.push(self.metrics.rmse);
-        let live = if self.lost.is_empty() { self.metrics.rmse } else { self.live_rmse(world) };
+        let live = if self.lost.iter().all(|l| l.rejoined_tick.is_some()) { self.metrics.rmse } else { self.live_rmse(world) };
         self.live_rmse_by_tick.push(live);
         let tick = world.tick();
         if tick.is_multiple_of(self.record_every) || tick == self.ticks {
@@ -439,7 +451,7 @@ impl<'s> Recorder<'s> {
         let mut per_cell = vec![0u32; self.pop.per_cell.len()];
         let mut live = 0u32;
         for (i, v) in world.state().vehicles.iter().enumerate() {
-            if self.lost.iter().any(|l| l.robot as usize == i) || !matches!(v.status, RobotStatus::Live) {
+            if self.lost.iter().any(|l| l.robot as usize == i && l.rejoined_tick.is_none()) || !matches!(v.status, RobotStatus::Live) {
                 continue;
             }
             live += 1;

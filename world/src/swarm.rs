@@ -173,6 +173,11 @@ pub fn run_world(
         stats.tick_us.push(tick_started.elapsed().as_micros().min(u128::from(u32::MAX)) as u32);
         match exchanged {
             Ok(()) => {
+                for (i, m) in modes.iter().enumerate() {
+                    if m.is_none() && !lost[i] {
+                        link.check_silent(RobotId(i as u32));
+                    }
+                }
                 for (robot, found) in link.take_gone() {
                     if !lost[robot.index()] {
                         lost[robot.index()] = true;
@@ -183,8 +188,16 @@ pub fn run_world(
                             .rev()
                             .find(|(_, _, robots)| robots.contains(&robot))
                             .map(|(f, at, _)| (*f, found.duration_since(*at).as_secs_f64() * 1000.0));
-                        rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms }, cause);
+                        rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms, rejoined_tick: None }, cause);
                         harness.report(Progress::Lost { robot: robot.0, tick });
+                    }
+                }
+                // A lost robot with a request held is a new process for it (a restart): it is
+                // answered with its sample at the next tick and is live again.
+                for (i, l) in lost.iter_mut().enumerate() {
+                    if *l && link.holds(RobotId(i as u32)) {
+                        *l = false;
+                        rec.rejoined(RobotId(i as u32), tick);
                     }
                 }
                 for (i, m) in modes.iter().enumerate() {
@@ -276,6 +289,10 @@ fn world_tick(
     commands.fill([0.0; 2]);
     modes.fill(None);
     let take = |robot: RobotId, m: &ToWorld| {
+        if m.kind() == Some(ToWorldKind::Hello) {
+            // A new process for the robot (a restart): held, answered at the next tick.
+            return false;
+        }
         if m.kind() != Some(ToWorldKind::Command) || m.command.tick != tick || m.command.robot != robot.0 {
             tracing::warn!(robot = robot.0, tick, kind = m.kind, their_tick = m.command.tick, "unexpected message from a robot; ignored");
             return false;

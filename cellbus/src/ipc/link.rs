@@ -215,6 +215,17 @@ impl WorldLink {
         dead
     }
 
+    /// Check whether robot `robot`, which the world did not hear from this tick, still runs;
+    /// if its process is gone it is kept for `take_gone`. (A robot is only awaited once it
+    /// has asked; this finds one that vanished without asking again.)
+    pub fn check_silent(&mut self, robot: RobotId) {
+        let id = robot.index();
+        if self.held[id].is_none() && self.pids[id] != 0 && !process_running(self.pids[id]) {
+            self.pids[id] = 0;
+            self.gone.push((robot, Instant::now()));
+        }
+    }
+
     /// How many robots were found dead and not yet taken by `take_gone`.
     pub fn gone_pending(&self) -> usize {
         self.gone.len()
