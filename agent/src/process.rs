@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
+use cellbus::fault::{BidFate, CommandFate, Held};
 use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_alive};
 use cellbus::{Bid, CellId, Command, Mode, RobotId};
 
@@ -79,6 +80,10 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     // An answer that arrived where another was expected (the robot fell behind and the world
     // moved on): it starts the next iteration.
     let mut next: Option<ToRobot> = None;
+    // Message faults on this robot's own bids and commands.
+    let faults = &spec.message_faults;
+    let mut held = Held::default();
+    let mut last_bid: Option<Bid> = None;
     loop {
         // A signal ends the robot between ticks, even when answers keep coming at once.
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
@@ -181,7 +186,16 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         }
 
         let out = controller.step(&sample, &bids);
-        if let Some(mut bid) = out.bid {
+        // Bids a `delay-bids` fault held back, now due: to the bus of their cell, if the
+        // robot is still a member there.
+        for late in held.take_due(tick) {
+            if let Some(m) = member.as_ref().filter(|m| m.cell().0 == late.cell) {
+                m.publish(&late).map_err(cell_err)?;
+            }
+        }
+        if let Some(mut bid) = out.bid
+            && !faults.partitioned(bid.cell, tick)
+        {
             let cell = bid.cell_id();
             if member.as_ref().is_none_or(|m| m.cell() != cell) {
                 member = Some(bus.join(link.node(), cell).map_err(cell_err)?);
@@ -189,14 +203,37 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             if let Some(m) = member.as_mut() {
                 bus.claim(m).map_err(cell_err)?;
                 bid.sent_ns = now_ns();
-                let reached = m.publish(&bid).map_err(cell_err)?;
-                if reached != 1 {
-                    tracing::warn!(robot = r, tick, cell = cell.0, reached, "a bid reached no auctioneer");
+                let fate = faults.bid(robot, bid.cell, tick);
+                let copies = match fate {
+                    BidFate::Drop => 0,
+                    BidFate::Delay(k) => {
+                        held.hold(bid, tick + k);
+                        0
+                    }
+                    BidFate::Duplicate => 2,
+                    BidFate::Send | BidFate::Reorder => 1,
+                };
+                for _ in 0..copies {
+                    let reached = m.publish(&bid).map_err(cell_err)?;
+                    if reached != 1 {
+                        tracing::warn!(robot = r, tick, cell = cell.0, reached, "a bid reached no auctioneer");
+                    }
                 }
+                if let (BidFate::Reorder, Some(previous)) = (fate, last_bid) {
+                    m.publish(&previous).map_err(cell_err)?;
+                }
+                last_bid = Some(bid);
                 pending = Some((cell, bid.round));
             }
         }
         let mut command = out.command;
+        match faults.command(robot, here.map(|c| c.0), tick) {
+            CommandFate::Send => {}
+            // It reaches the world unusable (a past tick): a miss, and the world answers at
+            // the next tick as after any late command.
+            CommandFate::Spoil => command.tick = tick.wrapping_sub(1),
+            CommandFate::Delay(ms) => std::thread::sleep(Duration::from_millis(ms)),
+        }
         command.sent_ns = now_ns();
         link.send(ToWorld::new(ToWorldKind::Command, command), SEND_PATIENCE).map_err(link_err)?;
     }

@@ -29,6 +29,10 @@ pub struct AgentSpec {
     /// is centralised by nature; this is its precomputed allocation, nothing more.
     #[serde(default)]
     pub targets: Vec<u32>,
+    /// The scenario's message faults (drop, delay, duplicate, reorder bids; spoil, delay
+    /// commands; partitions), which this robot's transport plays on its own messages.
+    #[serde(default)]
+    pub message_faults: cellbus::fault::MessageFaults,
     /// The run's namespace id and the tmpfs directory its root is in.
     pub namespace: String,
     pub shm: std::path::PathBuf,

@@ -5,6 +5,7 @@
 //! reference run. The iceoryx2 transport joins here and only here; every transport honours the
 //! auction semantics documented in `local`, so both modes give the same answer.
 
+pub mod fault;
 pub mod ids;
 pub mod ipc;
 pub mod local;

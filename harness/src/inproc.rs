@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use agent::Controller;
+use cellbus::fault::{BidFate, CommandFate, Held};
 use cellbus::local::LocalBus;
 use cellbus::{CellId, RobotId};
 use world::fault::FaultKind;
@@ -55,6 +56,10 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     let mut modes = vec![None; n];
     // Robots a fault ended.
     let mut gone = vec![false; n];
+    // Message faults, and the bids they hold back.
+    let faults = world::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
+    let mut held = vec![Held::default(); n];
+    let mut last_bid: Vec<Option<cellbus::Bid>> = vec![None; n];
 
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("run", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
@@ -74,6 +79,10 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
         // it is reported as not injected.
         for (f, fault) in scenario.faults.iter().enumerate().filter(|(_, fault)| fault.tick(control_dt) == tick) {
             let robots = fault.targets(f, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
+            if fault.kind.message().is_some() {
+                rec.fault(fault, tick, &robots, true);
+                continue;
+            }
             let injected = fault.kind.ends_robots();
             if !injected {
                 tracing::warn!(fault = f, kind = fault.kind.name(), "an in-process run cannot stall a process; the fault is skipped");
@@ -106,11 +115,39 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
                 bid_cell[i] = None;
                 continue;
             };
+            let robot = RobotId(i as u32);
             let bids = bid_cell[i].map_or(&[][..], |c| bus.delivered(c));
             let out = controller.step(&sample, bids);
             bid_cell[i] = out.bid.map(|b| b.cell_id());
+            for late in held[i].take_due(tick) {
+                bus.post(late);
+            }
             if let Some(bid) = out.bid {
-                bus.post(bid);
+                // The same fates as the multi-process transport gives (`cellbus::fault`).
+                match faults.bid(robot, bid.cell, tick) {
+                    _ if faults.partitioned(bid.cell, tick) => bid_cell[i] = None,
+                    BidFate::Send => bus.post(bid),
+                    BidFate::Drop => {}
+                    BidFate::Delay(k) => held[i].hold(bid, tick + k),
+                    BidFate::Duplicate => {
+                        bus.post(bid);
+                        bus.post(bid);
+                    }
+                    BidFate::Reorder => {
+                        bus.post(bid);
+                        if let Some(previous) = last_bid[i] {
+                            bus.post(previous);
+                        }
+                    }
+                }
+                last_bid[i] = Some(bid);
+            }
+            let cell = world.state().vehicles[i].cell.map(|c| c.0);
+            if faults.command(robot, cell, tick) == CommandFate::Spoil {
+                // It reaches the world unusable: a miss, u = 0.
+                commands[i] = [0.0; 2];
+                modes[i] = None;
+                continue;
             }
             commands[i] = out.command.u;
             modes[i] = out.command.mode();

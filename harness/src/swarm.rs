@@ -393,6 +393,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let targets: Vec<u32> = world::plan::targets(s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
     let spec = AgentSpec {
         targets,
+        message_faults: world::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
         robots: s.robots,
         control_dt: s.physics.control_dt(),
         controller: s.controller.clone(),

@@ -180,3 +180,39 @@ fn restarted_robots_rejoin_and_bid_and_the_run_completes() {
     }
     assert_clean(&sb, &ns);
 }
+
+#[test]
+fn lost_delayed_and_spoiled_messages_degrade_the_swarm_gracefully_and_the_same_in_both_modes() {
+    // 30% of all bids lost for the whole run, some delayed, duplicated and reordered, some
+    // commands spoiled, one cell cut off for a while.
+    let faults = [
+        "drop-bids:at=0:fraction=1:p=0.3",
+        "delay-bids:at=10:until=40:fraction=0.3:ticks=2",
+        "duplicate-bids:at=0:robots=1,2,3",
+        "reorder-bids:at=0:fraction=0.2",
+        "drop-commands:at=5:until=30:fraction=0.2:p=0.1",
+        "partition:at=20:until=35:cell=5",
+    ];
+    let args: Vec<&str> = faults.iter().flat_map(|f| ["--fault", *f]).collect();
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let multi = run_with(&sb, &ns, "40", "t_end=60", &args);
+    assert_eq!(code(&multi.status), Some(0), "stderr: {}", stderr(&multi));
+    let single = sb.run(
+        sb.harness().args(
+            [&["run", "--in-process", "--robots", "40", "--set", "t_end=60", "--out", "s", "--quiet", "--no-plot"][..], &args].concat(),
+        ),
+        DEADLINE,
+    );
+    assert_eq!(code(&single.status), Some(0), "stderr: {}", stderr(&single));
+    // The swarm still works (no deadlock, an RMSE to report) ...
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["status"], "completed");
+    assert!(summary["rmse_final"].as_f64().is_some_and(f64::is_finite));
+    assert_eq!(summary["faults"].as_array().map(Vec::len), Some(6));
+    // ... spoiled commands count as misses ...
+    assert!(sb.json("r/processes.json")["misses"].as_u64().expect("misses") > 0);
+    // ... and the transports lose the same messages: the runs are identical.
+    assert!(sb.read("r/population.csv") == sb.read("s/population.csv"), "the modes differ");
+    assert_clean(&sb, &ns);
+}

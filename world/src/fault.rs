@@ -15,6 +15,7 @@
 //! On the command line the same fault is `--fault kill:at=20:fraction=0.2`, and
 //! `--fault stall:at=30:robots=3,7:for=5`.
 
+use cellbus::fault::{MessageFault, MessageFaultKind, MessageFaults};
 use cellbus::{CellId, RobotId};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -35,6 +36,14 @@ pub enum FaultKind {
     /// SIGKILL, then after `for` seconds of wall time a new process for the same robot: it
     /// rejoins at the next tick from its sample, in STAY, and bids at the next auction.
     Restart,
+    /// Message faults, from `at` until `until` (`cellbus::fault` says what each does).
+    DropBids,
+    DelayBids,
+    DuplicateBids,
+    ReorderBids,
+    DropCommands,
+    DelayCommands,
+    Partition,
 }
 
 impl FaultKind {
@@ -44,7 +53,29 @@ impl FaultKind {
             FaultKind::Stall => "stall",
             FaultKind::Exit => "exit",
             FaultKind::Restart => "restart",
+            FaultKind::DropBids => "drop-bids",
+            FaultKind::DelayBids => "delay-bids",
+            FaultKind::DuplicateBids => "duplicate-bids",
+            FaultKind::ReorderBids => "reorder-bids",
+            FaultKind::DropCommands => "drop-commands",
+            FaultKind::DelayCommands => "delay-commands",
+            FaultKind::Partition => "partition",
         }
+    }
+
+    /// The message fault it is, if it is one (carried out by the robots' transports, not by
+    /// the harness).
+    pub fn message(self) -> Option<MessageFaultKind> {
+        Some(match self {
+            FaultKind::DropBids => MessageFaultKind::DropBids,
+            FaultKind::DelayBids => MessageFaultKind::DelayBids,
+            FaultKind::DuplicateBids => MessageFaultKind::DuplicateBids,
+            FaultKind::ReorderBids => MessageFaultKind::ReorderBids,
+            FaultKind::DropCommands => MessageFaultKind::DropCommands,
+            FaultKind::DelayCommands => MessageFaultKind::DelayCommands,
+            FaultKind::Partition => MessageFaultKind::Partition,
+            _ => return None,
+        })
     }
 
     /// Whether it ends the robots' processes (for good, but for a restart).
@@ -74,9 +105,23 @@ pub struct Fault {
     /// Every robot in this cell at the fault's tick.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cell: Option<u32>,
-    /// Stall: how long the processes stay stopped, in seconds of wall time.
+    /// Stall: how long the processes stay stopped, in seconds of wall time; restart: how
+    /// long until the new process.
     #[serde(default, rename = "for", skip_serializing_if = "Option::is_none")]
     pub duration_s: Option<f64>,
+    /// Message faults: when the fault ends (simulation time). Default: the end of the run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until: Option<f64>,
+    /// drop-bids, drop-commands (and the other message faults): the chance a message is hit.
+    /// Default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p: Option<f64>,
+    /// delay-bids: by how many control ticks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ticks: Option<u64>,
+    /// delay-commands: by how many milliseconds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ms: Option<u64>,
 }
 
 impl Fault {
@@ -115,7 +160,11 @@ impl Fault {
         if !(self.at.is_finite() && self.at >= 0.0 && self.at < t_end) {
             return bad("at", self.at.to_string(), &format!("a simulation time in [0, t_end = {t_end})"));
         }
+        self.check_message(t_end)?;
         let given = usize::from(!self.robots.is_empty()) + usize::from(self.fraction.is_some()) + usize::from(self.cell.is_some());
+        if self.kind == FaultKind::Partition && (self.cell.is_none() || given != 1) {
+            return bad("cell", format!("{:?}", self.cell), "a partition cuts off one cell: give cell = id, and no robots or fraction");
+        }
         if given != 1 {
             return bad("robots/fraction/cell", format!("{given} given"), "give exactly one of robots = [ids], fraction = 0..1, cell = id");
         }
@@ -142,13 +191,85 @@ impl Fault {
     }
 }
 
+impl Fault {
+    /// The fields only message faults have, checked.
+    fn check_message(&self, t_end: f64) -> Result<(), (String, String, String)> {
+        let bad = |field: &str, value: String, allowed: &str| Err((field.to_string(), value, allowed.to_string()));
+        let Some(kind) = self.kind.message() else {
+            for (field, given) in
+                [("until", self.until.is_some()), ("p", self.p.is_some()), ("ticks", self.ticks.is_some()), ("ms", self.ms.is_some())]
+            {
+                if given {
+                    return bad(field, "given".into(), &format!("only message faults take `{field}`; a {} does not", self.kind.name()));
+                }
+            }
+            return Ok(());
+        };
+        if let Some(u) = self.until
+            && !(u.is_finite() && u > self.at && u <= t_end)
+        {
+            return bad("until", u.to_string(), &format!("a simulation time after at = {} and at most t_end = {t_end}", self.at));
+        }
+        if let Some(p) = self.p
+            && !(p > 0.0 && p <= 1.0)
+        {
+            return bad("p", p.to_string(), "a chance in (0, 1]");
+        }
+        match (kind, self.ticks, self.ms) {
+            (MessageFaultKind::DelayBids, Some(1..=1000), None) => Ok(()),
+            (MessageFaultKind::DelayBids, t, _) => bad("ticks", format!("{t:?}"), "delay-bids needs ticks = 1..1000 (and no ms)"),
+            (MessageFaultKind::DelayCommands, None, Some(1..=60_000)) => Ok(()),
+            (MessageFaultKind::DelayCommands, _, m) => bad("ms", format!("{m:?}"), "delay-commands needs ms = 1..60000 (and no ticks)"),
+            (_, None, None) => Ok(()),
+            (_, _, _) => bad("ticks/ms", "given".into(), &format!("a {} takes neither ticks nor ms", self.kind.name())),
+        }
+    }
+}
+
+/// The message faults of a scenario, resolved for the robots' transports.
+pub fn message_faults(faults: &[Fault], seed: u64, robots: u32, control_dt: f64, t_end: f64) -> MessageFaults {
+    let end = Fault {
+        kind: FaultKind::Kill,
+        at: t_end,
+        robots: Vec::new(),
+        fraction: None,
+        cell: None,
+        duration_s: None,
+        until: None,
+        p: None,
+        ticks: None,
+        ms: None,
+    };
+    let faults = faults
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| {
+            let kind = f.kind.message()?;
+            let until = Fault { at: f.until.unwrap_or(t_end), ..end.clone() }.tick(control_dt);
+            let robots = if f.cell.is_some() { Vec::new() } else { f.targets(i, seed, robots, |_| None).iter().map(|r| r.0).collect() };
+            Some(MessageFault {
+                kind,
+                index: i as u32,
+                from: f.tick(control_dt),
+                until,
+                robots,
+                cell: f.cell,
+                p: f.p.unwrap_or(1.0),
+                delay: f.ticks.or(f.ms).unwrap_or(0),
+            })
+        })
+        .collect();
+    MessageFaults { seed, faults }
+}
+
 /// Read `--fault KIND:at=T[:key=value...]` into the TOML table of a `[[fault]]`; the values
 /// are then checked like a scenario file's. `robots=3,7` is a list.
 pub fn parse_cli(text: &str) -> Result<toml::Table, String> {
     let usage = || {
         format!(
             "--fault `{text}`: expected KIND:at=TIME[:key=value...], for example --fault kill:at=20:fraction=0.2 or \
-             --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit, restart; keys: at, robots, fraction, cell, for)"
+             --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit, restart, drop-bids, delay-bids, duplicate-bids, reorder-bids, drop-commands, \
+             delay-commands, partition; keys: at, robots, fraction, cell, for, until, p, ticks, ms)"
         )
     };
     let mut parts = text.split(':');
@@ -212,6 +333,30 @@ mod tests {
         assert_eq!(field("stall:at=1:robots=1"), "for");
         assert_eq!(field("stall:at=1:robots=1:for=0"), "for");
         assert_eq!(field("kill:at=1:robots=1:for=2"), "for");
+    }
+
+    #[test]
+    fn message_faults_check_their_own_fields_and_resolve_to_tick_windows() {
+        let field = |text: &str| fault(text).check(10, 16, 100.0).err().map(|e| e.0);
+        assert_eq!(field("drop-bids:at=1:fraction=1:p=0.3"), None);
+        assert_eq!(field("drop-bids:at=1:fraction=1:p=0"), Some("p".into()));
+        assert_eq!(field("drop-bids:at=10:until=5:fraction=1"), Some("until".into()));
+        assert_eq!(field("drop-bids:at=10:until=101:fraction=1"), Some("until".into()));
+        assert_eq!(field("delay-bids:at=1:fraction=1"), Some("ticks".into()));
+        assert_eq!(field("delay-bids:at=1:fraction=1:ticks=2"), None);
+        assert_eq!(field("delay-commands:at=1:robots=1:ticks=2"), Some("ms".into()));
+        assert_eq!(field("delay-commands:at=1:robots=1:ms=30"), None);
+        assert_eq!(field("drop-bids:at=1:fraction=1:ms=3"), Some("ticks/ms".into()));
+        assert_eq!(field("partition:at=1:robots=1"), Some("cell".into()));
+        assert_eq!(field("partition:at=1:cell=3"), None);
+        assert_eq!(field("kill:at=1:robots=1:p=0.5"), Some("p".into()));
+        let f: Vec<Fault> =
+            ["drop-bids:at=2:until=5:robots=3,1:p=0.5", "partition:at=1:cell=3", "kill:at=1:robots=1"].iter().map(|t| fault(t)).collect();
+        let m = message_faults(&f, 9, 10, 0.1, 100.0);
+        assert_eq!(m.seed, 9);
+        assert_eq!(m.faults.len(), 2, "the kill is no message fault");
+        assert_eq!((m.faults[0].from, m.faults[0].until, m.faults[0].robots.clone(), m.faults[0].p), (20, 50, vec![1, 3], 0.5));
+        assert_eq!((m.faults[1].index, m.faults[1].cell, m.faults[1].until), (1, Some(3), 1000));
     }
 
     #[test]

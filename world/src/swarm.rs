@@ -149,6 +149,11 @@ pub fn run_world(
         let tick = world.tick();
         for (i, fault) in scenario.faults.iter().enumerate().filter(|(_, f)| f.tick(control_dt) == tick) {
             let robots = fault.targets(i, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
+            if fault.kind.message().is_some() {
+                // The robots' transports carry message faults out themselves (`AgentSpec`).
+                rec.fault(fault, tick, &robots, true);
+                continue;
+            }
             let done = harness.inject(&Injection { index: i, fault, tick, robots: &robots });
             if !done {
                 tracing::warn!(fault = i, tick, "the harness did not confirm the fault; it is reported as not injected");
@@ -291,6 +296,12 @@ fn world_tick(
     let take = |robot: RobotId, m: &ToWorld| {
         if m.kind() == Some(ToWorldKind::Hello) {
             // A new process for the robot (a restart): held, answered at the next tick.
+            return false;
+        }
+        if m.kind() == Some(ToWorldKind::Command) && m.command.robot == robot.0 && m.command.tick < tick {
+            // Late (a robot that fell behind, or a spoiled command): a miss, and the robot is
+            // brought back into step at the next tick.
+            tracing::debug!(robot = robot.0, tick, their_tick = m.command.tick, "late command; ignored");
             return false;
         }
         if m.kind() != Some(ToWorldKind::Command) || m.command.tick != tick || m.command.robot != robot.0 {
