@@ -84,3 +84,32 @@ fn bad_fault_schedules_name_the_fault_the_field_and_the_fix() {
     std::fs::write(sb.path().join("f.toml"), "[[fault]]\nkind = \"kill\"\nat = 5.0\ncell = 99\n").expect("write");
     fails_with(&sb, &["run", "--in-process", "f.toml"], &["f.toml", "fault[0].cell", "0 to 15"]);
 }
+
+#[test]
+fn bad_command_line_values_give_a_usage_or_input_error_and_never_a_panic() {
+    let sb = Sandbox::new();
+    let cases: [&[&str]; 16] = [
+        &["run", "--robots", "-1"],
+        &["run", "--robots", "x"],
+        &["run", "--seed", "-5"],
+        &["run", "--deadline-ms", "0"],
+        &["run", "--set", "="],
+        &["run", "--set", "robots"],
+        &["run", "--set", "flow.A.x=1"],
+        &["run", "--set", "t_end=nan"],
+        &["run", "--fault", ":::"],
+        &["run", "--fault", "kill:at=1:robots=,"],
+        &["run", "--fault", "kill:at=1e400:robots=1"],
+        &["sweep", "no-such.toml"],
+        &["plot"],
+        &["analyse", "nowhere"],
+        &["reproduce", "--jobs", "x"],
+        &["clean", "--shm", "/no/such/dir"],
+    ];
+    for args in cases {
+        let out = sb.run(sb.harness().args(args), Duration::from_secs(60));
+        let err = stderr(&out);
+        assert!(matches!(code(&out.status), Some(1 | 2)), "args {args:?}: exit {:?}, stderr {err}", out.status);
+        assert!(!err.contains("panicked") && !err.is_empty(), "args {args:?}: {err}");
+    }
+}
