@@ -515,10 +515,12 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             Some(line) if line.starts_with("fault ") => {
                 last_heard = Instant::now();
                 match inject(&mut swarm, &line) {
-                    Ok(index) => {
+                    Ok((index, hit)) => {
+                        let hit: Vec<String> = hit.iter().map(ToString::to_string).collect();
+                        let hit = if hit.is_empty() { "-".to_string() } else { hit.join(",") };
                         if let Some(stdin) = world_stdin.as_mut() {
                             // If the world is gone, its end is noticed below.
-                            let _ = writeln!(stdin, "go {index}").and_then(|()| stdin.flush());
+                            let _ = writeln!(stdin, "go {index} {hit}").and_then(|()| stdin.flush());
                         }
                     }
                     Err(e) => tracing::warn!(line = %line, "cannot carry out the fault: {e:#}"),
@@ -626,8 +628,10 @@ fn start_due_restarts(swarm: &mut Swarm) {
 }
 
 /// Carry out a fault the world announced: `fault <index> <kind> <tick> <seconds> <robots>`
-/// (robots comma-separated). Returns the index to confirm.
-fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<usize> {
+/// (robots comma-separated). Returns the index to confirm and the robots hit: those whose
+/// process was running (a robot killed earlier, or between a restart's kill and its new
+/// process, is skipped).
+fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> {
     let fields: Vec<&str> = line.split_whitespace().collect();
     let [_, index, kind, tick, seconds, robots @ ..] = fields.as_slice() else { bail!("not a fault line") };
     let index: usize = index.parse().context("fault index")?;
@@ -635,10 +639,14 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<usize> {
     let robots: Vec<usize> =
         robots.first().map_or(Ok(Vec::new()), |list| list.split(',').map(str::parse).collect::<Result<_, _>>()).context("fault robots")?;
     let mut pids = Vec::new();
+    let mut hit = Vec::new();
     for &r in &robots {
-        if let Some(a) = swarm.agents.get_mut(r).filter(|a| a.exit.is_none()) {
+        if let Some(a) = swarm.agents.get_mut(r)
+            && !a.poll()
+        {
             a.faulted = true;
             pids.push(a.pid());
+            hit.push(r);
         }
     }
     tracing::info!(fault = index, kind, tick, robots = robots.len(), "injecting a fault");
@@ -663,7 +671,7 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<usize> {
         }
         other => bail!("unknown fault kind `{other}`"),
     }
-    Ok(index)
+    Ok((index, hit))
 }
 
 /// Record in the run's `summary.json` (the world's last checkpoint) that the run failed and

@@ -216,3 +216,18 @@ fn lost_delayed_and_spoiled_messages_degrade_the_swarm_gracefully_and_the_same_i
     assert!(sb.read("r/population.csv") == sb.read("s/population.csv"), "the modes differ");
     assert_clean(&sb, &ns);
 }
+
+#[test]
+fn a_short_soak_leaks_no_process_no_shared_memory_and_no_row() {
+    let sb = Sandbox::new();
+    let out = sb.run(sb.harness().args(["soak", "--robots", "20", "--t-end", "60", "--every", "10", "--out", "s"]), DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let soak = sb.json("s/soak.json");
+    assert_eq!(soak["faults_scheduled"], 5);
+    assert_eq!(soak["faults_injected"], 5);
+    assert_eq!(soak["killed_found"], soak["robots_killed"]);
+    for zero in ["processes_leaked", "shm_entries_leaked", "rows_lost"] {
+        assert_eq!(soak[zero], 0, "{zero}: {soak}");
+    }
+    assert_eq!(soak["rows_written"], 61);
+}

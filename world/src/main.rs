@@ -13,6 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+use cellbus::RobotId;
 use clap::Parser;
 use world::record::Status;
 use world::swarm::{Deadlines, Harness, Injection, Progress};
@@ -101,20 +102,28 @@ impl Harness for Pipes {
         say(&line);
     }
 
-    fn inject(&mut self, i: &Injection) -> bool {
+    fn inject(&mut self, i: &Injection) -> Option<Vec<RobotId>> {
         let robots: Vec<String> = i.robots.iter().map(|r| r.0.to_string()).collect();
         let duration = i.fault.duration_s.unwrap_or(0.0);
         say(&format!("fault {} {} {} {} {}", i.index, i.fault.kind.name(), i.tick, duration, robots.join(",")));
+        // The answer: `go <index> <robots hit, comma-separated, or ->`.
         let want = format!("go {}", i.index);
         let until = std::time::Instant::now() + FAULT_ANSWER;
         while let Some(left) = until.checked_duration_since(std::time::Instant::now()) {
             match self.answers.recv_timeout(left) {
-                Ok(line) if line.trim() == want => return true,
-                Ok(_) => {}
+                Ok(line) => {
+                    let line = line.trim();
+                    let Some(rest) = line.strip_prefix(&want) else { continue };
+                    let hit = rest.trim();
+                    if hit.is_empty() || hit == "-" {
+                        return Some(Vec::new());
+                    }
+                    return Some(hit.split(',').filter_map(|r| r.parse().ok()).map(RobotId).collect());
+                }
                 Err(_) => break,
             }
         }
-        false
+        None
     }
 }
 

@@ -48,12 +48,13 @@ pub enum Progress {
 pub trait Harness {
     /// Say how the run goes.
     fn report(&mut self, progress: Progress);
-    /// Have a fault carried out now; true once the harness confirms it.
-    fn inject(&mut self, injection: &Injection) -> bool;
+    /// Have a fault carried out now; once the harness confirms it, the robots it hit (those
+    /// of `injection.robots` whose process was running); None if it did not confirm.
+    fn inject(&mut self, injection: &Injection) -> Option<Vec<RobotId>>;
 }
 
 /// A fault of the schedule for the harness to carry out now, before tick `tick`: the world
-/// waits for `inject` to return (true: done).
+/// waits for `inject` to return.
 #[derive(Debug)]
 pub struct Injection<'a> {
     pub index: usize,
@@ -154,13 +155,18 @@ pub fn run_world(
                 rec.fault(fault, tick, &robots, true);
                 continue;
             }
-            let done = harness.inject(&Injection { index: i, fault, tick, robots: &robots });
-            if !done {
-                tracing::warn!(fault = i, tick, "the harness did not confirm the fault; it is reported as not injected");
-            } else if fault.kind.ends_robots() {
-                injected.push((i, Instant::now(), robots.clone()));
+            match harness.inject(&Injection { index: i, fault, tick, robots: &robots }) {
+                Some(hit) => {
+                    if fault.kind.ends_robots() {
+                        injected.push((i, Instant::now(), hit.clone()));
+                    }
+                    rec.fault(fault, tick, &hit, true);
+                }
+                None => {
+                    tracing::warn!(fault = i, tick, "the harness did not confirm the fault; it is reported as not injected");
+                    rec.fault(fault, tick, &robots, false);
+                }
             }
-            rec.fault(fault, tick, &robots, done);
         }
         let tick_started = Instant::now();
         let exchanged = world_tick(

@@ -97,8 +97,10 @@ pub struct WorldLink {
     clock: TickClock,
     /// Each robot's process id, from its latest message (0 until it has sent one).
     pids: Vec<u32>,
-    /// Robots found dead while awaited, and when, not yet taken by `take_gone`.
+    /// Robots found dead, and when, not yet taken by `take_gone`; the first `cleaned` of them
+    /// have had their resources removed.
     gone: Vec<(RobotId, Instant)>,
+    cleaned: usize,
 }
 
 impl std::fmt::Debug for WorldLink {
@@ -142,7 +144,7 @@ impl WorldLink {
             TickClock::create(&path).map_err(|e| LinkError::Setup(format!("cannot create the tick clock `{}`: {e}", path.display())))?;
         clock.expect(ns.robots);
         let pids = vec![0; ns.robots as usize];
-        Ok(WorldLink { _cells: cells, node, servers, held, answers: Vec::new(), clock, pids, gone: Vec::new() })
+        Ok(WorldLink { _cells: cells, node, servers, held, answers: Vec::new(), clock, pids, gone: Vec::new(), cleaned: 0 })
     }
 
     /// Wait until every robot with `waiting[i]` has sent a request `on` accepts, or until
@@ -184,6 +186,9 @@ impl WorldLink {
                 // Still waiting: look once more, then give up on robots whose process is gone.
                 self.look(waiting, &mut tally, &mut on)?;
                 let dead = self.sweep_dead(waiting);
+                if dead > 0 {
+                    self.clean_up_dead(dead);
+                }
                 tally.missing -= dead;
                 target = target.saturating_sub(dead as u32);
                 if tally.missing == 0 {
@@ -231,23 +236,27 @@ impl WorldLink {
         self.gone.len()
     }
 
-    /// The robots found dead since the last call, with when, in the order found. A robot that sends a
-    /// message again (a new process for the same id) is simply awaited again. When there are
-    /// any, the world removes what every dead node left in the run's iceoryx2 resources, so
-    /// that, above all, a dead auctioneer's hold on its cell's bid service is released and a
-    /// live member can take the role at the next auction (about 0.1 s at N = 500).
+    /// The robots found dead since the last call, with when, in the order found. A robot that
+    /// sends a message again (a new process for the same id) is simply awaited again. What the
+    /// dead left in the run's iceoryx2 resources is removed when they are found
+    /// (`clean_up_dead`), so a dead auctioneer's hold on its cell's bid service is released
+    /// and a live member takes the role (about 0.1 s at N = 500).
     pub fn take_gone(&mut self) -> Vec<(RobotId, Instant)> {
-        let gone = std::mem::take(&mut self.gone);
-        if !gone.is_empty() {
-            let state = self.node.try_cleanup_dead_nodes();
-            tracing::info!(
-                robots = gone.len(),
-                cleanups = state.cleanups,
-                failed = state.failed_cleanups,
-                "removed the resources of dead robots"
-            );
+        let fresh = self.gone.len() - self.cleaned;
+        if fresh > 0 {
+            self.clean_up_dead(fresh);
         }
-        gone
+        self.cleaned = 0;
+        std::mem::take(&mut self.gone)
+    }
+
+    /// Remove what dead nodes left in the run's iceoryx2 resources. Done as soon as a
+    /// `collect` finds robots dead, before the phase's answers go out, so on an auction tick
+    /// a dead auctioneer's slot is free before the live members bid.
+    fn clean_up_dead(&mut self, found: usize) {
+        let state = self.node.try_cleanup_dead_nodes();
+        self.cleaned = self.gone.len();
+        tracing::info!(robots = found, cleanups = state.cleanups, failed = state.failed_cleanups, "removed the resources of dead robots");
     }
 
     /// Take the request of every robot that has one and is not held yet.

@@ -7,4 +7,5 @@ pub mod plot;
 pub mod reproduce;
 pub mod run;
 pub mod show;
+pub mod soak;
 pub mod sweep;
