@@ -11,7 +11,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use cellbus::fault::{BidFate, CommandFate, Held};
-use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_alive};
+use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_running};
 use cellbus::{Bid, CellId, Command, Mode, RobotId};
 
 use crate::controller::Controller;
@@ -63,7 +63,8 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let bus = CellBus::new(spec.robots);
     let patience = Duration::from_millis(spec.patience_ms.max(1));
     let set_wait = Duration::from_millis(spec.set_wait_ms);
-    let alive = || world_pid.is_none_or(process_alive);
+    // Zombie-aware: a world that died is gone even before the harness reaps it.
+    let alive = || world_pid.is_none_or(process_running);
 
     let quiet = |tick| Command { tick, sent_ns: now_ns(), robot: r, mode: Mode::Passive as u32, u: [0.0; 2] };
     link.send(ToWorld::new(ToWorldKind::Hello, quiet(0)), patience.max(Duration::from_secs(5))).map_err(link_err)?;

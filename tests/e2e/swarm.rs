@@ -258,3 +258,21 @@ fn a_swarm_the_open_files_limit_cannot_hold_is_refused_before_anything_starts() 
     assert!(err.contains("open files") && err.contains("ulimit"), "{err}");
     assert!(!sb.path().join("r").exists(), "nothing was started or written");
 }
+
+#[test]
+fn robots_leave_on_their_own_when_the_world_dies_even_with_the_harness_frozen() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let harness = start_run(&sb, &ns, 12, "t_end=100000", "5000");
+    let pids = ns.recorded_pids();
+    // The harness cannot end them: only their own check of the world can.
+    harness.signal("STOP");
+    signal(pids[0], "-KILL");
+    let gone = wait_until(Duration::from_secs(1), || ns.alive(&pids[1..]).is_empty());
+    harness.signal("CONT");
+    assert!(gone, "robots left 1 s after the world died: {:?}", ns.alive(&pids[1..]));
+    let out = harness.wait_output(Duration::from_secs(60));
+    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
+    assert!(stderr(&out).contains("its process is gone"), "no robot said why it left: {}", stderr(&out));
+    assert_clean(&sb, &ns, "r");
+}

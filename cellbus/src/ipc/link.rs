@@ -109,6 +109,9 @@ impl std::fmt::Debug for WorldLink {
     }
 }
 
+/// How often a robot waiting for the world checks that the world process still runs.
+const WORLD_CHECK: Duration = Duration::from_millis(50);
+
 /// A bounded wait slice, so a stop request is seen within this long.
 const SLICE: Duration = Duration::from_millis(50);
 
@@ -391,7 +394,8 @@ impl RobotLink {
     pub fn recv(&mut self, patience: Duration, stop: &AtomicBool, mut world_alive: impl FnMut() -> bool) -> Result<ToRobot, LinkError> {
         let started = Instant::now();
         loop {
-            let waited = self.clock.wait_generation(self.seen, patience);
+            // Short waits, so a world that died is noticed within about WORLD_CHECK.
+            let waited = self.clock.wait_generation(self.seen, patience.min(WORLD_CHECK));
             let generation = self.clock.now();
             if let Some(pending) = &self.pending
                 && let Some(response) = pending
