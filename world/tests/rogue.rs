@@ -1,0 +1,111 @@
+//! The world against a robot that breaks every rule: unknown message kinds, commands for the
+//! wrong tick or the wrong robot, non-finite commands. The run must complete in bounded time
+//! with the honest robot served every tick, the rogue's ticks counted as misses, its
+//! non-finite command quarantining only its own vehicle, and no panic.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use cellbus::ipc::{RobotLink, RunNamespace, ToRobotKind, ToWorld, ToWorldKind};
+use cellbus::{Command, RobotId};
+use world::scenario::{Overrides, resolve};
+use world::swarm::{Deadlines, Harness, Injection, Progress, run_world};
+
+/// A harness that only listens.
+struct Quiet;
+
+impl Harness for Quiet {
+    fn report(&mut self, _: Progress) {}
+    fn inject(&mut self, _: &Injection) -> Option<Vec<RobotId>> {
+        None
+    }
+}
+
+/// Removes the namespace however the test ends.
+struct Cleanup(RunNamespace);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = self.0.remove();
+    }
+}
+
+/// Robot 1: says hello, then answers every sample with something wrong, in turn.
+fn rogue(ns: &RunNamespace, stop: &AtomicBool) {
+    let mut link = RobotLink::open(ns, RobotId(1)).expect("rogue link");
+    let command = |tick: u64, robot: u32, u: [f64; 2]| Command { tick, sent_ns: 0, robot, mode: 1, u };
+    link.send(ToWorld::new(ToWorldKind::Hello, command(0, 1, [0.0; 2])), Duration::from_secs(10)).expect("hello");
+    let until = Instant::now() + Duration::from_secs(60);
+    for k in 0u64.. {
+        if Instant::now() > until {
+            return;
+        }
+        let Ok(msg) = link.recv(Duration::from_millis(500), stop, || true) else { return };
+        let tick = msg.sample.tick;
+        let reply = match (msg.kind(), k % 5) {
+            (Some(ToRobotKind::Stop), _) => return,
+            (_, 0) => ToWorld { kind: 99, ..ToWorld::new(ToWorldKind::Command, command(tick, 1, [0.0; 2])) },
+            (_, 1) => ToWorld::new(ToWorldKind::Command, command(tick + 5, 1, [1.0; 2])),
+            (_, 2) => ToWorld::new(ToWorldKind::Command, command(tick, 7, [1.0; 2])),
+            (_, 3) => ToWorld::new(ToWorldKind::Ready, command(tick.wrapping_sub(3), 1, [0.0; 2])),
+            _ => ToWorld::new(ToWorldKind::Command, command(tick, 1, [f64::NAN, f64::INFINITY])),
+        };
+        if link.send(reply, Duration::from_secs(5)).is_err() {
+            return;
+        }
+    }
+}
+
+#[test]
+fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let resolved =
+        resolve(Some("ring"), &Overrides { robots: Some(2), set: vec!["t_end=3".into()], ..Overrides::default() }).expect("scenario");
+    let scenario = resolved.scenario;
+    let ns = RunNamespace::new(&format!("rogue{}", std::process::id()), 2, 16);
+    let _ = ns.remove();
+    ns.create_root().expect("root");
+    let cleanup = Cleanup(ns.clone());
+    // The honest robot is the real agent, in a thread, from the spec the harness would write.
+    let spec = agent::spec::AgentSpec {
+        robots: 2,
+        control_dt: scenario.physics.control_dt(),
+        controller: scenario.controller.clone(),
+        cols: scenario.flow.cols,
+        rows: scenario.flow.rows,
+        bounds: scenario.flow.bounds(),
+        desired: scenario.setup().expect("setup").desired.to_vec(),
+        targets: Vec::new(),
+        message_faults: Default::default(),
+        namespace: ns.id.clone(),
+        shm: ns.shm.clone(),
+        set_wait_ms: 50,
+        patience_ms: 500,
+    };
+    let spec_path = ns.root().join("agent.json");
+    spec.write(&spec_path).expect("spec");
+
+    let stop = AtomicBool::new(false);
+    let started = Instant::now();
+    let (summary, stats) = std::thread::scope(|scope| {
+        let world = scope.spawn(|| {
+            let deadlines = Deadlines { connect: Duration::from_secs(20), command: Duration::from_millis(100) };
+            let out = run_world(&scenario, "ring", &dir.path().join("r"), &ns, deadlines, &stop, &mut Quiet);
+            stop.store(true, Ordering::Relaxed);
+            out
+        });
+        // The robots open the services once the world has made them.
+        std::thread::sleep(Duration::from_millis(300));
+        scope.spawn(|| agent::process::run(&spec_path, RobotId(0), None, &stop));
+        scope.spawn(|| rogue(&ns, &stop));
+        world.join().expect("the world panicked").expect("the world failed")
+    });
+    drop(cleanup);
+    assert!(started.elapsed() < Duration::from_secs(60), "the run took {:?}", started.elapsed());
+    assert_eq!(summary.status, world::record::Status::Completed);
+    assert_eq!(summary.ticks, 30);
+    // Robot 1's one usable-looking command was non-finite: its vehicle, and only it, is
+    // quarantined; every other reply of its was ignored as a miss.
+    assert_eq!(summary.quarantined.iter().map(|q| q.robot.0).collect::<Vec<_>>(), [1]);
+    assert!(stats.misses >= 10, "only {} misses", stats.misses);
+}
