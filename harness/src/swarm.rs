@@ -543,6 +543,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
                         let (robot, pid, how) = (a.robot.unwrap_or(0), a.pid(), describe(a.exit));
                         if a.faulted {
                             tracing::info!(robot, pid, "robot process ended by a fault: it {how}");
+                        } else if matches!(a.exit.map(exit_record), Some(ExitRecord::Code(0))) {
+                            // Told to stop by the world at the end (its `done` may still be on
+                            // its way): the usual end, not news.
+                            tracing::debug!(robot, pid, "robot process ended cleanly");
                         } else {
                             tracing::warn!(robot, pid, "robot process {how}; the run goes on without it");
                         }

@@ -43,6 +43,13 @@ impl ToRobot {
     }
 }
 
+/// This process's id, asked of the kernel once (getpid is a system call, and every message
+/// carries it).
+fn own_pid() -> u32 {
+    static PID: std::sync::OnceLock<u32> = std::sync::OnceLock::new();
+    *PID.get_or_init(std::process::id)
+}
+
 /// What a `ToWorld` says.
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -71,7 +78,7 @@ pub struct ToWorld {
 
 impl ToWorld {
     pub fn new(kind: ToWorldKind, command: Command) -> ToWorld {
-        ToWorld { kind: kind as u32, pid: std::process::id(), command }
+        ToWorld { kind: kind as u32, pid: own_pid(), command }
     }
 
     pub fn kind(&self) -> Option<ToWorldKind> {
