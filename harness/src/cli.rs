@@ -59,7 +59,9 @@ pub struct ScenarioArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
     /// Inject a fault (repeatable): KIND:at=TIME plus robots=3,7 | fraction=0.2 | cell=5, and
-    /// for=SECONDS for a stall or restart. Kinds: kill, stall, exit, restart. Example: --fault kill:at=20:fraction=0.2.
+    /// for=SECONDS for a stall or restart. Kinds: kill, stall, exit, restart, kill-world,
+    /// sigint, sigterm and the message faults (README, "Faults").
+    /// Example: --fault kill:at=20:fraction=0.2.
     #[arg(long = "fault", value_name = "FAULT")]
     pub faults: Vec<String>,
 }

@@ -83,9 +83,15 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
                 rec.fault(fault, tick, &robots, true);
                 continue;
             }
+            if matches!(fault.kind, FaultKind::Sigint | FaultKind::Sigterm) {
+                // As the signal would: the run stops at the end of this tick's record.
+                rec.fault(fault, tick, &robots, true);
+                stop.store(true, Ordering::Relaxed);
+                continue;
+            }
             let injected = fault.kind.ends_robots();
             if !injected {
-                tracing::warn!(fault = f, kind = fault.kind.name(), "an in-process run cannot stall a process; the fault is skipped");
+                tracing::warn!(fault = f, kind = fault.kind.name(), "an in-process run has no process for this fault; it is skipped");
             }
             rec.fault(fault, tick, &robots, injected);
             for &r in robots.iter().filter(|_| injected) {

@@ -673,6 +673,14 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> 
                 pids.iter().for_each(|&pid| spawn::signal(pid, Signal::CONT));
             });
         }
+        "kill-world" => {
+            if let Some(w) = swarm.world.as_ref() {
+                spawn::signal(w.pid(), Signal::KILL);
+            }
+        }
+        // The harness's own handler takes it, as it would a Ctrl-C.
+        "sigint" => spawn::signal(std::process::id(), Signal::INT),
+        "sigterm" => spawn::signal(std::process::id(), Signal::TERM),
         other => bail!("unknown fault kind `{other}`"),
     }
     Ok((index, hit))

@@ -231,3 +231,25 @@ fn a_short_soak_leaks_no_process_no_shared_memory_and_no_row() {
     }
     assert_eq!(soak["rows_written"], 61);
 }
+
+#[test]
+fn a_kill_world_fault_breaks_the_run_off_and_a_sigint_fault_stops_it_and_both_keep_the_results() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let out = run_with(&sb, &ns, "12", "t_end=100", &["--fault", "kill-world:at=20"]);
+    assert_eq!(code(&out.status), Some(1), "stderr: {}", stderr(&out));
+    assert!(stderr(&out).contains("world process"), "{}", stderr(&out));
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["status"], "failed");
+    assert!(sb.read("r/population.csv").lines().count() > 20, "the rows up to the fault are kept");
+    assert_clean(&sb, &ns);
+
+    let (sb, ns) = (Sandbox::new(), Namespace::new());
+    let out = run_with(&sb, &ns, "12", "t_end=100", &["--fault", "sigint:at=20"]);
+    assert_eq!(code(&out.status), Some(130), "stderr: {}", stderr(&out));
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["status"], "interrupted");
+    let reached = summary["t_reached"].as_f64().expect("t_reached");
+    assert!((20.0..100.0).contains(&reached), "stopped at t = {reached}");
+    assert_clean(&sb, &ns);
+}

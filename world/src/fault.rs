@@ -6,7 +6,8 @@
 //!
 //! ```toml
 //! [[fault]]
-//! kind = "kill"      # kill, stall, exit or restart
+//! kind = "kill"      # kill, stall, exit, restart; kill-world, sigint, sigterm (the run as a
+//!                    # whole: no robots); or a message fault (see `cellbus::fault`)
 //! at = 20.0          # simulation time; the fault happens before the first tick at or after it
 //! fraction = 0.2     # or robots = [3, 7], or cell = 5 (the robots in that cell at `at`)
 //! # for = 5.0        # stall: seconds of wall time stopped; restart: seconds until the new process
@@ -36,6 +37,12 @@ pub enum FaultKind {
     /// SIGKILL, then after `for` seconds of wall time a new process for the same robot: it
     /// rejoins at the next tick from its sample, in STAY, and bids at the next auction.
     Restart,
+    /// SIGKILL to the world process: the run breaks off (the harness reports it, ends every
+    /// robot and exits 1; the results so far stay).
+    KillWorld,
+    /// SIGINT or SIGTERM to the harness itself: the run stops as on Ctrl-C (exit 130).
+    Sigint,
+    Sigterm,
     /// Message faults, from `at` until `until` (`cellbus::fault` says what each does).
     DropBids,
     DelayBids,
@@ -53,6 +60,9 @@ impl FaultKind {
             FaultKind::Stall => "stall",
             FaultKind::Exit => "exit",
             FaultKind::Restart => "restart",
+            FaultKind::KillWorld => "kill-world",
+            FaultKind::Sigint => "sigint",
+            FaultKind::Sigterm => "sigterm",
             FaultKind::DropBids => "drop-bids",
             FaultKind::DelayBids => "delay-bids",
             FaultKind::DuplicateBids => "duplicate-bids",
@@ -81,6 +91,11 @@ impl FaultKind {
     /// Whether it ends the robots' processes (for good, but for a restart).
     pub fn ends_robots(self) -> bool {
         matches!(self, FaultKind::Kill | FaultKind::Exit | FaultKind::Restart)
+    }
+
+    /// Whether it hits the run as a whole rather than chosen robots.
+    pub fn whole_run(self) -> bool {
+        matches!(self, FaultKind::KillWorld | FaultKind::Sigint | FaultKind::Sigterm)
     }
 
     /// Whether it takes a duration (`for`).
@@ -162,6 +177,13 @@ impl Fault {
         }
         self.check_message(t_end)?;
         let given = usize::from(!self.robots.is_empty()) + usize::from(self.fraction.is_some()) + usize::from(self.cell.is_some());
+        if self.kind.whole_run() {
+            return if given == 0 && self.duration_s.is_none() {
+                Ok(())
+            } else {
+                bad("robots/fraction/cell", format!("{given} given"), &format!("a {} hits the whole run: give only at", self.kind.name()))
+            };
+        }
         if self.kind == FaultKind::Partition && (self.cell.is_none() || given != 1) {
             return bad("cell", format!("{:?}", self.cell), "a partition cuts off one cell: give cell = id, and no robots or fraction");
         }
@@ -268,7 +290,7 @@ pub fn parse_cli(text: &str) -> Result<toml::Table, String> {
     let usage = || {
         format!(
             "--fault `{text}`: expected KIND:at=TIME[:key=value...], for example --fault kill:at=20:fraction=0.2 or \
-             --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit, restart, drop-bids, delay-bids, duplicate-bids, reorder-bids, drop-commands, \
+             --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit, restart, kill-world, sigint, sigterm, drop-bids, delay-bids, duplicate-bids, reorder-bids, drop-commands, \
              delay-commands, partition; keys: at, robots, fraction, cell, for, until, p, ticks, ms)"
         )
     };
