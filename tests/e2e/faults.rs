@@ -85,6 +85,8 @@ fn a_robot_that_exits_without_a_word_is_found_gone_and_a_scenario_file_can_sched
     assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
     let summary = sb.json("r/summary.json");
     let lost: Vec<u64> = summary["lost"].as_array().expect("lost").iter().map(|l| l["robot"].as_u64().expect("robot")).collect();
+    let mut lost = lost;
+    lost.sort_unstable();
     assert_eq!(lost, [2, 9]);
     assert!(numbers(&summary["faults"][0]["detection_ms"]).iter().all(|ms| *ms < 500.0));
     // The schedule is part of the resolved scenario, so the run can be repeated from it.
@@ -137,7 +139,9 @@ fn clean_removes_what_a_killed_harness_left_and_keeps_live_runs() {
     harness.signal("KILL");
     let _ = harness.wait_output(DEADLINE);
     // Its children end by the parent-death signal; its namespace stays behind.
-    assert!(wait_until(Duration::from_secs(10), || ns.alive(&pids).is_empty()), "left running: {:?}", ns.alive(&pids));
+    // Until each has fully ended (clean rightly keeps a run one of whose processes is still
+    // on its way out).
+    assert!(wait_until(Duration::from_secs(10), || pids.iter().all(|&p| gyreswarm_tests::ended(p))), "left running");
     assert!(!ns.files().is_empty(), "nothing was left to clean");
     let out = sb.run(sb.harness().args(["clean"]), DEADLINE);
     assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));

@@ -234,6 +234,14 @@ impl Drop for Namespace {
     }
 }
 
+/// Whether process `pid` has ended: gone, or a zombie. (Stricter than `Namespace::alive`,
+/// which counts a process as gone once its command line is, early in its exit.)
+pub fn ended(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |stat| {
+        stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()).is_some_and(|s| s == "Z" || s == "X")
+    })
+}
+
 /// The PIDs listed in a run's `processes.json`.
 pub fn pids_of(processes: &serde_json::Value) -> Vec<u32> {
     processes["processes"].as_array().map(|a| a.iter().filter_map(|p| p["pid"].as_u64()).map(|p| p as u32).collect()).unwrap_or_default()
