@@ -61,6 +61,15 @@ fn assert_equivalent_with(robots: &str, t_end: &str, extra: &[&str], min_moves: 
     let moves: u64 = summary["transitions"].as_array().expect("array").iter().map(|t| t["count"].as_u64().expect("count")).sum();
     assert!(moves >= min_moves, "only {moves} cell changes");
 
+    // The world's latency histograms: every hop recorded, every figure positive and ordered.
+    let latency = sb.json("multi/latency.json");
+    let ticks = summary["ticks"].as_u64().expect("ticks");
+    for (hop, count) in [("tick", ticks), ("integrate", ticks), ("command", ticks * robots.parse::<u64>().expect("N"))] {
+        let h = &latency["hops"][hop];
+        assert_eq!(h["count"].as_u64(), Some(count), "{hop}: {h}");
+        let f = |k: &str| h[k].as_f64().expect("figure");
+        assert!(0.0 < f("p50_us") && f("p50_us") <= f("p99_us") && f("p99_us") <= f("max_us"), "{hop}: {h}");
+    }
     let processes = sb.json("multi/processes.json");
     assert_eq!(processes["ended"], "completed");
     assert_eq!(processes["misses"], 0);

@@ -12,6 +12,7 @@
 
 pub mod fault;
 pub mod flow;
+pub mod latency;
 pub mod macroscopic;
 pub mod metrics;
 pub mod physics;

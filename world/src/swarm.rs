@@ -82,13 +82,15 @@ pub enum SwarmError {
 
 /// Per-run figures about the transport, not the science (they are not in `summary.json`,
 /// which must equal the in-process run's).
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default)]
 pub struct LinkStats {
     /// Robot-ticks in which a robot's command (or readiness) missed the deadline.
     pub misses: u64,
     /// Wall time of each control tick's exchange with the robots (first sample sent to last
     /// command received), in microseconds.
     pub tick_us: Vec<u32>,
+    /// The hops the world sees, as histograms (`latency.json`).
+    pub hops: crate::latency::WorldHops,
 }
 
 impl LinkStats {
@@ -181,7 +183,9 @@ pub fn run_world(
             deadlines.command,
             stop,
         );
-        stats.tick_us.push(tick_started.elapsed().as_micros().min(u128::from(u32::MAX)) as u32);
+        let exchange = tick_started.elapsed();
+        stats.tick_us.push(exchange.as_micros().min(u128::from(u32::MAX)) as u32);
+        stats.hops.tick.record(exchange.as_nanos().min(u128::from(u64::MAX)) as u64);
         match exchanged {
             Ok(()) => {
                 for (i, m) in modes.iter().enumerate() {
@@ -217,9 +221,11 @@ pub fn run_world(
                     }
                 }
                 rec.set_misses(&misses);
+                let integrating = Instant::now();
                 for q in world.advance(&commands) {
                     log_quarantine(&q);
                 }
+                stats.hops.integrate.record(integrating.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64);
                 rec.tick(&world, &modes)?;
             }
             Err(LinkError::Stopped) => {
@@ -237,6 +243,8 @@ pub fn run_world(
         status = Status::Interrupted;
     }
     let summary = rec.finish(&world, status)?;
+    let latency = serde_json::to_string_pretty(&stats.hops.report(scenario.robots, world.tick())).map_err(std::io::Error::other)?;
+    std::fs::write(out.join("latency.json"), latency)?;
     harness.report(Progress::Done {
         status: summary.status,
         misses: stats.misses,
@@ -316,6 +324,7 @@ fn world_tick(
         }
         commands[robot.index()] = m.command.u;
         modes[robot.index()] = m.command.mode();
+        stats.hops.command.record(now_ns().saturating_sub(m.command.sent_ns));
         true
     };
     let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, take)?;
