@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use cellbus::fault::{BidFate, CommandFate, Held};
 use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_running};
+use cellbus::latency::RobotHops;
 use cellbus::{Bid, CellId, Command, Mode, RobotId};
 
 use crate::controller::Controller;
@@ -83,6 +84,11 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let mut next: Option<ToRobot> = None;
     // Message faults on this robot's own bids and commands.
     let faults = &spec.message_faults;
+    // Its hops, left for the harness at the end; when its last sample came, and when its
+    // pending bid went out.
+    let mut hops = RobotHops::default();
+    let mut received_ns: u64;
+    let mut bid_sent_ns = 0u64;
     let mut held = Held::default();
     let mut last_bid: Option<Bid> = None;
     loop {
@@ -102,7 +108,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         drop(retired.take());
         match msg.kind() {
             Some(ToRobotKind::Sample) => {}
-            Some(ToRobotKind::Stop) => return Ok(End::Stopped),
+            Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, &hops)),
             Some(ToRobotKind::Idle) => {
                 // Quarantined by the world: no sample, no step, no bid. Its last bid still
                 // counts for its cell-mates (as in the in-process run), so an auctioneer
@@ -118,7 +124,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
                     link.send(ToWorld::new(ToWorldKind::Ready, quiet(tick)), SEND_PATIENCE).map_err(link_err)?;
                     match link.recv(patience, stop, alive) {
                         Ok(m) if m.kind() == Some(ToRobotKind::Go) => {}
-                        Ok(m) if m.kind() == Some(ToRobotKind::Stop) => return Ok(End::Stopped),
+                        Ok(m) if m.kind() == Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, &hops)),
                         Ok(m) => {
                             next = Some(m);
                             continue;
@@ -133,6 +139,8 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             _ => return Err(AgentError::Protocol { robot: r, tick, kind: msg.kind, expected: "sample" }),
         }
         let sample = msg.sample;
+        received_ns = now_ns();
+        hops.sample.record(received_ns.saturating_sub(sample.sent_ns));
         let here = map.locate(cellmap::Point::new(sample.pos[0], sample.pos[1]));
 
         // The decision on last tick's auction, with that auction's bid set.
@@ -141,6 +149,13 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             match member.as_mut().filter(|m| m.cell() == cell) {
                 Some(m) => {
                     let got = m.round_set(round, Instant::now() + set_wait, &mut bids).map_err(cell_err)?;
+                    if got {
+                        let now = now_ns();
+                        hops.round.record(now.saturating_sub(bid_sent_ns));
+                        for b in bids.iter().filter(|b| b.robot != r) {
+                            hops.bid.record(now.saturating_sub(b.sent_ns));
+                        }
+                    }
                     if !got {
                         tracing::warn!(
                             robot = r,
@@ -174,7 +189,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             };
             match go.kind() {
                 Some(ToRobotKind::Go) => {}
-                Some(ToRobotKind::Stop) => return Ok(End::Stopped),
+                Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, &hops)),
                 Some(ToRobotKind::Sample | ToRobotKind::Idle) => {
                     // Too late for this tick's barrier: the world has moved on. Skip the tick
                     // (no step, no bid) and take the new one.
@@ -204,6 +219,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             if let Some(m) = member.as_mut() {
                 bus.claim(m).map_err(cell_err)?;
                 bid.sent_ns = now_ns();
+                bid_sent_ns = bid.sent_ns;
                 let fate = faults.bid(robot, bid.cell, tick);
                 let copies = match fate {
                     BidFate::Drop => 0,
@@ -236,6 +252,21 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             CommandFate::Delay(ms) => std::thread::sleep(Duration::from_millis(ms)),
         }
         command.sent_ns = now_ns();
+        hops.compute.record(command.sent_ns.saturating_sub(received_ns));
         link.send(ToWorld::new(ToWorldKind::Command, command), SEND_PATIENCE).map_err(link_err)?;
     }
+}
+
+/// The run is over: leave this robot's hops in `<root>/latency/<robot>.json` for the harness
+/// (a robot that cannot write them says so and ends all the same).
+fn leave(spec: &AgentSpec, robot: RobotId, hops: &RobotHops) -> End {
+    let dir = spec.shm.join(&spec.namespace).join("latency");
+    let path = dir.join(format!("{}.json", robot.0));
+    let written = std::fs::create_dir_all(&dir)
+        .and_then(|()| serde_json::to_string(&hops.store()).map_err(std::io::Error::other))
+        .and_then(|json| std::fs::write(&path, json));
+    if let Err(e) = written {
+        tracing::warn!(robot = robot.0, path = %path.display(), error = %e, "cannot leave the robot's latency histograms");
+    }
+    End::Stopped
 }

@@ -8,6 +8,7 @@
 pub mod fault;
 pub mod ids;
 pub mod ipc;
+pub mod latency;
 pub mod local;
 pub mod msg;
 

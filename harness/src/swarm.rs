@@ -576,6 +576,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     swarm.end_all(Duration::from_secs(2));
     let ended = if done.contains("interrupted") { "interrupted by a signal" } else { "completed" };
     write_processes(&mut swarm, ended, Some(startup), misses, Some(ticks));
+    if let Err(e) = merge_latency(&swarm.ns.root().join("latency"), &opts.out.join("latency.json")) {
+        tracing::warn!(error = %e, "cannot add the robots' hops to latency.json");
+    }
     let summary = read_summary(&opts.out)?;
     // Robots that did not end cleanly: the world found those that died during the run
     // (`summary.lost`); one that failed only at the end is reported here.
@@ -684,6 +687,29 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> 
         other => bail!("unknown fault kind `{other}`"),
     }
     Ok((index, hit))
+}
+
+/// Add the robots' hops (each robot's stored buckets in `dir`, merged) to the world's
+/// `latency.json` at `path`. Robots that ended early (faults) left none.
+fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
+    use cellbus::latency::{Hop, LatencyReport, StoredHops};
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read `{}`", path.display()))?;
+    let mut report: LatencyReport = serde_json::from_str(&text).with_context(|| format!("`{}` is not a latency report", path.display()))?;
+    let mut merged: std::collections::BTreeMap<String, Hop> = std::collections::BTreeMap::new();
+    let mut robots = 0;
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list `{}`", dir.display()))?.flatten() {
+        let Ok(text) = std::fs::read_to_string(entry.path()) else { continue };
+        let Ok(stored) = serde_json::from_str::<StoredHops>(&text) else { continue };
+        robots += 1;
+        for (name, buckets) in &stored.hops {
+            merged.entry(name.clone()).or_default().merge(&Hop::from_buckets(buckets));
+        }
+    }
+    for (name, hop) in merged {
+        report.hops.insert(name, hop.percentiles());
+    }
+    report.robots_reporting = Some(robots);
+    std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("cannot write `{}`", path.display()))
 }
 
 /// Record in the run's `summary.json` (the world's last checkpoint) that the run failed and

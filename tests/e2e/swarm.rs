@@ -64,11 +64,17 @@ fn assert_equivalent_with(robots: &str, t_end: &str, extra: &[&str], min_moves: 
     // The world's latency histograms: every hop recorded, every figure positive and ordered.
     let latency = sb.json("multi/latency.json");
     let ticks = summary["ticks"].as_u64().expect("ticks");
-    for (hop, count) in [("tick", ticks), ("integrate", ticks), ("command", ticks * robots.parse::<u64>().expect("N"))] {
+    let n = robots.parse::<u64>().expect("N");
+    assert_eq!(latency["robots_reporting"].as_u64(), Some(n), "every robot left its hops");
+    for (hop, count) in [("tick", ticks), ("integrate", ticks), ("command", ticks * n), ("sample", ticks * n), ("compute", ticks * n)] {
         let h = &latency["hops"][hop];
         assert_eq!(h["count"].as_u64(), Some(count), "{hop}: {h}");
         let f = |k: &str| h[k].as_f64().expect("figure");
         assert!(0.0 < f("p50_us") && f("p50_us") <= f("p99_us") && f("p99_us") <= f("max_us"), "{hop}: {h}");
+    }
+    for hop in ["bid", "round"] {
+        let h = &latency["hops"][hop];
+        assert!(h["count"].as_u64().is_some(), "{hop} missing: {latency}");
     }
     let processes = sb.json("multi/processes.json");
     assert_eq!(processes["ended"], "completed");

@@ -12,7 +12,6 @@
 
 pub mod fault;
 pub mod flow;
-pub mod latency;
 pub mod macroscopic;
 pub mod metrics;
 pub mod physics;
@@ -23,6 +22,7 @@ pub mod scenario;
 pub mod swarm;
 pub mod world;
 
+pub use cellbus::latency;
 pub use cellmap as map;
 pub use flow::{Flow, FlowConfig, MultiGyre};
 pub use metrics::{Population, RunMetrics, Transition, effort_stats, percentile, rmse, transitions};

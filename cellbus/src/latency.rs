@@ -1,7 +1,9 @@
-//! Latency histograms (HDR, 3 significant digits, 1 ns to 1 h) of the hops the world sees:
-//! the whole tick's exchange, each command's delivery (its send stamp to the world taking
-//! it; every process reads the same CLOCK_MONOTONIC), and the integrate step. The world
-//! writes them as `latency.json` at the end of a multi-process run.
+//! Latency histograms (HDR, 3 significant digits, 1 ns to 1 h) of a run's hops. The world
+//! records the tick's exchange, each command's delivery (its send stamp to the world taking
+//! it; every process reads the same CLOCK_MONOTONIC) and the integrate step, and writes them
+//! as `latency.json`; each robot records its sample deliveries, its compute time, the
+//! deliveries of its cell's bids and its own auction rounds (`RobotHops`), and leaves them as
+//! bucket counts for the harness to merge into the same file.
 
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -19,7 +21,7 @@ impl Default for Hop {
 }
 
 /// A hop's figures, in microseconds.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Percentiles {
     pub count: u64,
     pub mean_us: f64,
@@ -43,6 +45,26 @@ impl Hop {
     /// The `q`-quantile (0..=1) in microseconds; 0 with nothing recorded.
     pub fn quantile_us(&self, q: f64) -> f64 {
         if self.histogram.is_empty() { 0.0 } else { self.histogram.value_at_quantile(q) as f64 / 1000.0 }
+    }
+
+    /// Add every count of `other`.
+    pub fn merge(&mut self, other: &Hop) {
+        // Both have the same bounds, so adding cannot fail.
+        let _ = self.histogram.add(&other.histogram);
+    }
+
+    /// The recorded buckets as (value in ns, count), for storing.
+    pub fn buckets(&self) -> Vec<(u64, u64)> {
+        self.histogram.iter_recorded().map(|v| (v.value_iterated_to(), v.count_at_value())).collect()
+    }
+
+    /// A hop from stored buckets.
+    pub fn from_buckets(buckets: &[(u64, u64)]) -> Hop {
+        let mut hop = Hop::default();
+        for &(value, count) in buckets {
+            let _ = hop.histogram.record_n(value.max(1), count);
+        }
+        hop
     }
 
     pub fn percentiles(&self) -> Percentiles {
@@ -70,21 +92,54 @@ pub struct WorldHops {
     pub integrate: Hop,
 }
 
+/// A robot's hops.
+#[derive(Debug, Clone, Default)]
+pub struct RobotHops {
+    /// A sample's send stamp to the robot receiving it.
+    pub sample: Hop,
+    /// The sample received to the command sent.
+    pub compute: Hop,
+    /// A cell-mate's bid, from its send stamp to this robot holding its round's set.
+    pub bid: Hop,
+    /// This robot's own bid sent to its round's set in hand.
+    pub round: Hop,
+}
+
+/// What a robot leaves for the harness: each hop's buckets.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct StoredHops {
+    pub hops: std::collections::BTreeMap<String, Vec<(u64, u64)>>,
+}
+
+impl RobotHops {
+    pub fn store(&self) -> StoredHops {
+        let hops = [("sample", &self.sample), ("compute", &self.compute), ("bid", &self.bid), ("round", &self.round)]
+            .into_iter()
+            .map(|(name, hop)| (name.to_string(), hop.buckets()))
+            .collect();
+        StoredHops { hops }
+    }
+}
+
 /// `latency.json`.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct LatencyReport {
     pub robots: u32,
     pub ticks: u64,
-    pub hops: std::collections::BTreeMap<&'static str, Percentiles>,
+    /// How many robots left their hops (those that ran to the end); absent until the harness
+    /// has merged them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robots_reporting: Option<u32>,
+    pub hops: std::collections::BTreeMap<String, Percentiles>,
 }
 
 impl WorldHops {
     pub fn report(&self, robots: u32, ticks: u64) -> LatencyReport {
         let hops = [("tick", &self.tick), ("command", &self.command), ("integrate", &self.integrate)]
             .into_iter()
-            .map(|(name, hop)| (name, hop.percentiles()))
+            .map(|(name, hop)| (name.to_string(), hop.percentiles()))
             .collect();
-        LatencyReport { robots, ticks, hops }
+        LatencyReport { robots, ticks, robots_reporting: None, hops }
     }
 }
 
@@ -108,6 +163,22 @@ mod tests {
         assert!(near(p.max_us, 1000.0), "{p:?}");
         assert!(near(p.mean_us, 500.5), "{p:?}");
         assert!(p.p50_us <= p.p90_us && p.p90_us <= p.p99_us && p.p99_us <= p.p999_us && p.p999_us <= p.max_us);
+    }
+
+    #[test]
+    fn stored_buckets_merge_back_into_the_same_percentiles() {
+        let (mut a, mut b, mut both) = (Hop::default(), Hop::default(), Hop::default());
+        for ns in (1..500u64).map(|k| k * 7919 % 1_000_000) {
+            a.record(ns);
+            both.record(ns);
+        }
+        for ns in (1..300u64).map(|k| k * 104_729 % 5_000_000) {
+            b.record(ns);
+            both.record(ns);
+        }
+        let mut merged = Hop::from_buckets(&a.buckets());
+        merged.merge(&Hop::from_buckets(&b.buckets()));
+        assert_eq!(merged.percentiles(), both.percentiles());
     }
 
     #[test]
