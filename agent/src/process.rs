@@ -86,7 +86,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let faults = &spec.message_faults;
     // Its hops, left for the harness at the end; when its last sample came, and when its
     // pending bid went out.
-    let mut hops = RobotHops::default();
+    let mut hops = spec.profile.then(RobotHops::default);
     let mut received_ns: u64;
     let mut bid_sent_ns = 0u64;
     let mut held = Held::default();
@@ -108,7 +108,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         drop(retired.take());
         match msg.kind() {
             Some(ToRobotKind::Sample) => {}
-            Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, &hops)),
+            Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref())),
             Some(ToRobotKind::Idle) => {
                 // Quarantined by the world: no sample, no step, no bid. Its last bid still
                 // counts for its cell-mates (as in the in-process run), so an auctioneer
@@ -124,7 +124,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
                     link.send(ToWorld::new(ToWorldKind::Ready, quiet(tick)), SEND_PATIENCE).map_err(link_err)?;
                     match link.recv(patience, stop, alive) {
                         Ok(m) if m.kind() == Some(ToRobotKind::Go) => {}
-                        Ok(m) if m.kind() == Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, &hops)),
+                        Ok(m) if m.kind() == Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref())),
                         Ok(m) => {
                             next = Some(m);
                             continue;
@@ -140,7 +140,9 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         }
         let sample = msg.sample;
         received_ns = now_ns();
-        hops.sample.record(received_ns.saturating_sub(sample.sent_ns));
+        if let Some(h) = hops.as_mut() {
+            h.sample.record(received_ns.saturating_sub(sample.sent_ns));
+        }
         let here = map.locate(cellmap::Point::new(sample.pos[0], sample.pos[1]));
 
         // The decision on last tick's auction, with that auction's bid set.
@@ -149,11 +151,11 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             match member.as_mut().filter(|m| m.cell() == cell) {
                 Some(m) => {
                     let got = m.round_set(round, Instant::now() + set_wait, &mut bids).map_err(cell_err)?;
-                    if got {
+                    if got && let Some(h) = hops.as_mut() {
                         let now = now_ns();
-                        hops.round.record(now.saturating_sub(bid_sent_ns));
+                        h.round.record(now.saturating_sub(bid_sent_ns));
                         for b in bids.iter().filter(|b| b.robot != r) {
-                            hops.bid.record(now.saturating_sub(b.sent_ns));
+                            h.bid.record(now.saturating_sub(b.sent_ns));
                         }
                     }
                     if !got {
@@ -189,7 +191,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             };
             match go.kind() {
                 Some(ToRobotKind::Go) => {}
-                Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, &hops)),
+                Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref())),
                 Some(ToRobotKind::Sample | ToRobotKind::Idle) => {
                     // Too late for this tick's barrier: the world has moved on. Skip the tick
                     // (no step, no bid) and take the new one.
@@ -252,14 +254,17 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             CommandFate::Delay(ms) => std::thread::sleep(Duration::from_millis(ms)),
         }
         command.sent_ns = now_ns();
-        hops.compute.record(command.sent_ns.saturating_sub(received_ns));
+        if let Some(h) = hops.as_mut() {
+            h.compute.record(command.sent_ns.saturating_sub(received_ns));
+        }
         link.send(ToWorld::new(ToWorldKind::Command, command), SEND_PATIENCE).map_err(link_err)?;
     }
 }
 
-/// The run is over: leave this robot's hops in `<root>/latency/<robot>.json` for the harness
+/// The run is over: when profiling, leave this robot's hops in `<root>/latency/<robot>.json` for the harness
 /// (a robot that cannot write them says so and ends all the same).
-fn leave(spec: &AgentSpec, robot: RobotId, hops: &RobotHops) -> End {
+fn leave(spec: &AgentSpec, robot: RobotId, hops: Option<&RobotHops>) -> End {
+    let Some(hops) = hops else { return End::Stopped };
     let dir = spec.shm.join(&spec.namespace).join("latency");
     let path = dir.join(format!("{}.json", robot.0));
     let written = std::fs::create_dir_all(&dir)

@@ -33,6 +33,10 @@ pub struct AgentSpec {
     /// commands; partitions), which this robot's transport plays on its own messages.
     #[serde(default)]
     pub message_faults: cellbus::fault::MessageFaults,
+    /// Record this robot's latency hops (`cellbus::latency`) and leave them at the end. Off by
+    /// default: the histograms cost about half a MiB per robot.
+    #[serde(default)]
+    pub profile: bool,
     /// The run's namespace id and the tmpfs directory its root is in.
     pub namespace: String,
     pub shm: std::path::PathBuf,

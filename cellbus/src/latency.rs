@@ -1,4 +1,4 @@
-//! Latency histograms (HDR, 3 significant digits, 1 ns to 1 h) of a run's hops. The world
+//! Latency histograms (HDR, 2 significant digits, 100 ns to 1 h) of a run's hops. The world
 //! records the tick's exchange, each command's delivery (its send stamp to the world taking
 //! it; every process reads the same CLOCK_MONOTONIC) and the integrate step, and writes them
 //! as `latency.json`; each robot records its sample deliveries, its compute time, the
@@ -16,7 +16,9 @@ pub struct Hop {
 
 impl Default for Hop {
     fn default() -> Hop {
-        Hop { histogram: Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("constant bounds that hdrhistogram accepts") }
+        // Two significant digits (1%) keep each histogram near 30 KB, which matters in a robot
+        // process whose whole budget is 6 MB.
+        Hop { histogram: Histogram::new_with_bounds(100, 3_600_000_000_000, 2).expect("constant bounds that hdrhistogram accepts") }
     }
 }
 
@@ -148,7 +150,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn quantiles_of_known_samples_come_back_to_three_digits() {
+    fn quantiles_of_known_samples_come_back_to_two_digits() {
         let mut hop = Hop::default();
         // 1..=1000 us: the p-quantile is p * 1000 us.
         for us in 1..=1000u64 {
@@ -156,7 +158,7 @@ mod tests {
         }
         let p = hop.percentiles();
         assert_eq!(p.count, 1000);
-        let near = |got: f64, want: f64| (got - want).abs() <= want * 1e-3 + 1e-9;
+        let near = |got: f64, want: f64| (got - want).abs() <= want * 1e-2 + 1e-9;
         assert!(near(p.p50_us, 500.0), "{p:?}");
         assert!(near(p.p90_us, 900.0), "{p:?}");
         assert!(near(p.p99_us, 990.0), "{p:?}");

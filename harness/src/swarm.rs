@@ -41,6 +41,8 @@ pub struct Options {
     /// The run's namespace id (default: made from the harness's pid). Tests name it, so they
     /// can clean up after a harness they had to kill.
     pub namespace: Option<String>,
+    /// Have every robot record its latency hops for `latency.json`.
+    pub profile: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -394,6 +396,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let spec = AgentSpec {
         targets,
         message_faults: world::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
+        profile: opts.profile,
         robots: s.robots,
         control_dt: s.physics.control_dt(),
         controller: s.controller.clone(),
@@ -576,7 +579,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     swarm.end_all(Duration::from_secs(2));
     let ended = if done.contains("interrupted") { "interrupted by a signal" } else { "completed" };
     write_processes(&mut swarm, ended, Some(startup), misses, Some(ticks));
-    if let Err(e) = merge_latency(&swarm.ns.root().join("latency"), &opts.out.join("latency.json")) {
+    if opts.profile
+        && let Err(e) = merge_latency(&swarm.ns.root().join("latency"), &opts.out.join("latency.json"))
+    {
         tracing::warn!(error = %e, "cannot add the robots' hops to latency.json");
     }
     let summary = read_summary(&opts.out)?;

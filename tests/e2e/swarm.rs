@@ -47,7 +47,7 @@ fn assert_equivalent_with(robots: &str, t_end: &str, extra: &[&str], min_moves: 
     let sb = Sandbox::new();
     let ns = Namespace::new();
     let common = [&["--robots", robots, "--set", t_end, "--seed", "7", "--quiet"][..], extra].concat();
-    let multi = run(&sb, Some(&ns), &[&common[..], &["--out", "multi"]].concat());
+    let multi = run(&sb, Some(&ns), &[&common[..], &["--out", "multi", "--profile"]].concat());
     assert_eq!(code(&multi.status), Some(0), "stderr: {}", stderr(&multi));
     let single = run(&sb, None, &[&common[..], &["--out", "single", "--in-process"]].concat());
     assert_eq!(code(&single.status), Some(0), "stderr: {}", stderr(&single));

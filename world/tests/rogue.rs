@@ -77,6 +77,7 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
         desired: scenario.setup().expect("setup").desired.to_vec(),
         targets: Vec::new(),
         message_faults: Default::default(),
+        profile: false,
         namespace: ns.id.clone(),
         shm: ns.shm.clone(),
         set_wait_ms: 50,

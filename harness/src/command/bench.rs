@@ -76,6 +76,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             deadline: std::time::Duration::from_secs(30),
             progress: swarm::ProgressMode::Quiet,
             namespace: None,
+            profile: false,
         };
         let o = swarm::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != crate::record::Status::Completed {

@@ -39,6 +39,11 @@ pub struct Args {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Multi-process runs: have every robot record its latency hops (sample delivery,
+    /// compute, bid delivery, auction round) into `latency.json` beside the world's; costs
+    /// about half a MiB per robot.
+    #[arg(long)]
+    pub profile: bool,
     /// Do not draw the run's charts at the end (`harness plot DIR` draws them later).
     #[arg(long)]
     pub no_plot: bool,
@@ -73,6 +78,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             deadline: std::time::Duration::from_millis(args.deadline_ms),
             progress,
             namespace: args.namespace.clone(),
+            profile: args.profile,
         };
         let outcome = match swarm::run(&resolved, &opts, &stop) {
             Ok(o) => o,

@@ -126,6 +126,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         deadline: Duration::from_millis(2000),
         progress: if std::io::stderr().is_terminal() { swarm::ProgressMode::Bar } else { swarm::ProgressMode::Lines },
         namespace: Some(namespace.clone()),
+        profile: false,
     };
     println!("soak: {} robots to t = {}, {} faults (kill, restart, stall) into {}", s.robots, s.t_end, s.faults.len(), dir.display());
     let started = std::time::Instant::now();
