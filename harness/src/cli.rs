@@ -33,6 +33,9 @@ pub enum Command {
     /// Reproduce the paper's Cases I and II: sweeps, plots and REPORT.md beside Table 1
     /// (`--quick` for a small version).
     Reproduce(command::reproduce::Args),
+    /// Latency profile: at each swarm size a profiled multi-process run (every hop's
+    /// histogram) beside the machine's bare wake-up limit; a table, profile.json, profile.csv.
+    Profile(command::profile::Args),
     /// A long multi-process run with a fault every few time units (kills, restarts,
     /// stalls), then the count of leaked processes, leaked shared memory and lost rows.
     Soak(command::soak::Args),

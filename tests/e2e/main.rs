@@ -5,6 +5,7 @@ mod docs;
 mod faults;
 mod in_process;
 mod plot;
+mod profile;
 mod reproduce;
 mod swarm;
 mod sweep;

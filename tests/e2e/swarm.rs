@@ -229,7 +229,7 @@ fn a_robot_stalled_past_its_deadlines_rejoins_and_the_run_completes() {
     // after it: once it answers again it is served again.
     assert!((1..15_000).contains(&misses), "{misses} missed robot-ticks of 30000");
     for p in processes["processes"].as_array().expect("array") {
-        assert_eq!(p["exit"]["code"], 0, "{p}");
+        assert_eq!(p["exit"]["code"], 0, "{p}; stderr: {}", stderr(&out));
     }
     assert_eq!(sb.json("r/summary.json")["status"], "completed");
     assert_clean(&sb, &ns, "r");

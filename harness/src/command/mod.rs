@@ -4,6 +4,7 @@ pub mod analyse;
 pub mod bench;
 pub mod clean;
 pub mod plot;
+pub mod profile;
 pub mod reproduce;
 pub mod run;
 pub mod show;
