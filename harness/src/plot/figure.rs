@@ -219,6 +219,32 @@ impl Figure for Panels {
     }
 }
 
+/// A chart over the workspace `b`, axes in length units, without grid lines.
+type MapChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+
+fn map_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    size: u32,
+    b: &cellmap::Rect,
+) -> Result<MapChart<'a, DB>, DrawingAreaErrorKind<DB::ErrorType>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, (FONT, size))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(45)
+        .build_cartesian_2d(b.x0..b.x1, b.y0..b.y1)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (length units)")
+        .y_desc("y (length units)")
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 15))
+        .draw()?;
+    Ok(chart)
+}
+
 /// The rectangle of a cell.
 fn rect(map: &CellMap, i: usize) -> ((f64, f64), (f64, f64)) {
     let Shape::Rect(r) = &map.cells()[i].shape;
@@ -256,20 +282,7 @@ impl Figure for CellValues {
         let max = self.max();
         let b = self.map.bounds();
         for (area, (name, values)) in body.split_evenly((1, self.panels.len().max(1))).iter().zip(&self.panels) {
-            let mut chart = ChartBuilder::on(area)
-                .caption(name, (FONT, 18))
-                .margin(10)
-                .x_label_area_size(35)
-                .y_label_area_size(45)
-                .build_cartesian_2d(b.x0..b.x1, b.y0..b.y1)?;
-            chart
-                .configure_mesh()
-                .disable_mesh()
-                .x_desc("x (length units)")
-                .y_desc("y (length units)")
-                .label_style((FONT, 13))
-                .axis_desc_style((FONT, 15))
-                .draw()?;
+            let mut chart = map_chart(area, name, 18, &b)?;
             for (i, &v) in values.iter().enumerate().take(self.map.len()) {
                 let (p0, p1) = rect(&self.map, i);
                 chart.draw_series(std::iter::once(Rectangle::new([p0, p1], count_colour(v, max).filled())))?;
@@ -389,20 +402,7 @@ impl Figure for Swarm<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn<DB> {
         let b = self.map.bounds();
         let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(150));
-        let mut chart = ChartBuilder::on(&plot)
-            .caption(format!("{}  (t = {:.1})", self.title, self.t), (FONT, 20))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(45)
-            .build_cartesian_2d(b.x0..b.x1, b.y0..b.y1)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("x (length units)")
-            .y_desc("y (length units)")
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .draw()?;
+        let mut chart = map_chart(&plot, &format!("{}  (t = {:.1})", self.title, self.t), 20, &b)?;
         // The velocity field as short arrows on a 24 x 24 grid, scaled to the largest speed.
         let n = 24;
         let (dx, dy) = (b.width() / n as f64, b.height() / n as f64);
