@@ -137,11 +137,7 @@ struct Results {
 impl Results {
     fn read(dir: &Path) -> anyhow::Result<Results> {
         let index = plot::read_sweep(dir)?;
-        let means = index
-            .points
-            .iter()
-            .map(|p| Mean::of(&p.runs.iter().map(|(_, d)| dir.join(d)).collect::<Vec<_>>()))
-            .collect::<anyhow::Result<_>>()?;
+        let means = plot::sweep_means(dir, &index)?;
         Ok(Results { dir: dir.to_path_buf(), index, means })
     }
 
@@ -178,6 +174,7 @@ fn mean_of(v: &[f64]) -> f64 {
 pub fn run(study: &Study, out: &Path, workers: usize, quiet: bool, stop: &AtomicBool) -> anyhow::Result<Option<PathBuf>> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
     let started = std::time::Instant::now();
+    let mut studied = std::collections::BTreeMap::new();
     for (name, text) in study.sweeps() {
         let file = out.join(format!("{name}.toml"));
         std::fs::write(&file, &text).with_context(|| format!("cannot write `{}`", file.display()))?;
@@ -193,15 +190,22 @@ pub fn run(study: &Study, out: &Path, workers: usize, quiet: bool, stop: &Atomic
         if done.failed > 0 {
             anyhow::bail!("{} runs of sweep `{name}` failed (see above); run `harness reproduce` again to retry them", done.failed);
         }
-        plot::plot_sweep(&dir)?;
+        let results = Results::read(&dir)?;
+        plot::draw_sweep(&dir, &results.index, &results.means)?;
+        studied.insert(name, results);
     }
-    let report = write_report(study, out, started.elapsed().as_secs_f64())?;
+    let report = write_report(study, out, &mut studied, started.elapsed().as_secs_f64())?;
     Ok(Some(report))
 }
 
 /// The figures and REPORT.md, from the sweeps' directories.
-fn write_report(study: &Study, out: &Path, run_s: f64) -> anyhow::Result<PathBuf> {
-    let read = |name: &str| Results::read(&out.join(name));
+fn write_report(
+    study: &Study,
+    out: &Path,
+    studied: &mut std::collections::BTreeMap<String, Results>,
+    run_s: f64,
+) -> anyhow::Result<PathBuf> {
+    let mut read = |name: &str| studied.remove(name).with_context(|| format!("sweep `{name}` has no results"));
     let (ring, block, lshape, reference) = (read("case1-ring")?, read("case1-block")?, read("case1-l-shape")?, read("case1-reference")?);
     let (ring2, lshape2, reference2) = (read("case2-ring")?, read("case2-l-shape")?, read("case2-reference")?);
     let figures = out.join("figures");

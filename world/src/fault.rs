@@ -142,9 +142,7 @@ pub struct Fault {
 impl Fault {
     /// The control tick the fault happens before.
     pub fn tick(&self, control_dt: f64) -> u64 {
-        // A time that is a whole number of periods up to rounding is that tick.
-        let ticks = self.at / control_dt;
-        if (ticks - ticks.round()).abs() < 1e-9 { ticks.round() as u64 } else { ticks.ceil() as u64 }
+        tick_at(self.at, control_dt)
     }
 
     /// The robots it hits, in id order: the listed ones, a seeded pick of `fraction` of all
@@ -248,26 +246,21 @@ impl Fault {
     }
 }
 
+/// The first control tick at or after simulation time `t` (a time that is a whole number of
+/// periods up to rounding is that tick).
+fn tick_at(t: f64, control_dt: f64) -> u64 {
+    let ticks = t / control_dt;
+    if (ticks - ticks.round()).abs() < 1e-9 { ticks.round() as u64 } else { ticks.ceil() as u64 }
+}
+
 /// The message faults of a scenario, resolved for the robots' transports.
 pub fn message_faults(faults: &[Fault], seed: u64, robots: u32, control_dt: f64, t_end: f64) -> MessageFaults {
-    let end = Fault {
-        kind: FaultKind::Kill,
-        at: t_end,
-        robots: Vec::new(),
-        fraction: None,
-        cell: None,
-        duration_s: None,
-        until: None,
-        p: None,
-        ticks: None,
-        ms: None,
-    };
     let faults = faults
         .iter()
         .enumerate()
         .filter_map(|(i, f)| {
             let kind = f.kind.message()?;
-            let until = Fault { at: f.until.unwrap_or(t_end), ..end.clone() }.tick(control_dt);
+            let until = tick_at(f.until.unwrap_or(t_end), control_dt);
             let robots = if f.cell.is_some() { Vec::new() } else { f.targets(i, seed, robots, |_| None).iter().map(|r| r.0).collect() };
             Some(MessageFault {
                 kind,

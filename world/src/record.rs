@@ -230,6 +230,8 @@ pub struct Recorder<'s> {
     last_checkpoint: Instant,
     metrics: RunMetrics,
     lost: Vec<Lost>,
+    /// Per robot: lost and not back (the live RMSE leaves these out).
+    gone: Vec<bool>,
     faults: Vec<FaultReport>,
     /// Per robot, its misses when each fault happened (to count misses from then on).
     misses_at_fault: Vec<Vec<u64>>,
@@ -283,6 +285,7 @@ impl<'s> Recorder<'s> {
             checkpoint_every: (ticks / 10).max(1),
             last_checkpoint: Instant::now(),
             lost: Vec::new(),
+            gone: vec![false; scenario.robots as usize],
             faults: Vec::new(),
             misses_at_fault: Vec::new(),
             misses: vec![0; scenario.robots as usize],
@@ -325,12 +328,18 @@ impl<'s> Recorder<'s> {
         {
             report.detection_ms[k] = Some(ms);
         }
+        if let Some(g) = self.gone.get_mut(lost.robot as usize) {
+            *g = true;
+        }
         self.lost.push(lost);
     }
 
     /// Note that a lost robot is back (a new process for it).
     pub fn rejoined(&mut self, robot: RobotId, tick: u64) {
         tracing::info!(robot = robot.0, tick, "robot back: a new process for it said hello");
+        if let Some(g) = self.gone.get_mut(robot.index()) {
+            *g = false;
+        }
         if let Some(l) = self.lost.iter_mut().rev().find(|l| l.robot == robot.0 && l.rejoined_tick.is_none()) {
             l.rejoined_tick = Some(tick);
         }
@@ -406,7 +415,7 @@ impl<'s> Recorder<'s> {
             r.observe(&before, &self.pop, world);
         }
         self.rmse_by_tick.push(self.metrics.rmse);
-        let live = if self.lost.iter().all(|l| l.rejoined_tick.is_some()) { self.metrics.rmse } else { self.live_rmse(world) };
+        let live = if self.gone.contains(&true) { self.live_rmse(world) } else { self.metrics.rmse };
         self.live_rmse_by_tick.push(live);
         let tick = world.tick();
         if tick.is_multiple_of(self.record_every) || tick == self.ticks {
@@ -451,7 +460,7 @@ impl<'s> Recorder<'s> {
         let mut per_cell = vec![0u32; self.pop.per_cell.len()];
         let mut live = 0u32;
         for (i, v) in world.state().vehicles.iter().enumerate() {
-            if self.lost.iter().any(|l| l.robot as usize == i && l.rejoined_tick.is_none()) || !matches!(v.status, RobotStatus::Live) {
+            if self.gone.get(i).copied().unwrap_or(false) || !matches!(v.status, RobotStatus::Live) {
                 continue;
             }
             live += 1;

@@ -321,21 +321,27 @@ pub fn read_sweep(dir: &Path) -> anyhow::Result<SweepIndex> {
     serde_json::from_str(&text).with_context(|| format!("`{}` is not a sweep index", path.display()))
 }
 
+/// Each point's mean over its completed runs, in the index's order.
+pub fn sweep_means(dir: &Path, index: &SweepIndex) -> anyhow::Result<Vec<Mean>> {
+    index.points.iter().map(|p| Mean::of(&p.runs.iter().map(|(_, d)| dir.join(d)).collect::<Vec<_>>())).collect()
+}
+
 /// Plot a sweep into `<dir>/plots/`.
 pub fn plot_sweep(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let index = read_sweep(dir)?;
+    let means = sweep_means(dir, &index)?;
+    draw_sweep(dir, &index, &means)
+}
+
+/// Draw a sweep's charts from its index and means (read once by the caller).
+pub fn draw_sweep(dir: &Path, index: &SweepIndex, means: &[Mean]) -> anyhow::Result<Vec<PathBuf>> {
     let out = dir.join("plots");
-    let means: Vec<Mean> = index
-        .points
-        .iter()
-        .map(|p| Mean::of(&p.runs.iter().map(|(_, d)| dir.join(d)).collect::<Vec<_>>()))
-        .collect::<anyhow::Result<_>>()?;
     let mut files = Vec::new();
     for (what, curve) in [(OverTime::Rmse, Mean::rmse_curve as fn(&Mean) -> Vec<(f64, f64)>), (OverTime::Effort, Mean::effort_curve)] {
         let series = index
             .points
             .iter()
-            .zip(&means)
+            .zip(means)
             .enumerate()
             .filter(|(_, (_, m))| m.runs > 0)
             .map(|(i, (p, m))| {
@@ -347,9 +353,9 @@ pub fn plot_sweep(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         let chart = what.chart(&format!("sweep {} (mean over seeds)", index.name), series);
         files.extend(figure::save(&chart, &out, what.stem(), WIDE)?);
     }
-    if let Some(fig) = final_rmse_map(&index, &means) {
+    if let Some(fig) = final_rmse_map(index, means) {
         files.extend(figure::save(&fig, &out, "final_rmse", SQUARE)?);
-    } else if let Some(fig) = final_rmse_line(&index, &means) {
+    } else if let Some(fig) = final_rmse_line(index, means) {
         files.extend(figure::save(&fig, &out, "final_rmse", WIDE)?);
     }
     Ok(files)
