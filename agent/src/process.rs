@@ -11,8 +11,9 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use cellbus::fault::{BidFate, CommandFate, Held};
-use cellbus::ipc::{CellBus, Membership, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns, process_running};
+use cellbus::ipc::{CellBus, Membership, ProcessWatch, RobotLink, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, now_ns};
 use cellbus::latency::RobotHops;
+use cellbus::procstat::ProcStats;
 use cellbus::{Bid, CellId, Command, Mode, RobotId};
 
 use crate::controller::Controller;
@@ -64,8 +65,10 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let bus = CellBus::new(spec.robots);
     let patience = Duration::from_millis(spec.patience_ms.max(1));
     let set_wait = Duration::from_millis(spec.set_wait_ms);
-    // Zombie-aware: a world that died is gone even before the harness reaps it.
-    let alive = || world_pid.is_none_or(process_running);
+    // Zombie-aware: a world that died is gone even before the harness reaps it. A pidfd
+    // makes the check one system call (robots make it every 50 ms of waiting).
+    let world = world_pid.map(ProcessWatch::new);
+    let alive = || world.as_ref().is_none_or(ProcessWatch::running);
 
     let quiet = |tick| Command { tick, sent_ns: now_ns(), robot: r, mode: Mode::Passive as u32, u: [0.0; 2] };
     link.send(ToWorld::new(ToWorldKind::Hello, quiet(0)), patience.max(Duration::from_secs(5))).map_err(link_err)?;
@@ -87,6 +90,9 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     // Its hops, left for the harness at the end; when its last sample came, and when its
     // pending bid went out.
     let mut hops = spec.profile.then(RobotHops::default);
+    // This process's costs when its first sample came (profiling only): its CPU per tick
+    // leaves out start-up.
+    let mut first_sample: Option<ProcStats> = None;
     let mut received_ns: u64;
     let mut bid_sent_ns = 0u64;
     let mut held = Held::default();
@@ -108,7 +114,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         drop(retired.take());
         match msg.kind() {
             Some(ToRobotKind::Sample) => {}
-            Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref())),
+            Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref(), first_sample.as_ref())),
             Some(ToRobotKind::Idle) => {
                 // Quarantined by the world: no sample, no step, no bid. Its last bid still
                 // counts for its cell-mates (as in the in-process run), so an auctioneer
@@ -124,7 +130,9 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
                     link.send(ToWorld::new(ToWorldKind::Ready, quiet(tick)), SEND_PATIENCE).map_err(link_err)?;
                     match link.recv(patience, stop, alive) {
                         Ok(m) if m.kind() == Some(ToRobotKind::Go) => {}
-                        Ok(m) if m.kind() == Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref())),
+                        Ok(m) if m.kind() == Some(ToRobotKind::Stop) => {
+                            return Ok(leave(&spec, robot, hops.as_ref(), first_sample.as_ref()));
+                        }
                         Ok(m) => {
                             next = Some(m);
                             continue;
@@ -140,6 +148,9 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         }
         let sample = msg.sample;
         received_ns = now_ns();
+        if hops.is_some() && first_sample.is_none() {
+            first_sample = Some(ProcStats::own());
+        }
         if let Some(h) = hops.as_mut() {
             h.sample.record(received_ns.saturating_sub(sample.sent_ns));
         }
@@ -191,7 +202,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             };
             match go.kind() {
                 Some(ToRobotKind::Go) => {}
-                Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref())),
+                Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref(), first_sample.as_ref())),
                 Some(ToRobotKind::Sample | ToRobotKind::Idle) => {
                     // Too late for this tick's barrier: the world has moved on. Skip the tick
                     // (no step, no bid) and take the new one.
@@ -263,12 +274,15 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
 
 /// The run is over: when profiling, leave this robot's hops in `<root>/latency/<robot>.json` for the harness
 /// (a robot that cannot write them says so and ends all the same).
-fn leave(spec: &AgentSpec, robot: RobotId, hops: Option<&RobotHops>) -> End {
+fn leave(spec: &AgentSpec, robot: RobotId, hops: Option<&RobotHops>, first_sample: Option<&ProcStats>) -> End {
     let Some(hops) = hops else { return End::Stopped };
+    let now = ProcStats::own();
+    let mut stored = hops.store();
+    stored.process = Some(first_sample.map_or(now, |first| now.since(first)));
     let dir = spec.shm.join(&spec.namespace).join("latency");
     let path = dir.join(format!("{}.json", robot.0));
     let written = std::fs::create_dir_all(&dir)
-        .and_then(|()| serde_json::to_string(&hops.store()).map_err(std::io::Error::other))
+        .and_then(|()| serde_json::to_string(&stored).map_err(std::io::Error::other))
         .and_then(|json| std::fs::write(&path, json));
     if let Err(e) = written {
         tracing::warn!(robot = robot.0, path = %path.display(), error = %e, "cannot leave the robot's latency histograms");

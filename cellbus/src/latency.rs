@@ -32,7 +32,14 @@ pub struct Percentiles {
     pub p99_us: f64,
     pub p999_us: f64,
     pub max_us: f64,
+    /// The percentile curve: (quantile, microseconds) at `CURVE_QUANTILES`, for plotting the
+    /// whole distribution (absent in files written before it existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub curve: Vec<(f64, f64)>,
 }
+
+/// Where a hop's percentile curve is sampled: the body, then ever further into the tail.
+pub const CURVE_QUANTILES: [f64; 14] = [0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.95, 0.99, 0.995, 0.999, 0.9995, 0.9999, 0.99999, 1.0];
 
 impl Hop {
     /// Record one latency; values outside 1 ns..1 h are clamped into it.
@@ -79,6 +86,11 @@ impl Hop {
             p99_us: self.quantile_us(0.99),
             p999_us: self.quantile_us(0.999),
             max_us: if self.histogram.is_empty() { 0.0 } else { us(self.histogram.max()) },
+            curve: if self.histogram.is_empty() {
+                Vec::new()
+            } else {
+                CURVE_QUANTILES.iter().map(|&q| (q, if q >= 1.0 { us(self.histogram.max()) } else { self.quantile_us(q) })).collect()
+            },
         }
     }
 }
@@ -111,6 +123,9 @@ pub struct RobotHops {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct StoredHops {
     pub hops: std::collections::BTreeMap<String, Vec<(u64, u64)>>,
+    /// The robot process's costs, CPU counted from its first sample.
+    #[serde(default)]
+    pub process: Option<crate::procstat::ProcStats>,
 }
 
 impl RobotHops {
@@ -119,7 +134,7 @@ impl RobotHops {
             .into_iter()
             .map(|(name, hop)| (name.to_string(), hop.buckets()))
             .collect();
-        StoredHops { hops }
+        StoredHops { hops, process: None }
     }
 }
 
@@ -132,16 +147,30 @@ pub struct LatencyReport {
     /// has merged them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robots_reporting: Option<u32>,
+    /// Robot-ticks in which a command (or an auction's readiness) missed the deadline.
+    #[serde(default)]
+    pub misses: u64,
     pub hops: std::collections::BTreeMap<String, Percentiles>,
+    /// What the processes cost: the world's reading, and the robots' once the harness has
+    /// merged a profiled run's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resources: Option<crate::procstat::Resources>,
 }
 
 impl WorldHops {
-    pub fn report(&self, robots: u32, ticks: u64) -> LatencyReport {
+    pub fn report(&self, robots: u32, ticks: u64, misses: u64, world: crate::procstat::ProcStats) -> LatencyReport {
         let hops = [("tick", &self.tick), ("command", &self.command), ("integrate", &self.integrate)]
             .into_iter()
             .map(|(name, hop)| (name.to_string(), hop.percentiles()))
             .collect();
-        LatencyReport { robots, ticks, robots_reporting: None, hops }
+        LatencyReport {
+            robots,
+            ticks,
+            robots_reporting: None,
+            misses,
+            hops,
+            resources: Some(crate::procstat::Resources::of(world, &[], ticks)),
+        }
     }
 }
 
@@ -165,6 +194,13 @@ mod tests {
         assert!(near(p.max_us, 1000.0), "{p:?}");
         assert!(near(p.mean_us, 500.5), "{p:?}");
         assert!(p.p50_us <= p.p90_us && p.p90_us <= p.p99_us && p.p99_us <= p.p999_us && p.p999_us <= p.max_us);
+        assert_eq!(p.curve.len(), CURVE_QUANTILES.len());
+        assert!(p.curve.windows(2).all(|w| w[0].0 < w[1].0 && w[0].1 <= w[1].1), "the curve rises: {:?}", p.curve);
+        assert!(
+            (p.curve[0].1 - 1.0).abs() < 0.05 && near(p.curve[3].1, 500.0) && p.curve.last() == Some(&(1.0, p.max_us)),
+            "{:?}",
+            p.curve
+        );
     }
 
     #[test]
@@ -187,6 +223,7 @@ mod tests {
     fn an_empty_hop_reports_zeros_and_wild_values_are_clamped() {
         let mut hop = Hop::default();
         assert_eq!(hop.percentiles().count, 0);
+        assert!(hop.percentiles().curve.is_empty());
         assert_eq!(hop.quantile_us(0.5), 0.0);
         hop.record(0);
         hop.record(u64::MAX);

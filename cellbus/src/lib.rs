@@ -11,6 +11,7 @@ pub mod ipc;
 pub mod latency;
 pub mod local;
 pub mod msg;
+pub mod procstat;
 
 pub use cellmap::CellId;
 pub use ids::RobotId;

@@ -702,10 +702,12 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
     let mut report: LatencyReport = serde_json::from_str(&text).with_context(|| format!("`{}` is not a latency report", path.display()))?;
     let mut merged: std::collections::BTreeMap<String, Hop> = std::collections::BTreeMap::new();
     let mut robots = 0;
+    let mut processes = Vec::new();
     for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list `{}`", dir.display()))?.flatten() {
         let Ok(text) = std::fs::read_to_string(entry.path()) else { continue };
         let Ok(stored) = serde_json::from_str::<StoredHops>(&text) else { continue };
         robots += 1;
+        processes.extend(stored.process);
         for (name, buckets) in &stored.hops {
             merged.entry(name.clone()).or_default().merge(&Hop::from_buckets(buckets));
         }
@@ -714,6 +716,8 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
         report.hops.insert(name, hop.percentiles());
     }
     report.robots_reporting = Some(robots);
+    let world = report.resources.as_ref().map(|r| r.world).unwrap_or_default();
+    report.resources = Some(cellbus::procstat::Resources::of(world, &processes, report.ticks));
     std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("cannot write `{}`", path.display()))
 }
 

@@ -7,12 +7,14 @@
 //! robot's command; integrate; record. A robot that misses the deadline gets u = 0 for that
 //! tick and is counted as a miss. At the end every robot is told `Stop`.
 
+use std::io::Write as _;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use agent::Schedule;
 use cellbus::ipc::{LinkError, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, WorldLink, now_ns};
+use cellbus::procstat::ProcStats;
 use cellbus::{Mode, RobotId, Sample};
 
 use crate::World;
@@ -147,6 +149,8 @@ pub fn run_world(
     let mut injected: Vec<(usize, Instant, Vec<RobotId>)> = Vec::new();
     let mut status = Status::Completed;
     let mut last_report = Instant::now();
+    let mut timeline = Timeline::create(&out.join("timeline.csv"))?;
+    let mut first_tick = ProcStats::own();
 
     while world.tick() < ticks {
         let tick = world.tick();
@@ -170,6 +174,9 @@ pub fn run_world(
                 }
             }
         }
+        if tick == 0 {
+            first_tick = ProcStats::own();
+        }
         let tick_started = Instant::now();
         let exchanged = world_tick(
             &mut world,
@@ -187,7 +194,7 @@ pub fn run_world(
         stats.tick_us.push(exchange.as_micros().min(u128::from(u32::MAX)) as u32);
         stats.hops.tick.record(exchange.as_nanos().min(u128::from(u64::MAX)) as u64);
         match exchanged {
-            Ok(()) => {
+            Ok(phases) => {
                 for (i, m) in modes.iter().enumerate() {
                     if m.is_none() && !lost[i] {
                         link.check_silent(RobotId(i as u32));
@@ -225,7 +232,9 @@ pub fn run_world(
                 for q in world.advance(&commands) {
                     log_quarantine(&q);
                 }
-                stats.hops.integrate.record(integrating.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64);
+                let integrated = integrating.elapsed();
+                stats.hops.integrate.record(integrated.as_nanos().min(u128::from(u64::MAX)) as u64);
+                timeline.row(tick, world.time(), &phases, integrated, exchange, schedule.is_some_and(|s| s.is_auction(tick)))?;
                 rec.tick(&world, &modes)?;
             }
             Err(LinkError::Stopped) => {
@@ -236,14 +245,17 @@ pub fn run_world(
         }
         if last_report.elapsed() >= Duration::from_millis(200) || tick + 1 == ticks {
             last_report = Instant::now();
+            timeline.flush()?;
             harness.report(Progress::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
         }
     }
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
         status = Status::Interrupted;
     }
+    timeline.flush()?;
     let summary = rec.finish(&world, status)?;
-    let latency = serde_json::to_string_pretty(&stats.hops.report(scenario.robots, world.tick())).map_err(std::io::Error::other)?;
+    let report = stats.hops.report(scenario.robots, world.tick(), stats.misses, ProcStats::own().since(&first_tick));
+    let latency = serde_json::to_string_pretty(&report).map_err(std::io::Error::other)?;
     std::fs::write(out.join("latency.json"), latency)?;
     harness.report(Progress::Done {
         status: summary.status,
@@ -270,10 +282,13 @@ fn world_tick(
     schedule: Option<Schedule>,
     deadline: Duration,
     stop: &AtomicBool,
-) -> Result<(), LinkError> {
+) -> Result<Phases, LinkError> {
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
         return Err(LinkError::Stopped);
     }
+    let started = Instant::now();
+    let misses_before = stats.misses;
+    let mut phases = Phases::default();
     let tick = world.tick();
     // Every held request gets this tick's sample, also one left over from a tick the robot
     // missed: that brings it back into step.
@@ -287,9 +302,11 @@ fn world_tick(
         })
     })?;
     stats.misses += live.saturating_sub(awaited) as u64;
+    phases.answer = started.elapsed();
 
     let mut awaited = awaited;
     if schedule.is_some_and(|s| s.is_auction(tick)) {
+        let barrier = Instant::now();
         let ready = |_: RobotId, m: &ToWorld| m.kind() == Some(ToWorldKind::Ready) && m.command.tick == tick;
         let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, ready)?;
         if missing > 0 {
@@ -303,7 +320,10 @@ fn world_tick(
         awaited = link.answer_all(waiting, go)?;
         // Robots found dead in the barrier are no misses.
         stats.misses += live.saturating_sub(link.gone_pending()).saturating_sub(awaited) as u64;
+        phases.barrier = barrier.elapsed();
     }
+    phases.awaited = awaited;
+    let collecting = Instant::now();
 
     commands.fill([0.0; 2]);
     modes.fill(None);
@@ -332,7 +352,59 @@ fn world_tick(
         tracing::warn!(tick, missing, "robots missed the command deadline; they get u = 0 this tick");
         stats.misses += missing as u64;
     }
-    Ok(())
+    phases.collect = collecting.elapsed();
+    phases.misses = stats.misses - misses_before;
+    Ok(phases)
+}
+
+/// Where one tick's exchange spent its time (`timeline.csv`).
+#[derive(Debug, Clone, Copy, Default)]
+struct Phases {
+    /// Answering every held request with its sample, and waking the robots.
+    answer: Duration,
+    /// On auction ticks: every robot's `Ready`, and the `Go`s.
+    barrier: Duration,
+    /// Every awaited command.
+    collect: Duration,
+    /// Robots answered (whose command was awaited).
+    awaited: usize,
+    /// Robot-ticks missed in this tick.
+    misses: u64,
+}
+
+/// `timeline.csv`: one row per tick with its phases, written as the run goes.
+struct Timeline {
+    out: std::io::BufWriter<std::fs::File>,
+}
+
+impl Timeline {
+    fn create(path: &Path) -> std::io::Result<Timeline> {
+        let file =
+            std::fs::File::create(path).map_err(|e| std::io::Error::new(e.kind(), format!("cannot create `{}`: {e}", path.display())))?;
+        let mut out = std::io::BufWriter::new(file);
+        writeln!(out, "tick,t,answer_us,barrier_us,collect_us,integrate_us,tick_us,awaited,misses,auction")?;
+        Ok(Timeline { out })
+    }
+
+    fn row(&mut self, tick: u64, t: f64, p: &Phases, integrate: Duration, exchange: Duration, auction: bool) -> std::io::Result<()> {
+        let us = |d: Duration| d.as_micros();
+        writeln!(
+            self.out,
+            "{tick},{t},{},{},{},{},{},{},{},{}",
+            us(p.answer),
+            us(p.barrier),
+            us(p.collect),
+            us(integrate),
+            us(exchange),
+            p.awaited,
+            p.misses,
+            u8::from(auction)
+        )
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
 }
 
 /// Tell every robot with a held request that the run is over, after a short wait for those

@@ -23,5 +23,5 @@ pub mod wire;
 
 pub use cell::{CellBus, CellError, Membership};
 pub use link::{LinkError, RobotLink, WorldLink};
-pub use run::{Limits, RunNamespace, init_logging, now_ns, process_alive, process_running};
+pub use run::{Limits, ProcessWatch, RunNamespace, init_logging, now_ns, process_alive, process_running};
 pub use wire::{ToRobot, ToRobotKind, ToWorld, ToWorldKind};

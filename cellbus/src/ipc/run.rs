@@ -159,3 +159,54 @@ pub fn process_running(pid: u32) -> bool {
         Err(_) => false,
     }
 }
+
+/// A watch on another process that tells, in one system call, whether it still runs: a pidfd
+/// turns readable once the process has exited, reaped or not (a zombie has exited). Where no
+/// pidfd can be had (an old kernel), it falls back to `process_running`.
+#[derive(Debug)]
+pub struct ProcessWatch {
+    pid: u32,
+    fd: Option<std::os::fd::OwnedFd>,
+}
+
+impl ProcessWatch {
+    pub fn new(pid: u32) -> ProcessWatch {
+        let fd = rustix::process::Pid::from_raw(pid as i32)
+            .and_then(|p| rustix::process::pidfd_open(p, rustix::process::PidfdFlags::empty()).ok());
+        ProcessWatch { pid, fd }
+    }
+
+    pub fn running(&self) -> bool {
+        let Some(fd) = &self.fd else { return process_running(self.pid) };
+        let mut fds = [rustix::event::PollFd::new(fd, rustix::event::PollFlags::IN)];
+        match rustix::event::poll(&mut fds, Some(&rustix::event::Timespec { tv_sec: 0, tv_nsec: 0 })) {
+            Ok(0) => true,
+            Ok(_) => false,
+            // An interrupted look says nothing: ask /proc.
+            Err(_) => process_running(self.pid),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_watched_child_runs_until_it_exits_and_counts_as_gone_before_it_is_reaped() {
+        let mut child = std::process::Command::new("sleep").arg("30").spawn().expect("sleep");
+        let watch = ProcessWatch::new(child.id());
+        assert!(watch.fd.is_some(), "this kernel gives pidfds");
+        assert!(watch.running());
+        child.kill().expect("kill");
+        // Not reaped yet: a zombie, which has exited.
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while watch.running() && std::time::Instant::now() < until {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert!(!watch.running(), "a killed child is gone before it is reaped");
+        assert!(process_alive(child.id()), "still a zombie");
+        child.wait().expect("reap");
+        assert!(!ProcessWatch::new(u32::MAX / 2).running(), "no such process");
+    }
+}

@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
 use cellbus::latency::{LatencyReport, Percentiles};
+use cellbus::procstat::Resources;
 use serde::Serialize;
 
 use crate::{fanout, record, scenario, swarm};
@@ -77,8 +78,16 @@ struct Row {
     ticks: u64,
     ticks_per_s: f64,
     startup_s: f64,
+    /// The robots' peak RSS (median), from their own readings; else the harness's sample.
     agent_rss_mib: Option<f64>,
+    /// The world's peak RSS.
     world_rss_mib: Option<f64>,
+    /// Robot-ticks that missed the command deadline.
+    misses: u64,
+    /// World and robots' CPU (user + system) per tick, from their first tick, in ms.
+    cpu_per_tick_ms: Option<f64>,
+    /// What every process cost (`latency.json`'s `resources`).
+    resources: Option<Resources>,
     /// The bare wake-up limit's tick, in microseconds.
     bare: Percentiles,
     /// The swarm's tick p50 over the bare limit's.
@@ -153,13 +162,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let bare = bare_percentiles(&bare.tick_us);
         let tick_p50 = latency.hops.get("tick").map_or(f64::NAN, |t| t.p50_us);
         let mib = |k: Option<u64>| k.map(|k| k as f64 / 1024.0);
+        let resources = latency.resources.clone().filter(|r| r.agents > 0);
         rows.push(Row {
             robots: n,
             ticks: o.summary.ticks,
             ticks_per_s: o.summary.ticks as f64 / o.summary.wall_s.max(1e-9),
             startup_s: o.startup.as_secs_f64(),
-            agent_rss_mib: mib(o.agent_rss_kib.map(|(median, _)| median)),
-            world_rss_mib: mib(o.world_rss_kib),
+            agent_rss_mib: mib(resources.as_ref().map(|r| r.agent_peak_rss_kib_p50).or(o.agent_rss_kib.map(|(median, _)| median))),
+            world_rss_mib: mib(resources.as_ref().map(|r| r.world.peak_rss_kib).or(o.world_rss_kib)),
+            misses: latency.misses,
+            cpu_per_tick_ms: resources.as_ref().map(|r| r.cpu_per_tick_ms),
+            resources,
             ratio_p50: tick_p50 / bare.p50_us.max(1e-9),
             bare,
             hops: latency.hops,
@@ -194,13 +207,24 @@ fn write(path: &Path, text: &str) -> anyhow::Result<()> {
 fn to_csv(p: &Profile) -> String {
     let mut csv =
         format!("# scenario: {}\n# cpu: {}\n# cores: {}\n# kernel: {}\n", p.scenario, p.machine.cpu, p.machine.cores, p.machine.kernel);
-    csv.push_str("robots,hop,count,mean_us,p50_us,p90_us,p99_us,p999_us,max_us,ticks_per_s,ratio_p50\n");
+    csv.push_str("robots,hop,count,mean_us,p50_us,p90_us,p99_us,p999_us,max_us,ticks_per_s,ratio_p50,misses,cpu_per_tick_ms\n");
     for r in &p.rows {
         for (name, h) in r.hops.iter().map(|(n, h)| (n.as_str(), h)).chain(std::iter::once(("bare", &r.bare))) {
             let _ = writeln!(
                 csv,
-                "{},{name},{},{},{},{},{},{},{},{},{}",
-                r.robots, h.count, h.mean_us, h.p50_us, h.p90_us, h.p99_us, h.p999_us, h.max_us, r.ticks_per_s, r.ratio_p50
+                "{},{name},{},{},{},{},{},{},{},{},{},{},{}",
+                r.robots,
+                h.count,
+                h.mean_us,
+                h.p50_us,
+                h.p90_us,
+                h.p99_us,
+                h.p999_us,
+                h.max_us,
+                r.ticks_per_s,
+                r.ratio_p50,
+                r.misses,
+                r.cpu_per_tick_ms.map_or(String::new(), |c| c.to_string())
             );
         }
     }
@@ -213,8 +237,21 @@ fn table(p: &Profile, hop: Option<&str>) -> String {
     let mut t = format!("profile of `{}` on {} ({} cores, kernel {})\n", p.scenario, p.machine.cpu, p.machine.cores, p.machine.kernel);
     let _ = writeln!(
         t,
-        "{:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7} {:>8} {:>9} {:>9}",
-        "N", "ticks/s", "tick p50", "p90", "p99", "p99.9", "max", "bare p50", "ratio", "start-up", "agent RSS", "world RSS"
+        "{:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7} {:>8} {:>9} {:>9} {:>9} {:>7}",
+        "N",
+        "ticks/s",
+        "tick p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "bare p50",
+        "ratio",
+        "start-up",
+        "CPU/tick",
+        "agent RSS",
+        "world RSS",
+        "misses"
     );
     let ms = |us: f64| if us < 1000.0 { format!("{us:.1} us") } else { format!("{:.2} ms", us / 1000.0) };
     let mib = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1} MiB"));
@@ -222,7 +259,7 @@ fn table(p: &Profile, hop: Option<&str>) -> String {
         let Some(tick) = r.hops.get("tick") else { continue };
         let _ = writeln!(
             t,
-            "{:>6} {:>8.0} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6.2}x {:>6.2} s {:>9} {:>9}",
+            "{:>6} {:>8.0} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6.2}x {:>6.2} s {:>9} {:>9} {:>9} {:>7}",
             r.robots,
             r.ticks_per_s,
             ms(tick.p50_us),
@@ -233,10 +270,36 @@ fn table(p: &Profile, hop: Option<&str>) -> String {
             ms(r.bare.p50_us),
             r.ratio_p50,
             r.startup_s,
+            r.cpu_per_tick_ms.map_or("-".to_string(), |c| ms(c * 1000.0)),
             mib(r.agent_rss_mib),
-            mib(r.world_rss_mib)
+            mib(r.world_rss_mib),
+            r.misses
         );
     }
+    let _ = writeln!(t, "per process (peak RSS; open fds and memory maps at the end; CPU from the first tick):");
+    let _ = writeln!(
+        t,
+        "{:>6} {:>10} {:>9} {:>10} {:>14} {:>12} {:>11} {:>16} {:>16}",
+        "N", "world RSS", "world fds", "world maps", "world CPU u/s", "agent RSS", "agent fds", "agent maps", "agents CPU u/s"
+    );
+    for r in &p.rows {
+        let Some(res) = &r.resources else { continue };
+        let w = &res.world;
+        let _ = writeln!(
+            t,
+            "{:>6} {:>10} {:>9} {:>10} {:>14} {:>12} {:>11} {:>16} {:>16}",
+            r.robots,
+            mib(Some(w.peak_rss_kib as f64 / 1024.0)),
+            w.fds,
+            w.maps,
+            format!("{:.2}/{:.2} s", w.user_s, w.system_s),
+            format!("{:.1}/{:.1} MiB", res.agent_peak_rss_kib_p50 as f64 / 1024.0, res.agent_peak_rss_kib_max as f64 / 1024.0),
+            format!("{}/{}", res.agent_fds_p50, res.agent_fds_max),
+            format!("{}/{}", res.agent_maps_p50, res.agent_maps_max),
+            format!("{:.2}/{:.2} s", res.agents_user_s, res.agents_system_s)
+        );
+    }
+    let _ = writeln!(t, "(agent columns: median/largest over the robots)");
     let _ = writeln!(t, "per hop, p50 / p99:");
     let names: Vec<&String> =
         p.rows.first().map(|r| r.hops.keys().filter(|k| hop.is_none_or(|h| h == k.as_str())).collect()).unwrap_or_default();
