@@ -148,6 +148,10 @@ impl Held {
 
     /// The held bids due at `tick` or before, in the order they were held.
     pub fn take_due(&mut self, tick: u64) -> Vec<crate::msg::Bid> {
+        // The hot path of a run without delay faults: nothing held, nothing to do.
+        if self.due.is_empty() {
+            return Vec::new();
+        }
         let (due, later): (Vec<_>, Vec<_>) = self.due.drain(..).partition(|(t, _)| *t <= tick);
         self.due = later;
         due.into_iter().map(|(_, b)| b).collect()

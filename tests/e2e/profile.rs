@@ -66,6 +66,13 @@ fn a_short_profile_writes_every_hop_to_json_and_csv_beside_the_bare_limit() {
     // The phases fit in the exchange (integration comes after it).
     assert!(ticks.iter().all(|r| r[1] + r[2] + r[3] <= r[5] + 3), "phases within the tick");
     assert!(ticks.iter().any(|r| r[8] == 1) && ticks.iter().any(|r| r[8] == 0), "auction ticks are marked");
+    // The charts: percentile curves per hop, tick against N, the timeline.
+    for chart in ["latency", "scaling", "timeline-n20"] {
+        for ext in ["png", "svg"] {
+            let path = sb.path().join(format!("p/plots/{chart}.{ext}"));
+            assert!(std::fs::metadata(&path).is_ok_and(|m| m.len() > 1000), "{} drawn", path.display());
+        }
+    }
 }
 
 #[test]

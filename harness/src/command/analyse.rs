@@ -189,7 +189,7 @@ fn plot_models(dir: &Path, summary: &Summary, analysis: &Analysis, counts: &[Vec
                 x_desc: "t".into(),
                 y_desc: "robots".into(),
                 series,
-                marks: Vec::new(),
+                ..figure::Lines::default()
             });
         }
     }

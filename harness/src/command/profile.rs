@@ -48,6 +48,9 @@ pub struct Args {
     /// Output directory. Default: runs/profile-<UTC time>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Do not draw the charts (`harness plot DIR` draws them later).
+    #[arg(long)]
+    pub no_plot: bool,
 }
 
 /// The machine the figures come from.
@@ -183,12 +186,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let csv = to_csv(&profile);
     write(&out.join("profile.json"), &json)?;
     write(&out.join("profile.csv"), &csv)?;
+    let plots = if args.no_plot { Vec::new() } else { crate::plot::profile::draw(&out).context("cannot draw the profile's charts")? };
     match args.format {
         Format::Json => println!("{json}"),
         Format::Csv => print!("{csv}"),
         Format::Table => {
             print!("{}", table(&profile, args.hop.as_deref()));
             println!("written to {} and {}", out.join("profile.json").display(), out.join("profile.csv").display());
+            if !plots.is_empty() {
+                println!("charts in {}", out.join("plots").display());
+            }
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -1,7 +1,8 @@
 //! The chart kinds, each drawn on any plotters backend so that one description gives the PNG
 //! and the SVG (and the frames of a GIF). Text uses DejaVu Sans, embedded in the binary and
 //! registered with plotters' pure-Rust `ab_glyph` renderer, so no system font library is
-//! needed.
+//! needed. `Lines` takes a `Scale` per axis (linear, whole numbers, log with labelled units,
+//! HDR's percentile axis), mapped by `Axis`, its plotters coordinate.
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -93,11 +94,175 @@ pub struct Series {
     pub dashed: bool,
     /// Draw a marker at each point (for few points).
     pub markers: bool,
+    /// Join the points with a line (a series of dots if not).
+    pub line: bool,
+    /// A thin, pale line: context beside the series that matter.
+    pub light: bool,
 }
 
 impl Series {
     pub fn line(label: impl Into<String>, points: Vec<(f64, f64)>, colour: usize) -> Series {
-        Series { label: label.into(), points, sd: None, colour, dashed: false, markers: false }
+        Series { label: label.into(), points, sd: None, colour, dashed: false, markers: false, line: true, light: false }
+    }
+
+    /// Dots at the points, not joined: events on a line (auction ticks, misses).
+    pub fn dots(label: impl Into<String>, points: Vec<(f64, f64)>, colour: usize) -> Series {
+        Series { line: false, ..Series::line(label, points, colour) }
+    }
+}
+
+/// How an axis places values.
+#[derive(Debug, Clone, Copy, Default)]
+pub enum Scale {
+    /// Linear, ticks chosen by plotters.
+    #[default]
+    Linear,
+    /// Linear over whole numbers (ticks, counts): ticks only at whole numbers, labelled
+    /// without decimals.
+    Whole,
+    /// Logarithmic: ticks at powers of ten (and 2 and 5 times them when the range is short),
+    /// each labelled by the function, which names the unit (e.g. `|us| "10 µs"`). Values that
+    /// are not positive cannot be placed: lines break there.
+    Log(fn(f64) -> String),
+    /// Quantiles q in [0, 1] on HDR's percentile axis, `log10(1 / (1 - q))`: 0%, 90%, 99%,
+    /// 99.9%, ... a decade apart, and q = 1 (the maximum) at the right end, labelled `max`.
+    Percentile,
+}
+
+/// Where `Scale::Percentile` puts q = 1: one decade past 99.999%, the last quantile below it
+/// that profiles sample.
+const PERCENTILE_MAX_AT: f64 = 6.0;
+
+impl Scale {
+    /// Where `v` sits along the axis (in the axis's own linear units), if it can be shown.
+    fn place(self, v: f64) -> Option<f64> {
+        match self {
+            Scale::Linear | Scale::Whole => v.is_finite().then_some(v),
+            Scale::Log(_) => (v.is_finite() && v > 0.0).then(|| v.log10()),
+            Scale::Percentile => {
+                (0.0..=1.0).contains(&v).then(|| if v >= 1.0 { PERCENTILE_MAX_AT } else { (-(1.0 - v).log10()).min(PERCENTILE_MAX_AT) })
+            }
+        }
+    }
+
+    /// The value at position `t` along the axis: the inverse of `place`.
+    fn value_at(self, t: f64) -> f64 {
+        match self {
+            Scale::Linear | Scale::Whole => t,
+            Scale::Log(_) => 10f64.powf(t),
+            Scale::Percentile if t >= PERCENTILE_MAX_AT => 1.0,
+            Scale::Percentile => 1.0 - 10f64.powf(-t),
+        }
+    }
+}
+
+/// An axis for plotters: a scale over a range. Values go in as they are (microseconds,
+/// quantiles); the axis maps them, picks the ticks and labels them.
+#[derive(Clone)]
+struct Axis {
+    scale: Scale,
+    /// The range in placed units (see `Scale::place`).
+    placed: plotters::coord::types::RangedCoordf64,
+}
+
+impl Axis {
+    fn new(scale: Scale, (t0, t1): (f64, f64)) -> Axis {
+        Axis { scale, placed: (t0..t1).into() }
+    }
+
+    /// Log ticks: the sparsest of 10^k, {1, 3} x 10^k, {1, 2, 5} x 10^k, {1..9} x 10^k that
+    /// gives at least three within `max`, every other decade (or sparser) if the decades alone
+    /// are too many.
+    fn log_ticks(&self, max: usize, light: bool) -> Vec<f64> {
+        let r = self.placed.range();
+        let within = |mantissas: &[f64]| -> Vec<f64> {
+            let (k0, k1) = (r.start.floor() as i32 - 1, r.end.ceil() as i32 + 1);
+            (k0..=k1)
+                .flat_map(|k| mantissas.iter().map(move |m| m * 10f64.powi(k)))
+                .filter(|v| (r.start - 1e-9..=r.end + 1e-9).contains(&v.log10()))
+                .collect()
+        };
+        let (decades, all) = (within(&[1.0]), within(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]));
+        if light {
+            return if all.len() <= max { all } else { decades };
+        }
+        if decades.len() > max {
+            let step = decades.len().div_ceil(max.max(1)) as i32;
+            return decades.into_iter().filter(|v| (v.log10().round() as i32).rem_euclid(step) == 0).collect();
+        }
+        // The sparsest set with three ticks or more, or the densest that fits.
+        let mut pick = decades;
+        for denser in [within(&[1.0, 3.0]), within(&[1.0, 2.0, 5.0]), all] {
+            if pick.len() >= 3 || denser.len() > max {
+                break;
+            }
+            pick = denser;
+        }
+        if pick.len() >= 2 {
+            return pick;
+        }
+        // Less than a factor of two: plain ticks between the ends.
+        let plain: plotters::coord::types::RangedCoordf64 = (10f64.powf(r.start)..10f64.powf(r.end)).into();
+        plain.key_points(max)
+    }
+
+    /// Percentile ticks: 0%, 90%, 99%, ... and `max`; light lines halfway (50%, 95%, ...).
+    fn percentile_ticks(&self, light: bool) -> Vec<f64> {
+        let r = self.placed.range();
+        let offset = if light { 2f64.log10() } else { 0.0 };
+        let mut ticks: Vec<f64> = (0..PERCENTILE_MAX_AT as i32).map(|k| f64::from(k) + offset).collect();
+        if !light {
+            ticks.push(PERCENTILE_MAX_AT);
+        }
+        ticks.into_iter().filter(|t| (r.start - 1e-9..=r.end + 1e-9).contains(t)).map(|t| self.scale.value_at(t)).collect()
+    }
+}
+
+impl Ranged for Axis {
+    type FormatOption = plotters::coord::ranged1d::NoDefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
+        // A value the scale cannot place (0 on a log axis) goes to the low end; any other is
+        // kept near the range so pixel arithmetic cannot overflow.
+        let r = self.placed.range();
+        let span = (r.end - r.start).abs().max(1e-12);
+        let t = self.scale.place(*v).unwrap_or(r.start).clamp(r.start - span, r.end + span);
+        self.placed.map(&t, limit)
+    }
+
+    fn key_points<H: plotters::coord::ranged1d::KeyPointHint>(&self, hint: H) -> Vec<f64> {
+        let light = hint.weight().allow_light_points();
+        match self.scale {
+            Scale::Linear => self.placed.key_points(hint),
+            Scale::Whole => self.placed.key_points(hint).into_iter().filter(|v| v.fract() == 0.0).collect(),
+            Scale::Log(_) => self.log_ticks(hint.max_num_points(), light),
+            Scale::Percentile => self.percentile_ticks(light),
+        }
+    }
+
+    fn range(&self) -> std::ops::Range<f64> {
+        let r = self.placed.range();
+        self.scale.value_at(r.start)..self.scale.value_at(r.end)
+    }
+}
+
+impl plotters::coord::ranged1d::ValueFormatter<f64> for Axis {
+    fn format(v: &f64) -> String {
+        plotters::coord::types::RangedCoordf64::format(v)
+    }
+
+    fn format_ext(&self, v: &f64) -> String {
+        match self.scale {
+            Scale::Linear => Self::format(v),
+            Scale::Whole => format!("{v:.0}"),
+            Scale::Log(label) => label(*v),
+            Scale::Percentile if *v >= 1.0 => "max".into(),
+            Scale::Percentile => {
+                let text = format!("{:.6}", 100.0 * v);
+                format!("{}%", text.trim_end_matches('0').trim_end_matches('.'))
+            }
+        }
     }
 }
 
@@ -110,6 +275,25 @@ pub struct Lines {
     pub series: Vec<Series>,
     /// Vertical lines at these x values, with a label each (events such as faults).
     pub marks: Vec<(f64, String)>,
+    pub x_scale: Scale,
+    pub y_scale: Scale,
+    /// Where the legend goes: a corner the lines leave empty.
+    pub legend: SeriesLabelPosition,
+}
+
+impl Default for Lines {
+    fn default() -> Lines {
+        Lines {
+            title: String::new(),
+            x_desc: String::new(),
+            y_desc: String::new(),
+            series: Vec::new(),
+            marks: Vec::new(),
+            x_scale: Scale::Linear,
+            y_scale: Scale::Linear,
+            legend: SeriesLabelPosition::UpperRight,
+        }
+    }
 }
 
 fn padded(lo: f64, hi: f64) -> (f64, f64) {
@@ -123,21 +307,76 @@ fn padded(lo: f64, hi: f64) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-impl Figure for Lines {
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn<DB> {
-        let all = || self.series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+/// `padded` for a log axis, in decades: a little room at each end.
+fn padded_log(lo: f64, hi: f64) -> (f64, f64) {
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-9 {
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+impl Lines {
+    /// Each axis's ends, in placed units (see `Scale::place`): linear x spans the data, linear
+    /// y runs from 0 (or below, for negative data) to just above the highest point or error
+    /// bar, a log axis has a little room at both ends, and a percentile axis spans the data.
+    fn extent(&self) -> ((f64, f64), (f64, f64)) {
+        let (xs, ys) = (self.x_scale, self.y_scale);
+        let all = || self.series.iter().flat_map(|s| s.points.iter()).filter_map(move |p| Some((xs.place(p.0)?, ys.place(p.1)?)));
         let x_lo = all().map(|p| p.0).fold(f64::INFINITY, f64::min);
         let x_hi = all().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
         let y_hi = self
             .series
             .iter()
             .flat_map(|s| s.points.iter().enumerate().map(move |(k, p)| p.1 + s.sd.as_ref().map_or(0.0, |sd| sd[k])))
-            .filter(|v| v.is_finite())
+            .filter_map(|v| ys.place(v))
             .fold(f64::NEG_INFINITY, f64::max);
-        let y_lo = all().map(|p| p.1).fold(f64::INFINITY, f64::min).min(0.0);
-        let (x0, x1) = if x_lo.is_finite() { (x_lo, x_hi.max(x_lo + 1e-9)) } else { (0.0, 1.0) };
-        let (y0, y1) = padded(y_lo, y_hi);
-        let y0 = if y_lo >= 0.0 { 0.0 } else { y0 };
+        let y_lo = all().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        let spanned = |lo: f64, hi: f64| if lo.is_finite() { (lo, hi.max(lo + 1e-9)) } else { (0.0, 1.0) };
+        let x = match xs {
+            Scale::Log(_) => padded_log(x_lo, x_hi),
+            Scale::Linear | Scale::Whole | Scale::Percentile => spanned(x_lo, x_hi),
+        };
+        let y = match ys {
+            Scale::Linear | Scale::Whole => {
+                let y_lo = y_lo.min(0.0);
+                let (y0, y1) = padded(y_lo, y_hi);
+                (if y_lo >= 0.0 { 0.0 } else { y0 }, y1)
+            }
+            Scale::Log(_) => padded_log(y_lo, y_hi),
+            Scale::Percentile => spanned(y_lo, y_hi),
+        };
+        (x, y)
+    }
+
+    /// The stretches of `s` to draw as lines: on linear axes its points with a finite y, on
+    /// other scales broken wherever a point cannot be placed (a zero on a log axis).
+    fn runs(&self, s: &Series) -> Vec<Vec<(f64, f64)>> {
+        if matches!((self.x_scale, self.y_scale), (Scale::Linear, Scale::Linear)) {
+            return vec![s.points.iter().copied().filter(|p| p.1.is_finite()).collect()];
+        }
+        let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+        for &p in &s.points {
+            let shown = self.x_scale.place(p.0).is_some() && self.y_scale.place(p.1).is_some();
+            match runs.last_mut() {
+                Some(run) if shown => run.push(p),
+                Some(run) if !run.is_empty() => runs.push(Vec::new()),
+                _ => {}
+            }
+        }
+        if runs.len() > 1 && runs.last().is_some_and(Vec::is_empty) {
+            runs.pop();
+        }
+        runs
+    }
+}
+
+impl Figure for Lines {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn<DB> {
+        let ((x0, x1), (y0, y1)) = self.extent();
         // Small panels (a grid of charts) get smaller text and margins.
         let small = root.dim_in_pixel().0 < 450;
         let (caption, label, desc, legend) = if small { (14, 11, 12, 11) } else { (22, 15, 17, 14) };
@@ -145,8 +384,14 @@ impl Figure for Lines {
             .caption(&self.title, (FONT, caption))
             .margin(if small { 6 } else { 12 })
             .x_label_area_size(if small { 34 } else { 45 })
-            .y_label_area_size(if small { 44 } else { 65 })
-            .build_cartesian_2d(x0..x1, y0..y1)?;
+            // Log labels carry their unit ("300 µs"): room for them beside the axis's name.
+            .y_label_area_size(match (small, self.y_scale) {
+                (true, Scale::Log(_)) => 58,
+                (true, _) => 44,
+                (false, Scale::Log(_)) => 78,
+                (false, _) => 65,
+            })
+            .build_cartesian_2d(Axis::new(self.x_scale, (x0, x1)), Axis::new(self.y_scale, (y0, y1)))?;
         chart
             .configure_mesh()
             .x_desc(&self.x_desc)
@@ -157,6 +402,7 @@ impl Figure for Lines {
             .axis_desc_style((FONT, desc))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()?;
+        let (y0, y1) = (self.y_scale.value_at(y0), self.y_scale.value_at(y1));
         for (x, label) in &self.marks {
             let red = RGBColor(200, 40, 40);
             chart.draw_series(DashedLineSeries::new(vec![(*x, y0), (*x, y1)], 6, 4, red.stroke_width(2)))?;
@@ -165,20 +411,34 @@ impl Figure for Lines {
         }
         for s in &self.series {
             let c = colour(s.colour);
-            let style = c.stroke_width(2);
-            let points: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.1.is_finite()).collect();
-            let anno = if s.dashed {
-                chart.draw_series(DashedLineSeries::new(points.clone(), 8, 5, style))?
-            } else {
-                chart.draw_series(LineSeries::new(points.clone(), style))?
+            let style = if s.light { c.mix(0.55).stroke_width(1) } else { c.stroke_width(2) };
+            let (dashed, line) = (s.dashed, s.line);
+            let key = move |(x, y): (i32, i32)| -> DynElement<'static, DB, (i32, i32)> {
+                if line {
+                    let end = if dashed { x + 10 } else { x + 22 };
+                    PathElement::new(vec![(x, y), (end, y)], style).into_dyn()
+                } else {
+                    Circle::new((x + 6, y), 4, style.color.filled()).into_dyn()
+                }
             };
-            let dashed = s.dashed;
-            anno.label(&s.label).legend(move |(x, y)| {
-                let end = if dashed { x + 10 } else { x + 22 };
-                PathElement::new(vec![(x, y), (end, y)], c.stroke_width(2))
-            });
-            if s.markers {
-                chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+            let runs = self.runs(s);
+            if line {
+                for (k, run) in runs.iter().enumerate() {
+                    let anno = if dashed {
+                        chart.draw_series(DashedLineSeries::new(run.clone(), 8, 5, style))?
+                    } else {
+                        chart.draw_series(LineSeries::new(run.clone(), style))?
+                    };
+                    if k == 0 {
+                        anno.label(&s.label).legend(key);
+                    }
+                }
+            }
+            if s.markers || !line {
+                let anno = chart.draw_series(runs.iter().flatten().map(|&p| Circle::new(p, 4, style.color.filled())))?;
+                if !line {
+                    anno.label(&s.label).legend(key);
+                }
             }
             if let Some(sd) = &s.sd {
                 let bars = s.points.iter().zip(sd).filter(|(p, d)| p.1.is_finite() && d.is_finite());
@@ -188,7 +448,7 @@ impl Figure for Lines {
         if self.series.iter().any(|s| !s.label.is_empty()) {
             chart
                 .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
+                .position(self.legend.clone())
                 .label_font((FONT, legend))
                 .background_style(WHITE.mix(0.85))
                 .border_style(RGBColor(160, 160, 160))

@@ -5,12 +5,15 @@
 //!   (`swarm.gif`);
 //! - a sweep: RMSE and effort over time with one line per grid point (mean over seeds), and
 //!   the final RMSE over the grid (`final_rmse`): against the parameter for a one-key grid, or
-//!   as a map over (omega, eps) for an `flow.omega` x `flow.eps` grid.
+//!   as a map over (omega, eps) for an `flow.omega` x `flow.eps` grid;
+//! - a profile (`harness profile`): the hops' latency percentiles, the tick against the swarm
+//!   size and each run's per-tick timeline, in `profile`.
 //!
 //! Everything is read back from the files a run writes, so a run directory from either mode,
 //! a sweep's or one copied from another machine plots the same.
 
 pub mod figure;
+pub mod profile;
 
 use std::path::{Path, PathBuf};
 
@@ -40,7 +43,7 @@ impl OverTime {
             OverTime::Rmse => ("Population RMSE", "RMSE (robots per cell)"),
             OverTime::Effort => ("Cumulative control effort per robot", "mean integral of |u| dt (length units)"),
         };
-        Lines { title: format!("{title}: {of}"), x_desc: "t (time units)".into(), y_desc: y_desc.into(), series, marks: Vec::new() }
+        Lines { title: format!("{title}: {of}"), x_desc: "t (time units)".into(), y_desc: y_desc.into(), series, ..Lines::default() }
     }
 
     /// The file stem of its chart.
@@ -143,8 +146,13 @@ pub fn plot_dir(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         plot_sweep(dir)
     } else if dir.join("summary.json").exists() {
         plot_run(dir)
+    } else if dir.join("profile.json").exists() {
+        profile::draw(dir)
     } else {
-        bail!("`{}` is neither a run directory (no summary.json) nor a sweep directory (no sweep.json)", dir.display())
+        bail!(
+            "`{}` is neither a run directory (no summary.json), a sweep directory (no sweep.json) nor a profile (no profile.json)",
+            dir.display()
+        )
     }
 }
 
@@ -382,7 +390,7 @@ fn final_rmse_line(index: &SweepIndex, means: &[Mean]) -> Option<Lines> {
         x_desc: key.clone(),
         y_desc: "final RMSE (robots per cell)".into(),
         series: vec![series],
-        marks: Vec::new(),
+        ..Lines::default()
     })
 }
 
