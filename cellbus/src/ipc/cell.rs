@@ -24,10 +24,30 @@
 //! The barrier in 1-2 is what makes it exact: no auctioneer can let go while a bid is on its
 //! way to it. A robot is a member of at most one cell bus, the one of the cell it bid in, and
 //! leaves it at the first tick it is elsewhere (after deciding, on the tick after an auction).
+//! A member makes its bid publisher only once the role is settled (its claim returned): a
+//! publisher made then connects to the auctioneer's subscriber, which is registered by then,
+//! so its bids reach it.
+//!
+//! Cost. Every service is sized for N, since any cell may hold every robot, but what a join,
+//! a claim and a round cost must grow with the P members of the cell, not with N, and a
+//! racing claim must cost little: in the first auction every robot joins at once, and on two
+//! cores one process's work is slowed by the number of runnable processes.
+//! - The set publisher's pool holds `SET_SAMPLES` sets of up to N bids in one fixed segment.
+//!   iceoryx2's default for N subscribers, 2N + 1 samples in up to 255 growing segments, gave
+//!   every member's connection a megabyte of bookkeeping at N = 2000: making the publisher
+//!   with 125 members took 128 ms, now 3 ms.
+//! - A claim that loses a race has built a whole bids subscriber, which connects to every bid
+//!   publisher there is. With the publishers made at join that was 8 ms per racer in a cell
+//!   of 125, a second of CPU per cell in the first auction; made after the claim, the racers
+//!   of a first auction find next to none.
+//!
+//! What remains is about 0.5 ms of CPU per join (three service opens, a subscriber and a
+//! listener, independent of N and P) and, for the auctioneer, some 40 us per member.
 
 use std::time::{Duration, Instant};
 
 use cellmap::CellId;
+use iceoryx2::port::LoanError;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -54,8 +74,26 @@ fn err(service: String) -> impl Fn(String) -> CellError {
     move |message| CellError { service: service.clone(), message }
 }
 
-/// Room in the first set segment, in bids; it grows (powers of two) for bigger cells.
-const INITIAL_SET_LEN: usize = 64;
+/// Samples in the auctioneer's set pool. iceoryx2 would reserve the worst case, two per
+/// subscriber (one queued, one read), 2N + 1 in all, and every member's connection carries a
+/// used-chunk list of that length per segment. Here every set goes to every member and
+/// replaces the one queued there, so all queues hold the same, latest set; besides it only the
+/// loan and a set some member is reading at that moment (a few microseconds after a set came)
+/// are in use. Should members still hold them all, the auctioneer renews its publisher
+/// (`round_set`).
+const SET_SAMPLES: usize = 8;
+
+/// The auctioneer's set publisher: one segment of `SET_SAMPLES` sets of up to `robots` bids
+/// each, so it never grows (a cell holds at most every robot).
+fn set_publisher(set: &SetFactory, cell: CellId, robots: usize) -> Result<Publisher<Srv, [Bid], ()>, CellError> {
+    set.publisher_builder()
+        .initial_max_slice_len(robots)
+        .allocation_strategy(AllocationStrategy::Static)
+        .override_sample_preallocation(|_| SET_SAMPLES)
+        .max_loaned_samples(1)
+        .create()
+        .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the publisher: {x:?}") })
+}
 
 /// How to reach a cell's bus; sized for a swarm of `robots`, since every robot may crowd into
 /// one cell.
@@ -82,7 +120,8 @@ pub struct Membership {
     bids: BidsFactory,
     set: SetFactory,
     ready: EventFactory,
-    bids_out: Publisher<Srv, Bid, ()>,
+    // Made once the role is settled (see the module's "Cost").
+    bids_out: std::cell::OnceCell<Publisher<Srv, Bid, ()>>,
     set_in: Subscriber<Srv, [Bid], ()>,
     set_ready: Listener<Srv>,
     auctioneer: Option<Auctioneer>,
@@ -92,6 +131,8 @@ struct Auctioneer {
     bids_in: Subscriber<Srv, Bid, ()>,
     set_out: Publisher<Srv, [Bid], ()>,
     set_ready: Notifier<Srv>,
+    /// The most bids a set can hold: N.
+    set_len: usize,
 }
 
 impl std::fmt::Debug for Membership {
@@ -170,16 +211,12 @@ impl CellBus {
         Ok(CellServices { _held: held })
     }
 
-    /// Join `cell`'s bus as a member (publisher of bids, subscriber of sets).
+    /// Join `cell`'s bus as a member: subscriber of sets and listener of set-ready. Its bid
+    /// publisher comes with `claim` (or the first `publish`), once the role is settled.
     pub fn join(&self, node: &Node<Srv>, cell: CellId) -> Result<Membership, CellError> {
         let bids = self.bids(node, cell)?;
         let set = self.set(node, cell)?;
         let ready = self.set_ready(node, cell)?;
-        let bids_out = bids
-            .publisher_builder()
-            .max_loaned_samples(1)
-            .create()
-            .map_err(|x| CellError { service: names::cell_bids(cell), message: format!("cannot create the publisher: {x:?}") })?;
         let set_in = set
             .subscriber_builder()
             .create()
@@ -188,12 +225,19 @@ impl CellBus {
             .listener_builder()
             .create()
             .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the listener: {x:?}") })?;
-        Ok(Membership { cell, bids, set, ready, bids_out, set_in, set_ready, auctioneer: None })
+        Ok(Membership { cell, bids, set, ready, bids_out: std::cell::OnceCell::new(), set_in, set_ready, auctioneer: None })
     }
 
     /// Take `member`'s cell's auctioneer role unless another member holds it. True when
-    /// `member` holds it afterwards.
+    /// `member` holds it afterwards. Either way the cell's auctioneer then takes `member`'s
+    /// bids.
     pub fn claim(&self, member: &mut Membership) -> Result<bool, CellError> {
+        let holds = self.take_role(member)?;
+        member.bids_out()?;
+        Ok(holds)
+    }
+
+    fn take_role(&self, member: &mut Membership) -> Result<bool, CellError> {
         use iceoryx2::service::port_factory::PortFactory as _;
         if member.auctioneer.is_some() {
             return Ok(true);
@@ -209,20 +253,13 @@ impl CellBus {
             Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers) => return Ok(false),
             Err(x) => return Err(CellError { service: names::cell_bids(cell), message: format!("cannot create the subscriber: {x:?}") }),
         };
-        let set_out = member
-            .set
-            .publisher_builder()
-            .initial_max_slice_len(INITIAL_SET_LEN)
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .max_loaned_samples(1)
-            .create()
-            .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the publisher: {x:?}") })?;
+        let set_out = set_publisher(&member.set, cell, self.robots)?;
         let set_ready = member
             .ready
             .notifier_builder()
             .create()
             .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the notifier: {x:?}") })?;
-        member.auctioneer = Some(Auctioneer { bids_in, set_out, set_ready });
+        member.auctioneer = Some(Auctioneer { bids_in, set_out, set_ready, set_len: self.robots });
         Ok(true)
     }
 }
@@ -236,9 +273,34 @@ impl Membership {
         self.auctioneer.is_some()
     }
 
+    /// The bid publisher, made at the first call.
+    fn bids_out(&self) -> Result<&Publisher<Srv, Bid, ()>, CellError> {
+        if let Some(p) = self.bids_out.get() {
+            return Ok(p);
+        }
+        let p = self
+            .bids
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|x| CellError { service: names::cell_bids(self.cell), message: format!("cannot create the publisher: {x:?}") })?;
+        Ok(self.bids_out.get_or_init(|| p))
+    }
+
+    /// Replace the auctioneer's set publisher by a new one, with a new pool. The old one goes
+    /// first: the service admits one publisher.
+    fn renew_set_publisher(&mut self) -> Result<(), CellError> {
+        if let Some(Auctioneer { bids_in, set_out, set_ready, set_len }) = self.auctioneer.take() {
+            drop(set_out);
+            let set_out = set_publisher(&self.set, self.cell, set_len)?;
+            self.auctioneer = Some(Auctioneer { bids_in, set_out, set_ready, set_len });
+        }
+        Ok(())
+    }
+
     /// Publish this robot's bid; returns how many auctioneers it reached (1 when all is well).
     pub fn publish(&self, bid: &Bid) -> Result<usize, CellError> {
-        self.bids_out
+        self.bids_out()?
             .send_copy(*bid)
             .map_err(|x| CellError { service: names::cell_bids(self.cell), message: format!("cannot send: {x:?}") })
     }
@@ -249,20 +311,35 @@ impl Membership {
     pub fn round_set(&mut self, round: u64, deadline: Instant, out: &mut Vec<Bid>) -> Result<bool, CellError> {
         out.clear();
         let cell = self.cell;
-        if let Some(a) = &self.auctioneer {
+        if let Some(a) = self.auctioneer.as_mut() {
             let e = err(names::cell_bids(cell));
             while let Some(sample) = a.bids_in.receive().map_err(|x| e(format!("cannot receive: {x:?}")))? {
                 let bid = *sample.payload();
-                if bid.round == round && bid.cell == cell.0 {
+                // A robot id beyond the swarm (only a rogue sends one) would not fit the set.
+                if bid.round == round && bid.cell == cell.0 && (bid.robot as usize) < a.set_len {
                     out.push(bid);
                 }
             }
             out.sort_by_key(|b| b.robot);
             out.dedup_by_key(|b| b.robot);
             let e = err(names::cell_set(cell));
-            let sample = a.set_out.loan_slice_uninit(out.len()).map_err(|x| e(format!("cannot loan {} bids: {x:?}", out.len())))?;
+            let sample = match a.set_out.loan_slice_uninit(out.len()) {
+                Ok(sample) => sample,
+                // Members still hold every set of the pool (see `SET_SAMPLES`). A new publisher
+                // has a new pool and connects to every member as it is made; the sets members
+                // hold stay mapped for them.
+                Err(LoanError::OutOfMemory) => {
+                    tracing::warn!(cell = cell.0, round, "members hold every set of the pool; renewing the set publisher");
+                    self.renew_set_publisher()?;
+                    let a = self.auctioneer.as_ref().ok_or_else(|| e("the role was lost while renewing the set publisher".into()))?;
+                    a.set_out.loan_slice_uninit(out.len()).map_err(|x| e(format!("cannot loan {} bids: {x:?}", out.len())))?
+                }
+                Err(x) => return Err(e(format!("cannot loan {} bids: {x:?}", out.len()))),
+            };
             sample.write_from_slice(out).send().map_err(|x| e(format!("cannot send: {x:?}")))?;
-            a.set_ready.notify().map_err(|x| err(names::cell_set_ready(cell))(format!("cannot notify: {x:?}")))?;
+            if let Some(a) = &self.auctioneer {
+                a.set_ready.notify().map_err(|x| err(names::cell_set_ready(cell))(format!("cannot notify: {x:?}")))?;
+            }
             return Ok(true);
         }
         let e = err(names::cell_set(cell));
@@ -376,6 +453,36 @@ mod tests {
         let expected: Vec<Bid> = (0..P as u32).map(|r| bid(r, 3)).collect();
         for (_, set) in &results {
             assert_eq!(set, &expected, "every member sees the round's bids, sorted, without the stale one");
+        }
+    }
+
+    #[test]
+    fn the_auctioneer_keeps_publishing_while_members_hold_on_to_old_sets() {
+        // Members each holding a set of a different round, more sets than the pool has:
+        // the auctioneer still publishes every round, and every set stays readable.
+        let ns = scratch("hold", 16);
+        let node = crate::ipc::link::node(&ns.0, "n").expect("node");
+        let bus = CellBus::new(16);
+        let mut auctioneer = bus.join(&node, CellId(0)).expect("join");
+        assert!(bus.claim(&mut auctioneer).expect("claim"));
+        let holders: Vec<Membership> = (0..SET_SAMPLES + 2).map(|_| bus.join(&node, CellId(0)).expect("join")).collect();
+        let mut reader = bus.join(&node, CellId(0)).expect("join");
+        assert!(!bus.claim(&mut reader).expect("claim"));
+        let mut held = Vec::new();
+        let mut set = Vec::new();
+        for (round, holder) in (1u64..).zip(&holders) {
+            auctioneer.publish(&bid(0, round)).expect("bid");
+            assert!(auctioneer.round_set(round, Instant::now(), &mut set).expect("publish"), "round {round}");
+            // A renewed publisher's first set may come after the old one's last.
+            let sample = std::iter::from_fn(|| holder.set_in.receive().expect("receive"))
+                .find(|s| s.payload().first().is_some_and(|b| b.round == round))
+                .expect("the round's set");
+            held.push((round, sample));
+            assert!(reader.round_set(round, Instant::now() + Duration::from_secs(5), &mut set).expect("set"), "round {round}");
+            assert_eq!(set, vec![bid(0, round)]);
+        }
+        for (round, sample) in &held {
+            assert_eq!(sample.payload(), &[bid(0, *round)][..], "a held set is intact");
         }
     }
 
