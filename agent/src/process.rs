@@ -111,7 +111,10 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
             },
         };
         let tick = msg.sample.tick;
-        drop(retired.take());
+        // Dropped in place: a membership is 3 KB, and `take` would copy it every tick.
+        if retired.is_some() {
+            retired = None;
+        }
         match msg.kind() {
             Some(ToRobotKind::Sample) => {}
             Some(ToRobotKind::Stop) => return Ok(leave(&spec, robot, hops.as_ref(), first_sample.as_ref())),

@@ -109,8 +109,10 @@ impl std::fmt::Debug for WorldLink {
     }
 }
 
-/// How often a robot waiting for the world checks that the world process still runs.
-const WORLD_CHECK: Duration = Duration::from_millis(50);
+/// How often a robot waiting for the world checks that the world process still runs. Each
+/// check is a wake-up: at N = 2000, where a tick takes 30-50 ms, a 50 ms check woke most
+/// robots a second time in many ticks (CPU per tick 98 ms against 66-72 ms at 200 ms).
+const WORLD_CHECK: Duration = Duration::from_millis(200);
 
 /// A bounded wait slice, so a stop request is seen within this long.
 const SLICE: Duration = Duration::from_millis(50);
