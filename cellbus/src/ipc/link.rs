@@ -111,8 +111,9 @@ impl std::fmt::Debug for WorldLink {
 
 /// How often a robot waiting for the world checks that the world process still runs. Each
 /// check is a wake-up: at N = 2000, where a tick takes 30-50 ms, a 50 ms check woke most
-/// robots a second time in many ticks (CPU per tick 98 ms against 66-72 ms at 200 ms).
-const WORLD_CHECK: Duration = Duration::from_millis(200);
+/// robots a second time in many ticks (CPU per tick 98 ms against 66-76 ms at 100-200 ms).
+/// At 100 ms, robots leave 0.12-0.14 s after their world's death.
+const WORLD_CHECK: Duration = Duration::from_millis(100);
 
 /// A bounded wait slice, so a stop request is seen within this long.
 const SLICE: Duration = Duration::from_millis(50);

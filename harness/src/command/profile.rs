@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
     /// Swarm sizes, comma separated.
-    #[arg(long = "robots", value_name = "N,N,..", default_value = "10,100,500")]
+    #[arg(long = "robots", value_name = "N,N,..", default_value = "10,100,500,1000,2000")]
     pub sizes: String,
     /// Control ticks per run (and per bare fan-out).
     #[arg(long, default_value_t = 300)]
