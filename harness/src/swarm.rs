@@ -703,10 +703,15 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
     let mut merged: std::collections::BTreeMap<String, Hop> = std::collections::BTreeMap::new();
     let mut robots = 0;
     let mut processes = Vec::new();
+    let mut each: Vec<(u32, cellbus::procstat::ProcStats)> = Vec::new();
     for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list `{}`", dir.display()))?.flatten() {
         let Ok(text) = std::fs::read_to_string(entry.path()) else { continue };
         let Ok(stored) = serde_json::from_str::<StoredHops>(&text) else { continue };
         robots += 1;
+        let robot = entry.path().file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u32>().ok());
+        if let (Some(r), Some(p)) = (robot, stored.process) {
+            each.push((r, p));
+        }
         processes.extend(stored.process);
         for (name, buckets) in &stored.hops {
             merged.entry(name.clone()).or_default().merge(&Hop::from_buckets(buckets));
@@ -718,6 +723,24 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
     report.robots_reporting = Some(robots);
     let world = report.resources.as_ref().map(|r| r.world).unwrap_or_default();
     report.resources = Some(cellbus::procstat::Resources::of(world, &processes, report.ticks));
+    // Every process's own reading, a row each, beside the summary.
+    each.sort_by_key(|(r, _)| *r);
+    let mut csv = String::from("process,robot,user_s,system_s,cpu_s,peak_rss_kib,rss_kib,fds,maps\n");
+    let mut row = |name: &str, robot: Option<u32>, p: &cellbus::procstat::ProcStats| {
+        use std::fmt::Write as _;
+        let robot = robot.map_or(String::new(), |r| r.to_string());
+        let _ = writeln!(
+            csv,
+            "{name},{robot},{},{},{},{},{},{},{}",
+            p.user_s, p.system_s, p.cpu_s, p.peak_rss_kib, p.rss_kib, p.fds, p.maps
+        );
+    };
+    row("world", None, &world);
+    for (r, p) in &each {
+        row("agent", Some(*r), p);
+    }
+    let resources = path.with_file_name("resources.csv");
+    std::fs::write(&resources, csv).with_context(|| format!("cannot write `{}`", resources.display()))?;
     std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("cannot write `{}`", path.display()))
 }
 

@@ -66,6 +66,13 @@ fn a_short_profile_writes_every_hop_to_json_and_csv_beside_the_bare_limit() {
     // The phases fit in the exchange (integration comes after it).
     assert!(ticks.iter().all(|r| r[1] + r[2] + r[3] <= r[5] + 3), "phases within the tick");
     assert!(ticks.iter().any(|r| r[8] == 1) && ticks.iter().any(|r| r[8] == 0), "auction ticks are marked");
+    // Every process's own reading: the world, then each robot.
+    let resources = sb.read("p/n20/resources.csv");
+    let rows: Vec<Vec<&str>> = resources.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 21, "{resources}");
+    assert_eq!(rows[0][0], "world");
+    assert!(rows[1..].iter().enumerate().all(|(i, r)| r[0] == "agent" && r[1] == i.to_string()), "{resources}");
+    assert!(rows.iter().all(|r| r[5].parse::<u64>().is_ok_and(|kib| kib > 1000)), "every peak RSS: {resources}");
     // The charts: percentile curves per hop, tick against N, the timeline.
     for chart in ["latency", "scaling", "timeline-n20"] {
         for ext in ["png", "svg"] {
