@@ -317,12 +317,17 @@ impl Scenario {
         }
     }
 
+    /// The scenario's flow model, as the world integrates it (and `harness ftle` reads it).
+    pub fn build_flow(&self) -> Result<Box<dyn crate::Flow>, SetupError> {
+        Ok(Box::new(crate::MultiGyre::new(self.flow.clone())))
+    }
+
     /// Everything a run starts from: the cell map, N-bar per cell and the world in its
     /// initial state. Both modes, and the harness planning the baseline, build it here.
     pub fn setup(&self) -> Result<Setup, SetupError> {
         let map = Arc::new(self.cell_map()?);
         let desired = self.desired_counts(&map)?;
-        let flow = Box::new(crate::MultiGyre::new(self.flow.clone()));
+        let flow = self.build_flow()?;
         let world =
             crate::World::new(flow, Arc::clone(&map), self.noise.clone(), self.physics.clone(), self.robots, self.seed, &self.initial)?;
         Ok(Setup { map, desired, world })
