@@ -8,18 +8,23 @@
 //! `scenario` reads and checks the run's description and `record` writes its results; both
 //! modes share them, so they produce the same files. `swarm` is the world process's loop (the
 //! `world` binary), which drives the core over `cellbus::ipc` with the robots in their own
-//! processes.
+//! processes. `gridded` is a flow given as data (frames on a grid), `piv` reads and writes
+//! PIV text records into it, and `tank` makes the synthetic stand-in for the paper's tank
+//! record.
 
 pub mod fault;
 pub mod flow;
+pub mod gridded;
 pub mod macroscopic;
 pub mod metrics;
 pub mod physics;
+pub mod piv;
 pub mod plan;
 pub mod record;
 pub mod rng;
 pub mod scenario;
 pub mod swarm;
+pub mod tank;
 pub mod world;
 
 pub use cellbus::latency;

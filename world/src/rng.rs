@@ -20,6 +20,9 @@ pub enum Purpose {
     Measurement = 3,
     /// Which robots a fault picks (the "robot" of the stream is the fault's index).
     Fault = 4,
+    /// The synthetic tank record's measurement noise and spurious vectors (the "robot" of the
+    /// stream is the frame's index).
+    TankNoise = 5,
 }
 
 /// The stream for (seed, robot, purpose).
