@@ -39,6 +39,9 @@ pub enum Command {
     /// A long multi-process run with a fault every few time units (kills, restarts,
     /// stalls), then the count of leaked processes, leaked shared memory and lost rows.
     Soak(command::soak::Args),
+    /// The finite-time Lyapunov exponent field of a scenario's flow on a grid (forward or
+    /// backward): ftle.csv, ftle.npy, ftle.json and a heat map with the cell boundaries.
+    Ftle(command::ftle::Args),
     /// Remove what dead runs (a harness that was SIGKILLed) left in /dev/shm; live runs are
     /// never touched.
     Clean(command::clean::Args),

@@ -3,6 +3,7 @@
 mod bad_input;
 mod docs;
 mod faults;
+mod ftle;
 mod in_process;
 mod plot;
 mod profile;

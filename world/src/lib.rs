@@ -14,6 +14,7 @@
 
 pub mod fault;
 pub mod flow;
+pub mod ftle;
 pub mod gridded;
 pub mod macroscopic;
 pub mod metrics;
@@ -30,6 +31,7 @@ pub mod world;
 pub use cellbus::latency;
 pub use cellmap as map;
 pub use flow::{Flow, FlowConfig, MultiGyre};
+pub use ftle::{Direction, FtleError, FtleField, FtleParams, ftle};
 pub use metrics::{Population, RunMetrics, Transition, effort_stats, percentile, rmse, transitions};
 pub use physics::{Boundary, NoiseConfig, NoiseScheme, PhysicsConfig};
 pub use world::{BuildWorldError, Initial, InitialKind, Quarantine, QuarantineReason, RobotStatus, Vehicle, World, WorldState};

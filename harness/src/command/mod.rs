@@ -3,6 +3,7 @@
 pub mod analyse;
 pub mod bench;
 pub mod clean;
+pub mod ftle;
 pub mod plot;
 pub mod profile;
 pub mod reproduce;

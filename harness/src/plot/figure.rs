@@ -707,3 +707,109 @@ impl Figure for Swarm<'_> {
         Ok(())
     }
 }
+
+/// Viridis, from 9 anchors interpolated linearly: dark violet for low values, yellow for high;
+/// perceptually even and readable in grey.
+fn viridis(h: f64) -> RGBColor {
+    const ANCHORS: [(f64, f64, f64); 9] = [
+        (68.0, 1.0, 84.0),
+        (71.0, 44.0, 122.0),
+        (59.0, 81.0, 139.0),
+        (44.0, 113.0, 142.0),
+        (33.0, 144.0, 141.0),
+        (39.0, 173.0, 129.0),
+        (92.0, 200.0, 99.0),
+        (170.0, 220.0, 50.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let t = h.clamp(0.0, 1.0) * (ANCHORS.len() - 1) as f64;
+    let k = (t.floor() as usize).min(ANCHORS.len() - 2);
+    let f = t - k as f64;
+    let (a, b) = (ANCHORS[k], ANCHORS[k + 1]);
+    let lerp = |p: f64, q: f64| (p + (q - p) * f).round() as u8;
+    RGBColor(lerp(a.0, b.0), lerp(a.1, b.1), lerp(a.2, b.2))
+}
+
+/// A scalar field on a regular grid over the workspace, a shaded box around each node, with a
+/// colour bar and the cell boundaries drawn over it: the paper's Fig. 1b and 12 (an FTLE
+/// field). Neighbouring boxes of one row that get the same of 256 shades are drawn as one, so
+/// the SVG stays small.
+#[derive(Debug, Clone)]
+pub struct HeatMap {
+    pub title: String,
+    /// The rectangle the grid spans; its first and last nodes lie on its edges.
+    pub region: cellmap::Rect,
+    pub nx: usize,
+    pub ny: usize,
+    /// `values[j * nx + i]` at node (i, j), rows from the bottom; a non-finite value is grey.
+    pub values: Vec<f64>,
+    /// Cell boundaries to draw over the field.
+    pub map: Option<CellMap>,
+    /// What the values are, beside the colour bar.
+    pub value_desc: String,
+}
+
+/// The shades of a `HeatMap`, less one: fewer shades merge more boxes (the SVG of a 201 x 201
+/// field is 2.5 MB with 64 against 3.2 MB with 256), and 64 steps of viridis show no bands.
+const SHADES: f64 = 63.0;
+
+impl Figure for HeatMap {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn<DB> {
+        let finite = || self.values.iter().copied().filter(|v| v.is_finite());
+        let (lo, hi) = (finite().fold(f64::INFINITY, f64::min), finite().fold(f64::NEG_INFINITY, f64::max));
+        let (lo, hi) = if lo.is_finite() { (lo, if hi > lo { hi } else { lo + 1e-12 }) } else { (0.0, 1.0) };
+        let shade = |v: f64| -> Option<u8> { v.is_finite().then(|| (SHADES * (v - lo) / (hi - lo)).round().clamp(0.0, SHADES) as u8) };
+        let colour_of = |s: Option<u8>| s.map_or(RGBColor(200, 200, 200), |s| viridis(f64::from(s) / SHADES));
+
+        let (plot, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(130));
+        let b = &self.region;
+        let mut chart = map_chart(&plot, &self.title, 20, b)?;
+        let (nx, ny) = (self.nx.max(2), self.ny.max(2));
+        let (dx, dy) = (b.width() / (nx - 1) as f64, b.height() / (ny - 1) as f64);
+        let edge = |a: f64, k: usize, d: f64, lo: f64, hi: f64| (a + (k as f64 - 0.5) * d).clamp(lo, hi);
+        for (j, row) in self.values.chunks(self.nx.max(1)).enumerate().take(ny) {
+            let (y0, y1) = (edge(b.y0, j, dy, b.y0, b.y1), edge(b.y0, j + 1, dy, b.y0, b.y1));
+            let mut start = 0;
+            while start < row.len() {
+                let s = shade(row[start]);
+                let mut end = start + 1;
+                while end < row.len() && shade(row[end]) == s {
+                    end += 1;
+                }
+                let (x0, x1) = (edge(b.x0, start, dx, b.x0, b.x1), edge(b.x0, end, dx, b.x0, b.x1));
+                chart.draw_series(std::iter::once(Rectangle::new([(x0, y0), (x1, y1)], colour_of(s).filled())))?;
+                start = end;
+            }
+        }
+        if let Some(map) = &self.map {
+            // A white line under a black one: visible on dark and light shades alike.
+            for i in 0..map.len() {
+                let (p0, p1) = rect(map, i);
+                chart.draw_series(std::iter::once(Rectangle::new([p0, p1], WHITE.stroke_width(3))))?;
+                chart.draw_series(std::iter::once(Rectangle::new([p0, p1], BLACK.stroke_width(1))))?;
+            }
+        }
+
+        // The colour bar, its ends level with the map's.
+        let mut key = ChartBuilder::on(&bar)
+            .margin(10)
+            .margin_top(38)
+            .x_label_area_size(40)
+            .right_y_label_area_size(70)
+            .build_cartesian_2d(0.0..1.0, lo..hi)?;
+        key.configure_mesh()
+            .disable_mesh()
+            .disable_x_axis()
+            .y_desc(&self.value_desc)
+            .y_labels(8)
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 15))
+            .draw()?;
+        let steps = 128;
+        key.draw_series((0..steps).map(|k| {
+            let (a, z) = (f64::from(k) / f64::from(steps), f64::from(k + 1) / f64::from(steps));
+            Rectangle::new([(0.0, lo + a * (hi - lo)), (1.0, lo + z * (hi - lo))], viridis(0.5 * (a + z)).filled())
+        }))?;
+        Ok(())
+    }
+}
