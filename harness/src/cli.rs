@@ -45,6 +45,9 @@ pub enum Command {
     /// Remove what dead runs (a harness that was SIGKILLed) left in /dev/shm; live runs are
     /// never touched.
     Clean(command::clean::Args),
+    /// Flow records: `synth-tank OUT` writes the synthetic stand-in for the paper's tank PIV
+    /// record (SYNTHETIC, not measured) with a scenario that runs on it.
+    Flow(command::flow::Args),
     /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
     #[command(hide = true)]
     FanoutChild,
@@ -53,7 +56,7 @@ pub enum Command {
 /// Which scenario, and what the command line changes in it.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ScenarioArgs {
-    /// A built-in scenario (ring, block, l-shape, passive, baseline) or a TOML file. Default: ring.
+    /// A built-in scenario (ring, block, l-shape, passive, baseline, tank) or a TOML file. Default: ring.
     pub scenario: Option<String>,
     /// Override the scenario's seed.
     #[arg(long)]

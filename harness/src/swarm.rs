@@ -729,11 +729,8 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
     let mut row = |name: &str, robot: Option<u32>, p: &cellbus::procstat::ProcStats| {
         use std::fmt::Write as _;
         let robot = robot.map_or(String::new(), |r| r.to_string());
-        let _ = writeln!(
-            csv,
-            "{name},{robot},{},{},{},{},{},{},{}",
-            p.user_s, p.system_s, p.cpu_s, p.peak_rss_kib, p.rss_kib, p.fds, p.maps
-        );
+        let _ =
+            writeln!(csv, "{name},{robot},{},{},{},{},{},{},{}", p.user_s, p.system_s, p.cpu_s, p.peak_rss_kib, p.rss_kib, p.fds, p.maps);
     };
     row("world", None, &world);
     for (r, p) in &each {

@@ -22,7 +22,7 @@ pub trait Flow: Send + Sync + std::fmt::Debug {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FlowConfig {
-    /// The flow model. Only `multi-gyre` today.
+    /// The flow model: `multi-gyre` (eq. (2)) or `gridded` (a record, `[flow.data]`).
     pub kind: FlowKind,
     /// Velocity amplitude A. Default 0.5.
     #[serde(rename = "A")]
@@ -41,6 +41,10 @@ pub struct FlowConfig {
     pub cols: u32,
     /// Gyre rows. Default 4.
     pub rows: u32,
+    /// `gridded` only: where the record comes from. `cols` x `rows` cells then tile its
+    /// workspace, and the multi-gyre fields above are unused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub data: Option<crate::gridded::FlowData>,
 }
 
 /// Which flow model a `[flow]` table describes.
@@ -48,18 +52,23 @@ pub struct FlowConfig {
 #[serde(rename_all = "kebab-case")]
 pub enum FlowKind {
     MultiGyre,
+    Gridded,
 }
 
 impl Default for FlowConfig {
     fn default() -> FlowConfig {
-        FlowConfig { kind: FlowKind::MultiGyre, a: 0.5, s: 20.0, mu: 0.005, eps: 0.0, omega: 0.0, psi: 0.0, cols: 4, rows: 4 }
+        FlowConfig { kind: FlowKind::MultiGyre, a: 0.5, s: 20.0, mu: 0.005, eps: 0.0, omega: 0.0, psi: 0.0, cols: 4, rows: 4, data: None }
     }
 }
 
 impl FlowConfig {
-    /// The workspace rectangle.
+    /// The workspace rectangle: the gyre grid's, or a gridded record's `workspace` (filled in
+    /// from the record when the scenario is resolved).
     pub fn bounds(&self) -> Rect {
-        Rect { x0: 0.0, y0: 0.0, x1: f64::from(self.cols) * self.s, y1: f64::from(self.rows) * self.s }
+        match (&self.kind, self.data.as_ref().and_then(|d| d.workspace)) {
+            (FlowKind::Gridded, Some([x0, y0, x1, y1])) => Rect { x0, y0, x1, y1 },
+            _ => Rect { x0: 0.0, y0: 0.0, x1: f64::from(self.cols) * self.s, y1: f64::from(self.rows) * self.s },
+        }
     }
 }
 

@@ -225,6 +225,148 @@ impl Flow for GriddedFlow {
     }
 }
 
+/// Where a gridded flow's record comes from: the scenario's `[flow.data]` table.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlowData {
+    /// `piv` (PIV text files) or `synthetic-tank` (the synthetic tank record, made in memory
+    /// from `tank`, exactly as `harness flow synth-tank` writes it).
+    pub format: DataFormat,
+    /// PIV: a manifest (`time,file` lines) or a glob of frame files (`*`, `?` in the file
+    /// name). A relative path is taken from the scenario file's directory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frames: Option<String>,
+    /// With a glob: seconds between frames, and the first frame's time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame_dt: Option<f64>,
+    pub t0: f64,
+    /// Metres per unit of the files' x and y.
+    pub length_scale: f64,
+    /// (m/s) per unit of the files' u and v (for pixels per frame: metres per pixel times
+    /// frames per second).
+    pub velocity_scale: f64,
+    /// The files' y axis points down (image convention): mirror it so y points up.
+    pub y_down: bool,
+    /// A value standing for "no measurement" besides NaN.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fill_value: Option<f64>,
+    pub outside: Outside,
+    pub after: After,
+    /// Use the temporal mean of the record: a steady flow.
+    pub mean: bool,
+    /// The rectangle `[x0, y0, x1, y1]` (m) the cells tile; default the record's extent,
+    /// filled in when the scenario is resolved.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub workspace: Option<[f64; 4]>,
+    /// `synthetic-tank`: its parameters (every one has a default; `world/src/tank.rs`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tank: Option<crate::tank::TankParams>,
+}
+
+/// The formats a record may come in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DataFormat {
+    #[default]
+    Piv,
+    SyntheticTank,
+}
+
+impl Default for FlowData {
+    fn default() -> FlowData {
+        FlowData {
+            format: DataFormat::Piv,
+            frames: None,
+            frame_dt: None,
+            t0: 0.0,
+            length_scale: 1.0,
+            velocity_scale: 1.0,
+            y_down: false,
+            fill_value: None,
+            outside: Outside::Zero,
+            after: After::Hold,
+            mean: false,
+            workspace: None,
+            tank: None,
+        }
+    }
+}
+
+impl FlowData {
+    /// Take a relative `frames` path from `dir` (the scenario file's directory).
+    pub fn anchor(&mut self, dir: &std::path::Path) {
+        if let Some(f) = &self.frames
+            && std::path::Path::new(f).is_relative()
+        {
+            self.frames = Some(dir.join(f).display().to_string());
+        }
+    }
+
+    /// Load the record (once per process for the same table: runs of a sweep share it), with
+    /// what the reader found. Errors name the field or the file and the fix.
+    pub fn load(&self) -> Result<(std::sync::Arc<GriddedFlow>, crate::piv::ReadReport), String> {
+        use std::collections::HashMap;
+        use std::sync::{Arc, Mutex, OnceLock};
+        type Loaded = (Arc<GriddedFlow>, crate::piv::ReadReport);
+        static CACHE: OnceLock<Mutex<HashMap<String, Loaded>>> = OnceLock::new();
+        // The workspace does not change the record.
+        let key = format!("{:?}", FlowData { workspace: None, ..self.clone() });
+        let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+        if let Some(hit) = cache.lock().ok().and_then(|c| c.get(&key).cloned()) {
+            return Ok(hit);
+        }
+        let (flow, report) = match self.format {
+            DataFormat::Piv => {
+                let frames = self.frames.as_deref().ok_or("flow.data.frames: give the manifest or a glob of the PIV files")?;
+                let is_glob = frames.contains('*') || frames.contains('?');
+                let list = if is_glob {
+                    let dt = self.frame_dt.ok_or_else(|| {
+                        format!("flow.data.frames `{frames}` is a glob: give flow.data.frame_dt (seconds between frames), or list the frames with times in a manifest")
+                    })?;
+                    crate::piv::Frames::Glob { pattern: frames.into(), t0: self.t0, dt }
+                } else {
+                    crate::piv::Frames::Manifest(frames.into())
+                };
+                let options = crate::piv::PivOptions {
+                    length_scale: self.length_scale,
+                    velocity_scale: self.velocity_scale,
+                    y_down: self.y_down,
+                    fill_value: self.fill_value,
+                    outside: self.outside,
+                    after: self.after,
+                };
+                crate::piv::read(&list, &options).map_err(|e| format!("flow.data: {e}"))?
+            }
+            DataFormat::SyntheticTank => {
+                let params = self.tank.clone().unwrap_or_default();
+                let record = params.generate().map_err(|e| format!("flow.data.tank.{e}"))?;
+                let filled = record.flags.iter().flatten().filter(|f| **f).count();
+                let report =
+                    crate::piv::ReadReport { frames: record.frames.len(), nx: record.x.len(), ny: record.y.len(), filled, masked: 0 };
+                (record.flow(self.outside, self.after).map_err(|e| format!("flow.data: {e}"))?, report)
+            }
+        };
+        let flow = Arc::new(if self.mean { flow.mean() } else { flow });
+        if report.filled > 0 {
+            tracing::info!(filled = report.filled, frames = report.frames, "missing vectors of the record filled from their neighbours");
+        }
+        if let Ok(mut c) = cache.lock() {
+            c.insert(key, (Arc::clone(&flow), report.clone()));
+        }
+        Ok((flow, report))
+    }
+}
+
+impl Flow for std::sync::Arc<GriddedFlow> {
+    fn velocity(&self, p: Point, t: f64) -> Point {
+        self.as_ref().velocity(p, t)
+    }
+
+    fn bounds(&self) -> Rect {
+        self.as_ref().bounds()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

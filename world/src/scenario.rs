@@ -113,12 +113,13 @@ impl Default for Scenario {
 }
 
 /// The built-in scenarios, embedded from `world/scenarios/`.
-pub const BUILTIN: [(&str, &str); 5] = [
+pub const BUILTIN: [(&str, &str); 6] = [
     ("ring", include_str!("../scenarios/ring.toml")),
     ("block", include_str!("../scenarios/block.toml")),
     ("l-shape", include_str!("../scenarios/l-shape.toml")),
     ("passive", include_str!("../scenarios/passive.toml")),
     ("baseline", include_str!("../scenarios/baseline.toml")),
+    ("tank", include_str!("../scenarios/tank.toml")),
 ];
 
 /// The largest swarm a scenario may ask for.
@@ -183,6 +184,9 @@ pub enum SetupError {
     /// The initial distribution names cells the map does not have.
     #[error("cannot build the world")]
     World(#[from] crate::BuildWorldError),
+    /// A gridded flow's record cannot be read.
+    #[error("cannot load the flow record: {0}")]
+    Data(String),
 }
 
 /// A scenario and where it came from.
@@ -219,9 +223,37 @@ pub fn resolve(name: Option<&str>, overrides: &Overrides) -> Result<Resolved, Sc
             (path.display().to_string(), text)
         }
     };
-    let scenario = parse(&source, &text, overrides)?;
+    let mut scenario = parse(&source, &text, overrides)?;
+    let dir = BUILTIN.iter().all(|(n, _)| *n != name).then(|| Path::new(name).parent().map(Path::to_path_buf)).flatten();
+    complete(&source, &mut scenario, dir.as_deref())?;
     validate(&source, &scenario)?;
     Ok(Resolved { scenario, source })
+}
+
+/// Fill in what a scenario leaves to its data: a gridded record's relative paths are taken
+/// from `dir` (the scenario file's directory; made absolute, so the run directory's copy
+/// reads the same files), and its workspace defaults to the record's extent.
+pub fn complete(source: &str, s: &mut Scenario, dir: Option<&Path>) -> Result<(), ScenarioError> {
+    if s.flow.kind != crate::flow::FlowKind::Gridded {
+        return Ok(());
+    }
+    let Some(data) = s.flow.data.as_mut() else { return Ok(()) };
+    let base = match dir.filter(|d| !d.as_os_str().is_empty()) {
+        Some(d) => d.canonicalize().unwrap_or_else(|_| d.to_path_buf()),
+        None => std::env::current_dir().unwrap_or_default(),
+    };
+    data.anchor(&base);
+    if data.workspace.is_none() {
+        let (flow, _) = data.load().map_err(|message| ScenarioError::Invalid {
+            source_name: source.to_string(),
+            path: "flow.data".into(),
+            value: data.frames.clone().unwrap_or_else(|| format!("{:?}", data.format)),
+            allowed: message,
+        })?;
+        let b = crate::Flow::bounds(&flow);
+        data.workspace = Some([b.x0, b.y0, b.x1, b.y1]);
+    }
+    Ok(())
 }
 
 /// Parse scenario text and apply the overrides, without validation.
@@ -319,7 +351,11 @@ impl Scenario {
 
     /// The scenario's flow model, as the world integrates it (and `harness ftle` reads it).
     pub fn build_flow(&self) -> Result<Box<dyn crate::Flow>, SetupError> {
-        Ok(Box::new(crate::MultiGyre::new(self.flow.clone())))
+        match (&self.flow.kind, &self.flow.data) {
+            (crate::flow::FlowKind::Gridded, Some(data)) => Ok(Box::new(data.load().map_err(SetupError::Data)?.0)),
+            (crate::flow::FlowKind::Gridded, None) => Err(SetupError::Data("flow.kind = \"gridded\" needs a [flow.data] table".into())),
+            (crate::flow::FlowKind::MultiGyre, _) => Ok(Box::new(crate::MultiGyre::new(self.flow.clone()))),
+        }
     }
 
     /// Everything a run starts from: the cell map, N-bar per cell and the world in its
@@ -355,6 +391,77 @@ impl Scenario {
 }
 
 /// Check everything a run relies on; the error names the key and what is allowed.
+/// A gridded flow's `[flow.data]`: its numbers, its record (loaded, so bad data is refused
+/// before anything runs) and its workspace within the record.
+fn validate_data(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
+    use crate::flow::FlowKind;
+    let bad = |path: &str, value: &dyn std::fmt::Display, allowed: &str| ScenarioError::Invalid {
+        source_name: source.to_string(),
+        path: path.to_string(),
+        value: value.to_string(),
+        allowed: allowed.to_string(),
+    };
+    let data = match (&s.flow.kind, &s.flow.data) {
+        (FlowKind::MultiGyre, None) => return Ok(()),
+        (FlowKind::MultiGyre, Some(_)) => {
+            return Err(bad("flow.data", &"a table", "is read only with flow.kind = \"gridded\"; remove it or set the kind"));
+        }
+        (FlowKind::Gridded, None) => {
+            return Err(bad(
+                "flow.kind",
+                &"\"gridded\"",
+                "needs a [flow.data] table saying where the record is (README, \"Gridded flows\")",
+            ));
+        }
+        (FlowKind::Gridded, Some(d)) => d,
+    };
+    for (path, v) in [("flow.data.length_scale", data.length_scale), ("flow.data.velocity_scale", data.velocity_scale)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad(path, &v, "must be a finite number > 0"));
+        }
+    }
+    if let Some(dt) = data.frame_dt
+        && !(dt.is_finite() && dt > 0.0)
+    {
+        return Err(bad("flow.data.frame_dt", &dt, "must be a finite number of seconds > 0"));
+    }
+    if !data.t0.is_finite() {
+        return Err(bad("flow.data.t0", &data.t0, "must be a finite number"));
+    }
+    let (flow, _) =
+        data.load().map_err(|message| bad("flow.data", &data.frames.clone().unwrap_or_else(|| "(synthetic)".into()), &message))?;
+    let extent = crate::Flow::bounds(&flow);
+    let Some([x0, y0, x1, y1]) = data.workspace else {
+        return Err(bad(
+            "flow.data.workspace",
+            &"(none)",
+            "give [x0, y0, x1, y1]; `harness` fills in the record's extent when it resolves a scenario",
+        ));
+    };
+    let tol = 1e-9 * (extent.width() + extent.height());
+    let inside = x0.is_finite()
+        && y0.is_finite()
+        && x1.is_finite()
+        && y1.is_finite()
+        && x0 < x1
+        && y0 < y1
+        && x0 >= extent.x0 - tol
+        && y0 >= extent.y0 - tol
+        && x1 <= extent.x1 + tol
+        && y1 <= extent.y1 + tol;
+    if !inside {
+        return Err(bad(
+            "flow.data.workspace",
+            &format!("[{x0}, {y0}, {x1}, {y1}]"),
+            &format!(
+                "must be a rectangle [x0, y0, x1, y1] with x0 < x1, y0 < y1 inside the record's extent [{}, {}, {}, {}]",
+                extent.x0, extent.y0, extent.x1, extent.y1
+            ),
+        ));
+    }
+    Ok(())
+}
+
 pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     let bad = |path: &str, value: &dyn std::fmt::Display, allowed: &str| ScenarioError::Invalid {
         source_name: source.to_string(),
@@ -417,6 +524,7 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     }
 
     positive("flow.s", s.flow.s)?;
+    validate_data(source, s)?;
     if s.flow.cols == 0 || s.flow.rows == 0 {
         return Err(bad(
             "flow.cols/flow.rows",

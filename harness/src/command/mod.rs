@@ -3,6 +3,7 @@
 pub mod analyse;
 pub mod bench;
 pub mod clean;
+pub mod flow;
 pub mod ftle;
 pub mod plot;
 pub mod profile;

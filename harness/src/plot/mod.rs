@@ -19,7 +19,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use world::MultiGyre;
 
 use crate::record::Summary;
 use crate::scenario::{self, Overrides, Scenario};
@@ -189,8 +188,8 @@ pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let snapshots = dir.join("snapshots.csv");
     if snapshots.exists() {
         let frames = read_snapshots(&snapshots)?;
-        let flow = MultiGyre::new(scenario.flow.clone());
-        let swarm = |(t, robots): &Frame| Swarm { title: name.clone(), map: &map, flow: &flow, t: *t, robots: robots.clone() };
+        let flow = scenario.build_flow().with_context(|| format!("the scenario of `{}` has no flow to draw", dir.display()))?;
+        let swarm = |(t, robots): &Frame| Swarm { title: name.clone(), map: &map, flow: flow.as_ref(), t: *t, robots: robots.clone() };
         if let Some(last) = frames.last() {
             files.extend(figure::save(&swarm(last), &out, "swarm", SQUARE)?);
             let all: Vec<Swarm> = frames.iter().map(swarm).collect();
