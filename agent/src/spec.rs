@@ -23,6 +23,9 @@ pub struct AgentSpec {
     pub cols: u32,
     pub rows: u32,
     pub bounds: Rect,
+    /// The grid cells that are the workspace (the rest is outside); None: all of them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cells: Option<Vec<u32>>,
     /// N-bar per cell.
     pub desired: Vec<u32>,
     /// The baseline's plan: robot i's target cell (empty for the other policies). The baseline
@@ -69,6 +72,10 @@ impl AgentSpec {
     }
 
     pub fn cell_map(&self, path: &Path) -> Result<CellMap, SpecError> {
-        CellMap::grid(self.cols, self.rows, self.bounds).map_err(|source| SpecError::Map { path: path.display().to_string(), source })
+        let map = match &self.cells {
+            Some(keep) => CellMap::grid_subset(self.cols, self.rows, self.bounds, keep),
+            None => CellMap::grid(self.cols, self.rows, self.bounds),
+        };
+        map.map_err(|source| SpecError::Map { path: path.display().to_string(), source })
     }
 }

@@ -403,6 +403,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         cols: s.flow.cols,
         rows: s.flow.rows,
         bounds: s.flow.bounds(),
+        cells: s.flow.cells.clone(),
         desired: setup.desired.to_vec(),
         namespace: ns.id.clone(),
         shm: ns.shm.clone(),

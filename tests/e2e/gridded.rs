@@ -11,7 +11,7 @@ const DEADLINE: Duration = Duration::from_secs(120);
 fn tank_run(sb: &Sandbox, scenario: &str, out: &str, extra: &[&str]) -> std::process::Output {
     let args = [
         &["run", scenario, "--in-process", "--quiet", "--no-plot", "--robots", "60", "--set", "t_end=12"][..],
-        &["--set", "desired=[0,0,0,0,0,0,0,60,0,0,0,0]", "--out", out],
+        &["--set", "desired=[0,60]", "--out", out],
         extra,
     ]
     .concat();
@@ -99,4 +99,16 @@ fn bad_records_are_refused_naming_the_file_or_field() {
             std::fs::write(dir.join("frame_0003.txt"), &frame).expect("restore frame");
         }
     }
+}
+
+#[test]
+fn workspace_cells_must_be_distinct_cells_of_the_grid() {
+    let sb = Sandbox::new();
+    for bad in ["[4,4]", "[12]", "[]"] {
+        let out = sb.run(sb.harness().args(["show", "tank", "--set", &format!("flow.cells={bad}")]), DEADLINE);
+        assert_eq!(code(&out.status), Some(1), "{bad}: {}", stderr(&out));
+        assert!(stderr(&out).contains("flow.cells") && stderr(&out).contains("3 x 4 grid"), "{bad}: {}", stderr(&out));
+    }
+    let ok = sb.run(sb.harness().args(["show", "tank"]), DEADLINE);
+    assert!(stdout(&ok).contains("cells = [4, 7]"), "{}", stdout(&ok));
 }

@@ -110,8 +110,7 @@ fn a_swarm_that_starts_in_one_cell_gives_identical_results_too() {
 fn the_tank_on_gridded_data_gives_identical_results_too() {
     // Case III's set-up on a small synthetic tank record: the gridded flow, bilinear and
     // looped in time, read by the world process and by the in-process run alike.
-    let extra =
-        ["tank", "--set", "desired=[0,0,0,0,0,0,0,60,0,0,0,0]", "--set", "flow.data.tank.nodes=13", "--set", "flow.data.tank.duration_s=6"];
+    let extra = ["tank", "--set", "desired=[0,60]", "--set", "flow.data.tank.nodes=13", "--set", "flow.data.tank.duration_s=6"];
     assert_equivalent_with("60", "t_end=21", &extra, 3);
 }
 

@@ -41,6 +41,12 @@ pub struct FlowConfig {
     pub cols: u32,
     /// Gyre rows. Default 4.
     pub rows: u32,
+    /// The cells of the `cols` x `rows` grid that are the workspace (numbered row by row from
+    /// the bottom left), renumbered 0.. in that order; the rest of the flow is outside, where
+    /// robots count in no cell (the paper's Case III keeps the tank's two centre cells).
+    /// Default: every cell.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cells: Option<Vec<u32>>,
     /// `gridded` only: where the record comes from. `cols` x `rows` cells then tile its
     /// workspace, and the multi-gyre fields above are unused.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -57,7 +63,19 @@ pub enum FlowKind {
 
 impl Default for FlowConfig {
     fn default() -> FlowConfig {
-        FlowConfig { kind: FlowKind::MultiGyre, a: 0.5, s: 20.0, mu: 0.005, eps: 0.0, omega: 0.0, psi: 0.0, cols: 4, rows: 4, data: None }
+        FlowConfig {
+            kind: FlowKind::MultiGyre,
+            a: 0.5,
+            s: 20.0,
+            mu: 0.005,
+            eps: 0.0,
+            omega: 0.0,
+            psi: 0.0,
+            cols: 4,
+            rows: 4,
+            cells: None,
+            data: None,
+        }
     }
 }
 

@@ -335,7 +335,10 @@ fn apply_set(table: &mut toml::Table, kv: &str) -> Result<(), ScenarioError> {
 impl Scenario {
     /// The cell map: one cell per gyre.
     pub fn cell_map(&self) -> Result<CellMap, cellmap::MapError> {
-        CellMap::grid(self.flow.cols, self.flow.rows, self.flow.bounds())
+        match &self.flow.cells {
+            Some(keep) => CellMap::grid_subset(self.flow.cols, self.flow.rows, self.flow.bounds(), keep),
+            None => CellMap::grid(self.flow.cols, self.flow.rows, self.flow.bounds()),
+        }
     }
 
     /// N-bar per cell on `map`.
@@ -570,8 +573,10 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
         });
     }
 
-    let map =
-        s.cell_map().map_err(|e| bad("flow", &format!("s = {}, {} x {} gyres", s.flow.s, s.flow.cols, s.flow.rows), &e.to_string()))?;
+    let map = s.cell_map().map_err(|e| match &e {
+        cellmap::MapError::BadSubset { keep, .. } => bad("flow.cells", &format!("{keep:?}"), &e.to_string()),
+        _ => bad("flow", &format!("s = {}, {} x {} gyres", s.flow.s, s.flow.cols, s.flow.rows), &e.to_string()),
+    })?;
     if let Err(e) = s.desired_counts(&map) {
         let value = match &s.desired {
             Desired::Pattern(p) => p.name().to_string(),

@@ -74,6 +74,7 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
         cols: scenario.flow.cols,
         rows: scenario.flow.rows,
         bounds: scenario.flow.bounds(),
+        cells: scenario.flow.cells.clone(),
         desired: scenario.setup().expect("setup").desired.to_vec(),
         targets: Vec::new(),
         message_faults: Default::default(),

@@ -97,7 +97,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         (outcome.summary, mode)
     };
     if !args.quiet {
-        print_summary(&summary, &mode, s.flow.cols, &dir);
+        print_summary(&summary, &mode, s.flow.cells.is_none().then_some(s.flow.cols), &dir);
     }
     // An interrupted run is left as it is, at once; `harness plot DIR` draws what it has.
     if !args.no_plot && summary.status != Status::Interrupted {
@@ -114,7 +114,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 
 /// The human summary: headline figures and the final population over the grid, top row first,
 /// as `achieved/desired`.
-fn print_summary(s: &Summary, mode: &str, cols: u32, dir: &std::path::Path) {
+/// `cols`: the grid's width, or None for a map of some cells of a grid (listed one by one).
+fn print_summary(s: &Summary, mode: &str, cols: Option<u32>, dir: &std::path::Path) {
     println!(
         "{} ({}): {} robots, seed {}, t = {} in {} ticks, {:.2} s wall",
         s.scenario, mode, s.robots, s.seed, s.t_reached, s.ticks, s.wall_s
@@ -124,6 +125,12 @@ fn print_summary(s: &Summary, mode: &str, cols: u32, dir: &std::path::Path) {
     if s.outside_final > 0 || !s.quarantined.is_empty() {
         println!("  outside the workspace {}, quarantined {}", s.outside_final, s.quarantined.len());
     }
+    let Some(cols) = cols else {
+        let cells: Vec<String> = s.population_final.iter().zip(&s.desired).enumerate().map(|(i, (g, w))| format!("{i}: {g}/{w}")).collect();
+        println!("  final population per cell, achieved/desired: {}", cells.join(", "));
+        println!("  results in {}", dir.display());
+        return;
+    };
     println!("  final population, achieved/desired (top row first):");
     let cols = cols.max(1) as usize;
     let rows: Vec<String> = s

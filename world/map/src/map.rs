@@ -91,6 +91,15 @@ pub struct CellMap {
     cells: Vec<Cell>,
     neighbours: Vec<Vec<CellId>>,
     grid: Option<Grid>,
+    /// For a map of some cells of a grid: the whole grid, and each grid cell's id here.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    subset: Option<Box<Subset>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Subset {
+    full: CellMap,
+    to_kept: Vec<Option<CellId>>,
 }
 
 /// Why a cell map could not be built.
@@ -105,6 +114,9 @@ pub enum MapError {
     /// The workspace rectangle has no area or a non-finite corner.
     #[error("the workspace [{x0}, {x1}] x [{y0}, {y1}] must be finite with x1 > x0 and y1 > y0")]
     BadBounds { x0: f64, y0: f64, x1: f64, y1: f64 },
+    /// A kept cell is not in the grid, or is listed twice, or none is.
+    #[error("the workspace cells {keep:?} must be distinct cells of the {cols} x {rows} grid (0..{}), at least one", cols * rows)]
+    BadSubset { keep: Vec<u32>, cols: u32, rows: u32 },
 }
 
 impl CellMap {
@@ -154,7 +166,29 @@ impl CellMap {
                 neighbours.push(near);
             }
         }
-        Ok(CellMap { bounds, cells, neighbours, grid: Some(Grid { cols, rows }) })
+        Ok(CellMap { bounds, cells, neighbours, grid: Some(Grid { cols, rows }), subset: None })
+    }
+
+    /// Only the cells `keep` of a `cols x rows` grid over `bounds` (the paper's Case III: two
+    /// centre cells of twelve), numbered 0.. in ascending order of their grid number, with the
+    /// grid's adjacency among them. The rest of the grid is outside: `locate` gives None
+    /// there, as outside the bounds. `bounds` stays the whole grid's (the walls).
+    pub fn grid_subset(cols: u32, rows: u32, bounds: Rect, keep: &[u32]) -> Result<CellMap, MapError> {
+        let full = CellMap::grid(cols, rows, bounds)?;
+        let mut sorted = keep.to_vec();
+        sorted.sort_unstable();
+        sorted.dedup();
+        let total = u64::from(cols) * u64::from(rows);
+        if sorted.is_empty() || sorted.len() != keep.len() || sorted.iter().any(|&c| u64::from(c) >= total) {
+            return Err(MapError::BadSubset { keep: keep.to_vec(), cols, rows });
+        }
+        let mut to_kept = vec![None; full.cells.len()];
+        for (k, &c) in sorted.iter().enumerate() {
+            to_kept[c as usize] = Some(CellId(k as u32));
+        }
+        let cells = sorted.iter().enumerate().map(|(k, &c)| Cell { id: CellId(k as u32), ..full.cells[c as usize].clone() }).collect();
+        let neighbours = sorted.iter().map(|&c| full.neighbours[c as usize].iter().filter_map(|n| to_kept[n.index()]).collect()).collect();
+        Ok(CellMap { bounds, cells, neighbours, grid: None, subset: Some(Box::new(Subset { full, to_kept })) })
     }
 
     /// Number of cells.
@@ -200,6 +234,9 @@ impl CellMap {
     /// cell on its right or above; the workspace's own top and right edges belong to the last
     /// row and column, so the closed workspace is covered exactly once.
     pub fn locate(&self, p: Point) -> Option<CellId> {
+        if let Some(sub) = &self.subset {
+            return sub.full.locate(p).and_then(|c| sub.to_kept[c.index()]);
+        }
         if !self.bounds.contains_closed(p) {
             return None;
         }
@@ -318,5 +355,28 @@ mod tests {
         assert!(matches!(CellMap::grid(100_000, 100_000, b), Err(MapError::TooManyCells { .. })));
         let flat = Rect { x0: 0.0, y0: 0.0, x1: 1.0, y1: 0.0 };
         assert!(matches!(CellMap::grid(2, 2, flat), Err(MapError::BadBounds { .. })));
+    }
+
+    #[test]
+    fn a_subset_of_a_grid_keeps_its_cells_renumbered_and_the_rest_is_outside() {
+        let bounds = Rect { x0: 0.0, y0: 0.0, x1: 0.6, y1: 0.6 };
+        let map = CellMap::grid_subset(3, 4, bounds, &[7, 4]).expect("subset");
+        assert_eq!(map.len(), 2);
+        assert_eq!(map.bounds(), bounds);
+        let full = CellMap::grid(3, 4, bounds).expect("grid");
+        assert_eq!(map.cell(CellId(0)).shape, full.cell(CellId(4)).shape, "ascending grid order");
+        assert_eq!(map.cell(CellId(1)).shape, full.cell(CellId(7)).shape);
+        assert_eq!(map.neighbours(CellId(0)), &[CellId(1)]);
+        assert_eq!(map.neighbours(CellId(1)), &[CellId(0)]);
+        assert_eq!(map.locate(Point::new(0.3, 0.2)), Some(CellId(0)));
+        assert_eq!(map.locate(Point::new(0.3, 0.4)), Some(CellId(1)));
+        assert_eq!(map.locate(Point::new(0.3, 0.3)), Some(CellId(1)), "a shared edge belongs to the cell above");
+        assert_eq!(map.locate(Point::new(0.1, 0.2)), None, "an outer cell is outside");
+        assert_eq!(map.locate(Point::new(0.7, 0.2)), None);
+        assert!((map.distance_to_boundary(Point::new(0.3, 0.2), CellId(0)) - 0.05).abs() < 1e-12);
+        assert_eq!(map.grid_dims(), None, "not a whole grid: patterns do not apply");
+        for bad in [&[][..], &[4, 4], &[12]] {
+            assert!(matches!(CellMap::grid_subset(3, 4, bounds, bad), Err(MapError::BadSubset { .. })), "{bad:?}");
+        }
     }
 }
