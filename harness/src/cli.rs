@@ -30,7 +30,7 @@ pub enum Command {
     Analyse(command::analyse::Args),
     /// Draw a run's or a sweep's charts (PNG and SVG, a GIF of a run) into DIR/plots/.
     Plot(command::plot::Args),
-    /// Reproduce the paper's Cases I and II: sweeps, plots and REPORT.md beside Table 1
+    /// Reproduce the paper's Cases I, II and III (the last on a synthetic tank record): sweeps, plots and REPORT.md beside Table 1
     /// (`--quick` for a small version).
     Reproduce(command::reproduce::Args),
     /// Latency profile: at each swarm size a profiled multi-process run (every hop's

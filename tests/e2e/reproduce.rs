@@ -12,9 +12,21 @@ fn the_quick_reproduction_writes_a_report_with_every_table_and_picture() {
     assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
     assert!(stdout(&out).contains("report in"), "{}", stdout(&out));
     let report = sb.read("q/REPORT.md");
-    for needle in
-        ["quick version", "## Case I", "## Case II", "| ring | 8 |", "3.45", "12.99", "30.09", "4.09", "baseline (PID)", "passive"]
-    {
+    for needle in [
+        "quick version",
+        "## Case I",
+        "## Case II",
+        "| ring | 8 |",
+        "3.45",
+        "12.99",
+        "30.09",
+        "4.09",
+        "baseline (PID)",
+        "passive",
+        "## Case III: the tank (SYNTHETIC data)",
+        "| T_a (s) |",
+        "Passive swarm (no control): final RMSE",
+    ] {
         assert!(report.contains(needle), "REPORT.md lacks `{needle}`");
     }
     // Every image the report shows is there and drawn.
@@ -30,4 +42,18 @@ fn the_quick_reproduction_writes_a_report_with_every_table_and_picture() {
     let again = sb.run(sb.harness().args(["reproduce", "--quick", "--out", "q"]), Duration::from_secs(240));
     assert_eq!(code(&again.status), Some(0), "stderr: {}", stderr(&again));
     assert!(!stderr(&again).contains("sweep `case1-ring` 1/"), "a finished study ran again: {}", stderr(&again));
+}
+
+#[test]
+fn one_case_alone_gets_a_report_of_its_own() {
+    let sb = Sandbox::new();
+    let out = sb.run(sb.harness().args(["reproduce", "--quick", "--case", "3", "--out", "t", "--quiet"]), Duration::from_secs(240));
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let report = sb.read("t/REPORT.md");
+    assert!(report.starts_with("# Reproduction of Mallory, Hsieh, Forgoston & Schwartz (2013): Case III"), "{report}");
+    assert!(!report.contains("## Case I:") && report.contains("## Case III"), "{report}");
+    assert!(sb.read("t/case3-ta5.toml").contains("base = \"tank\""));
+    assert!(!sb.path().join("t/case1-ring.toml").exists(), "only Case III ran");
+    let bad = sb.run(sb.harness().args(["reproduce", "--quick", "--case", "4"]), Duration::from_secs(60));
+    assert_eq!(code(&bad.status), Some(2), "{}", stderr(&bad));
 }

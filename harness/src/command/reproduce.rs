@@ -1,4 +1,4 @@
-//! `harness reproduce`: the paper's Cases I and II and their report (`crate::reproduce`).
+//! `harness reproduce`: the paper's Cases I, II and III and their report (`crate::reproduce`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,10 +25,18 @@ pub struct Args {
     /// Print nothing but errors and the final line.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Which of the paper's cases: 1 (time-invariant), 2 (time-periodic), 3 (the synthetic
+    /// tank); comma separated or repeated. Default: all three. The report covers every case
+    /// with results in the output directory.
+    #[arg(long = "case", value_name = "N", value_delimiter = ',', value_parser = clap::value_parser!(u32).range(1..=3))]
+    pub cases: Vec<u32>,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let study = if args.quick { reproduce::Study::quick() } else { reproduce::Study::full() };
+    let mut study = if args.quick { reproduce::Study::quick() } else { reproduce::Study::full() };
+    if !args.cases.is_empty() {
+        study.cases = args.cases.clone();
+    }
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(if args.quick { "runs/reproduce-quick" } else { "runs/reproduce" }));
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

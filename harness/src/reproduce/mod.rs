@@ -1,4 +1,4 @@
-//! `harness reproduce`: the paper's Cases I and II as a set of sweeps, then `REPORT.md` with
+//! `harness reproduce`: the paper's Cases I, II and III as a set of sweeps, then `REPORT.md` with
 //! tables beside the paper's Table 1, plots and a paragraph per case computed from the
 //! results. Each sweep is written out as an ordinary sweep file next to its results, so any
 //! part can be rerun or changed with `harness sweep`; running `reproduce` again resumes.
@@ -9,6 +9,8 @@
 //! (5 pi / 40, 5), Ring at T_c = 8 and L-shape at T_c = 5, 10 seeds each, with the baseline and
 //! the passive swarm at the centre of the grid. `--quick` keeps every part at a small size
 //! (N = 100, t = 60, 2 seeds, fewer grid values) to check the pipeline, not the science.
+//! Case III (`tank`) sweeps c for each T_a on the synthetic tank record, beside the passive
+//! swarm; `--case` picks which cases run.
 
 use std::f64::consts::PI;
 use std::fmt::Write as _;
@@ -19,6 +21,8 @@ use anyhow::Context;
 
 use crate::plot::{self, Mean, OverTime, SweepIndex, figure};
 use crate::sweep;
+
+mod tank;
 
 /// The paper's Table 1: final RMSE at t = 450 in the time-invariant flow.
 pub const TABLE1: [(&str, f64, f64); 9] = [
@@ -40,6 +44,15 @@ pub const TABLE1_BASELINE: f64 = 4.09;
 #[derive(Debug, Clone)]
 pub struct Study {
     pub quick: bool,
+    /// Which of the paper's cases to run (1, 2, 3); the report covers those with results.
+    pub cases: Vec<u32>,
+    /// Case III (the synthetic tank): swarm size, run length (s), seeds, the control speeds
+    /// c (m/s) and auction periods T_a (s) swept, T_c = 0.8 T_a as in the paper.
+    pub tank_robots: u32,
+    pub tank_t_end: f64,
+    pub seeds_case3: u32,
+    pub tank_c: Vec<f64>,
+    pub tank_ta: Vec<f64>,
     pub robots: u32,
     pub t_end: f64,
     pub seeds_case1: u32,
@@ -53,6 +66,12 @@ impl Study {
     pub fn full() -> Study {
         Study {
             quick: false,
+            cases: vec![1, 2, 3],
+            tank_robots: 500,
+            tank_t_end: 120.0,
+            seeds_case3: 5,
+            tank_c: vec![0.0025, 0.005, 0.01, 0.02, 0.04],
+            tank_ta: vec![5.0, 10.0, 20.0],
             robots: 500,
             t_end: 450.0,
             seeds_case1: 5,
@@ -66,6 +85,12 @@ impl Study {
     pub fn quick() -> Study {
         Study {
             quick: true,
+            cases: vec![1, 2, 3],
+            tank_robots: 100,
+            tank_t_end: 30.0,
+            seeds_case3: 2,
+            tank_c: vec![0.005, 0.02],
+            tank_ta: vec![5.0, 10.0],
             robots: 100,
             t_end: 60.0,
             seeds_case1: 2,
@@ -88,7 +113,7 @@ impl Study {
             let grid = format!("[grid]\n\"flow.omega\" = [{}]\n\"flow.eps\" = [{}]\n", list(&self.omegas), list(&self.epss));
             (name.to_string(), format!("{}\"controller.T_c\" = {t_c}\n{grid}", head(name, base, self.seeds_case2)))
         };
-        vec![
+        let mut all = vec![
             (
                 "case1-ring".into(),
                 // The Ring sweep keeps a few snapshots for the swarm picture.
@@ -122,7 +147,27 @@ impl Study {
                     centre.1
                 ),
             ),
-        ]
+        ];
+        // Case III: a sweep of c per T_a (T_c follows T_a), and the passive swarm.
+        let tank = |name: &str| {
+            format!(
+                "name = \"{name}\"\nbase = \"tank\"\nseeds = {}\n[set]\nrobots = {}\nt_end = {}\ndesired = [0, {}]\n",
+                self.seeds_case3, self.tank_robots, self.tank_t_end, self.tank_robots
+            )
+        };
+        for &ta in &self.tank_ta {
+            let name = format!("case3-ta{ta}");
+            let text = format!(
+                "{}\"controller.T_a\" = {ta}\n\"controller.T_c\" = {}\n[grid]\n\"controller.c\" = [{}]\n",
+                tank(&name),
+                0.8 * ta,
+                list(&self.tank_c)
+            );
+            all.push((name, text));
+        }
+        all.push(("case3-reference".into(), format!("{}[grid]\n\"controller.policy\" = [\"passive\"]\n", tank("case3-reference"))));
+        all.retain(|(name, _)| self.cases.iter().any(|c| name.starts_with(&format!("case{c}-"))));
+        all
     }
 }
 
@@ -198,13 +243,68 @@ pub fn run(study: &Study, out: &Path, workers: usize, quiet: bool, stop: &Atomic
     Ok(Some(report))
 }
 
-/// The figures and REPORT.md, from the sweeps' directories.
+/// The figures and REPORT.md, from the sweeps' directories: a section for Cases I and II
+/// when all their sweeps have results, and one for Case III when its have.
 fn write_report(
     study: &Study,
     out: &Path,
     studied: &mut std::collections::BTreeMap<String, Results>,
     run_s: f64,
 ) -> anyhow::Result<PathBuf> {
+    let mut r = String::new();
+    let version = if study.quick { "quick version" } else { "full version" };
+    writeln!(r, "# Reproduction of Mallory, Hsieh, Forgoston & Schwartz (2013): {}\n", cases_title(&studied))?;
+    writeln!(
+        r,
+        "Written by `harness reproduce{}` ({version}); this invocation took {run_s:.0} s of wall time (one that resumes a \
+         study reruns nothing already done).\n",
+        if study.quick { " --quick" } else { "" }
+    )?;
+    if study.quick {
+        writeln!(
+            r,
+            "**This is the quick version**: small swarms, short runs, few seeds and a reduced grid. It checks that every \
+             part of the study runs; its numbers are not comparable with the paper's. Run `harness reproduce` for the \
+             full study.\n"
+        )?;
+        if CASES12.iter().all(|n| studied.contains_key(*n)) {
+            writeln!(r, "Cases I and II: N = {}, t = {}, {} seeds.\n", study.robots, study.t_end, study.seeds_case1)?;
+        }
+        if studied.keys().any(|k| k.starts_with("case3-")) {
+            writeln!(r, "Case III: N = {}, t = {} s, {} seeds.\n", study.tank_robots, study.tank_t_end, study.seeds_case3)?;
+        }
+    }
+    let has12 = CASES12.iter().all(|n| studied.contains_key(*n));
+    let has3 = study.tank_ta.iter().all(|ta| studied.contains_key(&format!("case3-ta{ta}"))) && studied.contains_key("case3-reference");
+    if has12 {
+        cases12(study, out, studied, &mut r)?;
+    }
+    if has3 {
+        tank::section(study, out, studied, &mut r)?;
+    }
+    let path = out.join("REPORT.md");
+    std::fs::write(&path, r).with_context(|| format!("cannot write `{}`", path.display()))?;
+    Ok(path)
+}
+
+/// The sweeps of Cases I and II.
+const CASES12: [&str; 7] =
+    ["case1-ring", "case1-block", "case1-l-shape", "case1-reference", "case2-ring", "case2-l-shape", "case2-reference"];
+
+/// "Cases I, II and III" or whichever have results.
+fn cases_title(studied: &std::collections::BTreeMap<String, Results>) -> String {
+    let has12 = CASES12.iter().all(|n| studied.contains_key(*n));
+    let has3 = studied.keys().any(|k| k.starts_with("case3-"));
+    match (has12, has3) {
+        (true, true) => "Cases I, II and III".into(),
+        (true, false) => "Cases I and II".into(),
+        (false, true) => "Case III".into(),
+        (false, false) => "no case yet".into(),
+    }
+}
+
+/// Cases I and II: their figures and their part of the report.
+fn cases12(study: &Study, out: &Path, studied: &mut std::collections::BTreeMap<String, Results>, r: &mut String) -> anyhow::Result<()> {
     let mut read = |name: &str| studied.remove(name).with_context(|| format!("sweep `{name}` has no results"));
     let (ring, block, lshape, reference) = (read("case1-ring")?, read("case1-block")?, read("case1-l-shape")?, read("case1-reference")?);
     let (ring2, lshape2, reference2) = (read("case2-ring")?, read("case2-l-shape")?, read("case2-reference")?);
@@ -271,24 +371,7 @@ fn write_report(
         }
     }
 
-    let mut r = String::new();
-    let version = if study.quick { "quick version" } else { "full version" };
-    writeln!(r, "# Reproduction of Mallory, Hsieh, Forgoston & Schwartz (2013): Cases I and II\n")?;
-    writeln!(
-        r,
-        "Written by `harness reproduce{}` ({version}); this invocation took {run_s:.0} s of wall time (one that resumes a \
-         study reruns nothing already done).\n",
-        if study.quick { " --quick" } else { "" }
-    )?;
-    if study.quick {
-        writeln!(
-            r,
-            "**This is the quick version**: N = {}, t = {}, {} seeds, a reduced grid. It checks that every part of the \
-             study runs; its numbers are not comparable with the paper's. Run `harness reproduce` for the full study.\n",
-            study.robots, study.t_end, study.seeds_case1
-        )?;
-    }
-    writeln!(r, "## Parameters\n")?;
+    writeln!(*r, "## Parameters\n")?;
     writeln!(
         r,
         "- Swarm: N = {} robots, uniformly placed at t = 0, run to t = {}; T_a = 10; the control law's c, d_min and the \
@@ -317,9 +400,9 @@ fn write_report(
     )?;
 
     // Case I table.
-    writeln!(r, "## Case I: time-invariant flow\n")?;
-    writeln!(r, "| pattern | T_c | final RMSE (mean ± sd over seeds) | paper (Table 1) | effort per robot | effort vs baseline |")?;
-    writeln!(r, "|---|---|---|---|---|---|")?;
+    writeln!(*r, "## Case I: time-invariant flow\n")?;
+    writeln!(*r, "| pattern | T_c | final RMSE (mean ± sd over seeds) | paper (Table 1) | effort per robot | effort vs baseline |")?;
+    writeln!(*r, "|---|---|---|---|---|---|")?;
     let base_effort = baseline.map_or(f64::NAN, |b| mean_of(&b.effort_final));
     let vs_base =
         |e: f64| if base_effort > 0.0 && e.is_finite() { format!("{:+.0}%", 100.0 * (e / base_effort - 1.0)) } else { "-".into() };
@@ -346,25 +429,25 @@ fn write_report(
     }
     if let Some(b) = baseline {
         comparisons.push(("baseline".into(), mean_of(&b.rmse_final), TABLE1_BASELINE));
-        writeln!(r, "| ring, baseline (PID) | - | {} | {TABLE1_BASELINE:.2} | {base_effort:.1} | 0% |", stat(&b.rmse_final))?;
+        writeln!(*r, "| ring, baseline (PID) | - | {} | {TABLE1_BASELINE:.2} | {base_effort:.1} | 0% |", stat(&b.rmse_final))?;
     }
     if let Some(p) = passive {
-        writeln!(r, "| ring, passive (no control) | - | {} | - | 0.0 | - |", stat(&p.rmse_final))?;
+        writeln!(*r, "| ring, passive (no control) | - | {} | - | 0.0 | - |", stat(&p.rmse_final))?;
     }
-    writeln!(r)?;
-    writeln!(r, "{}\n", case1_paragraph(&ring, &comparisons, base_effort, passive))?;
-    writeln!(r, "![Ring RMSE over time](figures/case1-ring-rmse.png)\n")?;
-    writeln!(r, "![Ring cumulative effort](figures/case1-ring-effort.png)\n")?;
-    writeln!(r, "![Ring final RMSE against T_c](case1-ring/plots/final_rmse.png)\n")?;
-    writeln!(r, "![Block RMSE over time](figures/case1-block-rmse.png)\n")?;
-    writeln!(r, "![L-shape RMSE over time](figures/case1-l-shape-rmse.png)\n")?;
+    writeln!(*r)?;
+    writeln!(*r, "{}\n", case1_paragraph(&ring, &comparisons, base_effort, passive))?;
+    writeln!(*r, "![Ring RMSE over time](figures/case1-ring-rmse.png)\n")?;
+    writeln!(*r, "![Ring cumulative effort](figures/case1-ring-effort.png)\n")?;
+    writeln!(*r, "![Ring final RMSE against T_c](case1-ring/plots/final_rmse.png)\n")?;
+    writeln!(*r, "![Block RMSE over time](figures/case1-block-rmse.png)\n")?;
+    writeln!(*r, "![L-shape RMSE over time](figures/case1-l-shape-rmse.png)\n")?;
     for (label, path) in population_plots.iter().filter(|(l, _)| l.starts_with("Case I,")) {
-        writeln!(r, "![{label}: final population]({path})\n")?;
+        writeln!(*r, "![{label}: final population]({path})\n")?;
     }
     if let Some(dir) = ring.point("controller.T_c", "8").and_then(|p| ring.first_run(p)) {
         let swarm = dir.join("plots/swarm.png");
         if swarm.exists() {
-            writeln!(r, "![Ring, T_c = 8: the swarm at the end]({})\n", rel(out, &swarm))?;
+            writeln!(*r, "![Ring, T_c = 8: the swarm at the end]({})\n", rel(out, &swarm))?;
             writeln!(
                 r,
                 "An animation of the same run: [{}]({})\n",
@@ -375,19 +458,19 @@ fn write_report(
     }
 
     // Case II.
-    writeln!(r, "## Case II: time-periodic flow\n")?;
-    writeln!(r, "Mean final RMSE over {} seeds per (omega, eps); rows are eps, columns omega.\n", study.seeds_case2)?;
+    writeln!(*r, "## Case II: time-periodic flow\n")?;
+    writeln!(*r, "Mean final RMSE over {} seeds per (omega, eps); rows are eps, columns omega.\n", study.seeds_case2)?;
     for (res, title) in [(&ring2, "Ring, T_c = 8"), (&lshape2, "L-shape, T_c = 5")] {
-        writeln!(r, "**{title}**\n")?;
+        writeln!(*r, "**{title}**\n")?;
         if let Some(map) = plot::final_rmse_map(&res.index, &res.means) {
-            writeln!(r, "| eps \\ omega | {} |", map.xs.join(" | "))?;
-            writeln!(r, "|---|{}", "---|".repeat(map.xs.len()))?;
+            writeln!(*r, "| eps \\ omega | {} |", map.xs.join(" | "))?;
+            writeln!(*r, "|---|{}", "---|".repeat(map.xs.len()))?;
             for (j, row) in map.values.iter().enumerate().rev() {
                 let cells: Vec<String> = row.iter().map(|v| v.map_or("-".into(), |v| format!("{v:.2}"))).collect();
-                writeln!(r, "| {} | {} |", map.ys[j], cells.join(" | "))?;
+                writeln!(*r, "| {} | {} |", map.ys[j], cells.join(" | "))?;
             }
         }
-        writeln!(r)?;
+        writeln!(*r)?;
     }
     let b2 = reference2.mean("controller.policy", "baseline");
     let p2 = reference2.mean("controller.policy", "passive");
@@ -398,17 +481,15 @@ fn write_report(
         b2.map_or("-".into(), |m| format!("{:.1}", mean_of(&m.effort_final))),
         p2.map_or("-".into(), |m| stat(&m.rmse_final))
     )?;
-    writeln!(r, "{}\n", case2_paragraph(study, &ring2, &lshape2, &ring))?;
-    writeln!(r, "![Case II Ring final RMSE map](case2-ring/plots/final_rmse.png)\n")?;
-    writeln!(r, "![Case II L-shape final RMSE map](case2-l-shape/plots/final_rmse.png)\n")?;
-    writeln!(r, "![Case II Ring RMSE over time](figures/case2-ring-rmse.png)\n")?;
-    writeln!(r, "![Case II L-shape RMSE over time](figures/case2-l-shape-rmse.png)\n")?;
+    writeln!(*r, "{}\n", case2_paragraph(study, &ring2, &lshape2, &ring))?;
+    writeln!(*r, "![Case II Ring final RMSE map](case2-ring/plots/final_rmse.png)\n")?;
+    writeln!(*r, "![Case II L-shape final RMSE map](case2-l-shape/plots/final_rmse.png)\n")?;
+    writeln!(*r, "![Case II Ring RMSE over time](figures/case2-ring-rmse.png)\n")?;
+    writeln!(*r, "![Case II L-shape RMSE over time](figures/case2-l-shape-rmse.png)\n")?;
     for (label, path) in population_plots.iter().filter(|(l, _)| l.starts_with("Case II")) {
-        writeln!(r, "![{label}: final population]({path})\n")?;
+        writeln!(*r, "![{label}: final population]({path})\n")?;
     }
-    let path = out.join("REPORT.md");
-    std::fs::write(&path, r).with_context(|| format!("cannot write `{}`", path.display()))?;
-    Ok(path)
+    Ok(())
 }
 
 /// `path` relative to `base`, with forward slashes, for links in the report.
