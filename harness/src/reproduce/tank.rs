@@ -127,25 +127,26 @@ pub(super) fn section(
     let passive_rmse = passive.map_or(f64::NAN, |p| mean_of(&p.rmse_final));
     writeln!(*r, "Passive swarm (no control): final RMSE {}.\n", passive.map_or("-".into(), |p| stat(&p.rmse_final)))?;
     if let Some((v, c, ta)) = best {
-        let trend = sweeps
+        // The best c for each T_a: where between too little effort and too much it lies.
+        let per_ta: Vec<String> = sweeps
             .iter()
-            .filter_map(|(_, res)| {
-                let first = res.mean("controller.c", &study.tank_c.first()?.to_string())?;
-                let last = res.mean("controller.c", &study.tank_c.last()?.to_string())?;
-                Some(mean_of(&last.rmse_final) < mean_of(&first.rmse_final))
+            .filter_map(|(ta, res)| {
+                let (c, v) = study
+                    .tank_c
+                    .iter()
+                    .filter_map(|&c| res.mean("controller.c", &c.to_string()).map(|m| (c, mean_of(&m.rmse_final))))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))?;
+                Some(format!("c = {c} m/s at T_a = {ta} s ({v:.2})"))
             })
-            .collect::<Vec<_>>();
-        let falls = trend.iter().filter(|t| **t).count();
+            .collect();
         writeln!(
             *r,
             "The lowest final RMSE, {v:.2}, comes at c = {c} m/s and T_a = {ta} s, against {passive_rmse:.2} for the passive \
-             swarm ({:.0}% less). Raising c from {} to {} m/s lowers the final RMSE for {falls} of the {} auction periods. \
-             The paper draws the same lesson from its tank: the result depends on matching the control effort a vehicle \
-             can exert, the auction period and the flow's own time scales.\n",
+             swarm ({:.0}% less). The best control speed for each auction period: {}. The paper draws the same lesson from \
+             its tank: the result depends on matching the control effort a vehicle can exert, the auction period and the \
+             flow's own time scales.\n",
             100.0 * (1.0 - v / passive_rmse),
-            study.tank_c.first().copied().unwrap_or(f64::NAN),
-            study.tank_c.last().copied().unwrap_or(f64::NAN),
-            trend.len()
+            per_ta.join("; ")
         )?;
     }
     writeln!(*r, "![Case III final RMSE against c](figures/case3-final-rmse.png)\n")?;
