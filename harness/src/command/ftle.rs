@@ -37,6 +37,10 @@ pub struct Args {
     /// steps spans the horizon.
     #[arg(long, value_name = "DT", allow_negative_numbers = true)]
     pub step: Option<f64>,
+    /// A gridded flow: take the temporal mean of its record (a steady flow), as the paper
+    /// does for its tank's cells (Fig. 12). Same as `--set flow.data.mean=true`.
+    #[arg(long)]
+    pub mean: bool,
     /// Output directory. Default: runs/ftle-<UTC time>/.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -112,7 +116,15 @@ fn params(args: &Args) -> anyhow::Result<FtleParams> {
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = params(args)?;
-    let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
+    let mut resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
+    if args.mean {
+        if resolved.scenario.flow.kind != world::flow::FlowKind::Gridded {
+            anyhow::bail!("--mean: `{}` is not a gridded flow (flow.kind = \"gridded\"), so it has no record to average", resolved.source);
+        }
+        let mut overrides = args.scenario.overrides();
+        overrides.set.push("flow.data.mean=true".into());
+        resolved = scenario::resolve(args.scenario.scenario.as_deref(), &overrides)?;
+    }
     let s = &resolved.scenario;
     let flow = s.build_flow().with_context(|| format!("cannot build the flow of `{}`", resolved.source))?;
     let map = s.cell_map().with_context(|| format!("cannot build the cell map of `{}`", resolved.source))?;
@@ -182,7 +194,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 }
 
 /// `ftle.png` and `ftle.svg`: the field with the cell boundaries over it.
-fn draw(field: &FtleField, map: cellmap::CellMap, name: &str, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+pub(crate) fn draw(field: &FtleField, map: cellmap::CellMap, name: &str, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let r = field.region;
     // The map keeps the workspace's aspect ratio, within reason.
     let width = 640u32;

@@ -149,6 +149,15 @@ pub(super) fn section(
             per_ta.join("; ")
         )?;
     }
+    // Fig. 12: the FTLE of the record's temporal mean, with the tank's 3 x 4 cells over it.
+    if let Some(ftle) = mean_ftle(&figures)? {
+        writeln!(
+            *r,
+            "The cells follow the ridges of the FTLE of the record's temporal mean (forward, T = 20 s; the paper's Fig. \
+             12), here with all twelve cells of the tank drawn:\n\n![Case III FTLE of the mean flow]({})\n",
+            rel(out, &ftle)
+        )?;
+    }
     writeln!(*r, "![Case III final RMSE against c](figures/case3-final-rmse.png)\n")?;
     writeln!(*r, "![Case III RMSE over time](figures/case3-rmse.png)\n")?;
 
@@ -164,4 +173,17 @@ pub(super) fn section(
         writeln!(*r, "![Case III, {label}: final population]({})\n", rel(out, &dir.join("plots/population.png")))?;
     }
     Ok(())
+}
+
+/// The forward FTLE (T = 20 s) of the built-in tank record's temporal mean on a 121 x 121
+/// grid, drawn with the whole 3 x 4 grid of cells into `figures/case3-ftle.png`.
+fn mean_ftle(figures: &Path) -> anyhow::Result<Option<std::path::PathBuf>> {
+    let overrides = world::scenario::Overrides { set: vec!["flow.data.mean=true".into()], ..Default::default() };
+    let tank = world::scenario::resolve(Some("tank"), &overrides)?.scenario;
+    let flow = tank.build_flow().context("cannot build the tank's mean flow")?;
+    let params = world::FtleParams::new(121, 121, 0.0, 20.0);
+    let field = world::ftle(flow.as_ref(), &params).context("cannot compute the tank's FTLE")?;
+    let map = cellmap::CellMap::grid(tank.flow.cols, tank.flow.rows, tank.flow.bounds())?;
+    let drawn = crate::command::ftle::draw(&field, map, "Case III (synthetic tank), temporal mean", &figures.join("case3-ftle"))?;
+    Ok(drawn.into_iter().find(|p| p.extension().is_some_and(|e| e == "png")))
 }
