@@ -270,7 +270,13 @@ pub enum DataFormat {
     #[default]
     Piv,
     SyntheticTank,
+    /// A CF-convention NetCDF file (`frames` is its path), read by `netcdf` in a build with
+    /// the cargo feature `netcdf`.
+    Netcdf,
 }
+
+/// What a build without the cargo feature `netcdf` says when a scenario asks for NetCDF.
+pub const NO_NETCDF: &str = "flow.data.format = \"netcdf\": this build has no NetCDF support; install the system NetCDF library (Debian: apt-get install libnetcdf-dev) and build with `--features netcdf` (cargo build --release --features netcdf)";
 
 impl Default for FlowData {
     fn default() -> FlowData {
@@ -345,6 +351,10 @@ impl FlowData {
                     crate::piv::ReadReport { frames: record.frames.len(), nx: record.x.len(), ny: record.y.len(), filled, masked: 0 };
                 (record.flow(self.outside, self.after).map_err(|e| format!("flow.data: {e}"))?, report)
             }
+            #[cfg(feature = "netcdf")]
+            DataFormat::Netcdf => crate::netcdf::load(self)?,
+            #[cfg(not(feature = "netcdf"))]
+            DataFormat::Netcdf => return Err(NO_NETCDF.into()),
         };
         let flow = Arc::new(if self.mean { flow.mean() } else { flow });
         if report.filled > 0 {

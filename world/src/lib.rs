@@ -18,6 +18,8 @@ pub mod ftle;
 pub mod gridded;
 pub mod macroscopic;
 pub mod metrics;
+#[cfg(feature = "netcdf")]
+pub mod netcdf;
 pub mod physics;
 pub mod piv;
 pub mod plan;

@@ -253,7 +253,7 @@ fn write_report(
 ) -> anyhow::Result<PathBuf> {
     let mut r = String::new();
     let version = if study.quick { "quick version" } else { "full version" };
-    writeln!(r, "# Reproduction of Mallory, Hsieh, Forgoston & Schwartz (2013): {}\n", cases_title(&studied))?;
+    writeln!(r, "# Reproduction of Mallory, Hsieh, Forgoston & Schwartz (2013): {}\n", cases_title(studied))?;
     writeln!(
         r,
         "Written by `harness reproduce{}` ({version}); this invocation took {run_s:.0} s of wall time (one that resumes a \
