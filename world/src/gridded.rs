@@ -358,7 +358,11 @@ impl FlowData {
         };
         let flow = Arc::new(if self.mean { flow.mean() } else { flow });
         if report.filled > 0 {
-            tracing::warn!(filled = report.filled, frames = report.frames, "missing vectors of the flow record (flagged, NaN or fill values) were filled from their neighbours");
+            tracing::warn!(
+                filled = report.filled,
+                frames = report.frames,
+                "missing vectors of the flow record (flagged, NaN or fill values) were filled from their neighbours"
+            );
         }
         if let Ok(mut c) = cache.lock() {
             c.insert(key, (Arc::clone(&flow), report.clone()));
