@@ -168,7 +168,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         non_finite: field.values.iter().filter(|v| !v.is_finite()).count(),
     };
     write("ftle.json", format!("{}\n", serde_json::to_string_pretty(&meta)?).as_bytes())?;
-    let drawn = draw(&field, map, &s.name, &dir)?;
+    let drawn = draw(&field, map, &s.name, crate::plot::units(s), &dir)?;
 
     let (lo, hi) = range.unwrap_or((f64::NAN, f64::NAN));
     let mut report = String::new();
@@ -194,7 +194,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 }
 
 /// `ftle.png` and `ftle.svg`: the field with the cell boundaries over it.
-pub(crate) fn draw(field: &FtleField, map: cellmap::CellMap, name: &str, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+pub(crate) fn draw(
+    field: &FtleField,
+    map: cellmap::CellMap,
+    name: &str,
+    units: (&'static str, &'static str),
+    dir: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
     let r = field.region;
     // The map keeps the workspace's aspect ratio, within reason.
     let width = 640u32;
@@ -206,7 +212,8 @@ pub(crate) fn draw(field: &FtleField, map: cellmap::CellMap, name: &str, dir: &P
         ny: field.ny,
         values: field.values.clone(),
         map: Some(map),
-        value_desc: "FTLE (1 / time unit)".into(),
+        value_desc: if units.1 == "s" { "FTLE (1/s)".into() } else { "FTLE (1 / time unit)".into() },
+        length_unit: units.0,
     };
     figure::save(&fig, dir, "ftle", (width + 190, height + 110))
 }

@@ -479,7 +479,7 @@ impl Figure for Panels {
     }
 }
 
-/// A chart over the workspace `b`, axes in length units, without grid lines.
+/// A chart over the workspace `b`, axes in `length_unit`, without grid lines.
 type MapChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
 
 fn map_chart<'a, DB: DrawingBackend>(
@@ -487,6 +487,7 @@ fn map_chart<'a, DB: DrawingBackend>(
     caption: &str,
     size: u32,
     b: &cellmap::Rect,
+    length_unit: &str,
 ) -> Result<MapChart<'a, DB>, DrawingAreaErrorKind<DB::ErrorType>> {
     let mut chart = ChartBuilder::on(area)
         .caption(caption, (FONT, size))
@@ -497,8 +498,8 @@ fn map_chart<'a, DB: DrawingBackend>(
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc("x (length units)")
-        .y_desc("y (length units)")
+        .x_desc(format!("x ({length_unit})"))
+        .y_desc(format!("y ({length_unit})"))
         .label_style((FONT, 13))
         .axis_desc_style((FONT, 15))
         .draw()?;
@@ -528,6 +529,8 @@ pub struct CellValues {
     pub panels: Vec<(String, Vec<f64>)>,
     /// What the values are, for the note under the panels.
     pub value_desc: String,
+    /// The axes' length unit (`m`, or `length units` for the paper's dimensionless flow).
+    pub length_unit: &'static str,
 }
 
 impl Figure for CellValues {
@@ -542,7 +545,7 @@ impl Figure for CellValues {
         let max = self.max();
         let b = self.map.bounds();
         for (area, (name, values)) in body.split_evenly((1, self.panels.len().max(1))).iter().zip(&self.panels) {
-            let mut chart = map_chart(area, name, 18, &b)?;
+            let mut chart = map_chart(area, name, 18, &b, self.length_unit)?;
             for (i, &v) in values.iter().enumerate().take(self.map.len()) {
                 let (p0, p1) = rect(&self.map, i);
                 chart.draw_series(std::iter::once(Rectangle::new([p0, p1], count_colour(v, max).filled())))?;
@@ -656,13 +659,15 @@ pub struct Swarm<'a> {
     pub t: f64,
     /// Position and index into `MODES`.
     pub robots: Vec<(f64, f64, usize)>,
+    /// The axes' length unit.
+    pub length_unit: &'static str,
 }
 
 impl Figure for Swarm<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn<DB> {
         let b = self.map.bounds();
         let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(150));
-        let mut chart = map_chart(&plot, &format!("{}  (t = {:.1})", self.title, self.t), 20, &b)?;
+        let mut chart = map_chart(&plot, &format!("{}  (t = {:.1})", self.title, self.t), 20, &b, self.length_unit)?;
         // The velocity field as short arrows on a 24 x 24 grid, scaled to the largest speed.
         let n = 24;
         let (dx, dy) = (b.width() / n as f64, b.height() / n as f64);
@@ -747,6 +752,8 @@ pub struct HeatMap {
     pub map: Option<CellMap>,
     /// What the values are, beside the colour bar.
     pub value_desc: String,
+    /// The axes' length unit.
+    pub length_unit: &'static str,
 }
 
 /// The shades of a `HeatMap`, less one: fewer shades merge more boxes (the SVG of a 201 x 201
@@ -763,7 +770,7 @@ impl Figure for HeatMap {
 
         let (plot, bar) = root.split_horizontally(root.dim_in_pixel().0.saturating_sub(130));
         let b = &self.region;
-        let mut chart = map_chart(&plot, &self.title, 20, b)?;
+        let mut chart = map_chart(&plot, &self.title, 20, b, self.length_unit)?;
         let (nx, ny) = (self.nx.max(2), self.ny.max(2));
         let (dx, dy) = (b.width() / (nx - 1) as f64, b.height() / (ny - 1) as f64);
         let edge = |a: f64, k: usize, d: f64, lo: f64, hi: f64| (a + (k as f64 - 0.5) * d).clamp(lo, hi);

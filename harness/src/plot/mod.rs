@@ -155,6 +155,15 @@ pub fn plot_dir(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     }
 }
 
+/// A scenario's length and time units: metres and seconds for a gridded flow (data are in SI),
+/// the paper's dimensionless units for eq. (2).
+pub fn units(scenario: &world::scenario::Scenario) -> (&'static str, &'static str) {
+    match scenario.flow.kind {
+        world::flow::FlowKind::Gridded => ("m", "s"),
+        world::flow::FlowKind::MultiGyre => ("length units", "time units"),
+    }
+}
+
 /// Plot one run into `<dir>/plots/`.
 pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let (scenario, summary) = read_run(dir)?;
@@ -162,6 +171,7 @@ pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let map = scenario.cell_map().with_context(|| format!("the scenario of `{}` has no valid cell map", dir.display()))?;
     let out = dir.join("plots");
     let name = format!("{} (seed {}, N = {})", scenario.name, scenario.seed, scenario.robots);
+    let units = units(&scenario);
     let mut files = Vec::new();
 
     let desired: Vec<f64> = summary.desired.iter().map(|&n| f64::from(n)).collect();
@@ -174,12 +184,17 @@ pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
             (format!("achieved at t = {:.0} (RMSE {:.2})", summary.t_reached, summary.rmse_final), achieved),
         ],
         value_desc: "robots per cell".into(),
+        length_unit: units.0,
     };
     files.extend(figure::save(&population, &out, "population", (1000, 540))?);
 
     for (what, values) in [(OverTime::Rmse, &record.rmse), (OverTime::Effort, &record.effort)] {
         let curve = record.t.iter().copied().zip(values.iter().copied()).collect();
         let mut chart = what.chart(&name, vec![Series::line(controller_label(&scenario), curve, 0)]);
+        chart.x_desc = format!("t ({})", units.1);
+        if let OverTime::Effort = what {
+            chart.y_desc = format!("mean integral of |u| dt ({})", units.0);
+        }
         // Faults as marked times: "kill 12" at the time of a kill of 12 robots.
         chart.marks = summary.faults.iter().map(|f| (f.at, format!("{} {} robots", f.kind.name(), f.robots.len()))).collect();
         files.extend(figure::save(&chart, &out, what.stem(), WIDE)?);
@@ -189,7 +204,14 @@ pub fn plot_run(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     if snapshots.exists() {
         let frames = read_snapshots(&snapshots)?;
         let flow = scenario.build_flow().with_context(|| format!("the scenario of `{}` has no flow to draw", dir.display()))?;
-        let swarm = |(t, robots): &Frame| Swarm { title: name.clone(), map: &map, flow: flow.as_ref(), t: *t, robots: robots.clone() };
+        let swarm = |(t, robots): &Frame| Swarm {
+            title: name.clone(),
+            map: &map,
+            flow: flow.as_ref(),
+            t: *t,
+            robots: robots.clone(),
+            length_unit: units.0,
+        };
         if let Some(last) = frames.last() {
             files.extend(figure::save(&swarm(last), &out, "swarm", SQUARE)?);
             let all: Vec<Swarm> = frames.iter().map(swarm).collect();

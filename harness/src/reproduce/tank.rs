@@ -80,12 +80,9 @@ pub(super) fn section(
         s.dashed = true;
         series.push(s);
     }
-    figure::save(
-        &OverTime::Rmse.chart("Case III (synthetic tank): RMSE over time (mean over seeds)", series),
-        &figures,
-        "case3-rmse",
-        size,
-    )?;
+    let mut chart = OverTime::Rmse.chart("Case III (synthetic tank): RMSE over time (mean over seeds)", series);
+    chart.x_desc = "t (s)".into();
+    figure::save(&chart, &figures, "case3-rmse", size)?;
 
     // The table and the best setting.
     writeln!(r, "## Case III: the tank (SYNTHETIC data)\n")?;
@@ -184,6 +181,7 @@ fn mean_ftle(figures: &Path) -> anyhow::Result<Option<std::path::PathBuf>> {
     let params = world::FtleParams::new(121, 121, 0.0, 20.0);
     let field = world::ftle(flow.as_ref(), &params).context("cannot compute the tank's FTLE")?;
     let map = cellmap::CellMap::grid(tank.flow.cols, tank.flow.rows, tank.flow.bounds())?;
-    let drawn = crate::command::ftle::draw(&field, map, "Case III (synthetic tank), temporal mean", &figures.join("case3-ftle"))?;
+    let drawn =
+        crate::command::ftle::draw(&field, map, "Case III (synthetic tank), temporal mean", ("m", "s"), &figures.join("case3-ftle"))?;
     Ok(drawn.into_iter().find(|p| p.extension().is_some_and(|e| e == "png")))
 }
