@@ -703,7 +703,6 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
     let mut report: LatencyReport = serde_json::from_str(&text).with_context(|| format!("`{}` is not a latency report", path.display()))?;
     let mut merged: std::collections::BTreeMap<String, Hop> = std::collections::BTreeMap::new();
     let mut robots = 0;
-    let mut processes = Vec::new();
     let mut each: Vec<(u32, cellbus::procstat::ProcStats)> = Vec::new();
     for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list `{}`", dir.display()))?.flatten() {
         let Ok(text) = std::fs::read_to_string(entry.path()) else { continue };
@@ -713,7 +712,6 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
         if let (Some(r), Some(p)) = (robot, stored.process) {
             each.push((r, p));
         }
-        processes.extend(stored.process);
         for (name, buckets) in &stored.hops {
             merged.entry(name.clone()).or_default().merge(&Hop::from_buckets(buckets));
         }
@@ -723,6 +721,7 @@ fn merge_latency(dir: &Path, path: &Path) -> anyhow::Result<()> {
     }
     report.robots_reporting = Some(robots);
     let world = report.resources.as_ref().map(|r| r.world).unwrap_or_default();
+    let processes: Vec<cellbus::procstat::ProcStats> = each.iter().map(|(_, p)| *p).collect();
     report.resources = Some(cellbus::procstat::Resources::of(world, &processes, report.ticks));
     // Every process's own reading, a row each, beside the summary.
     each.sort_by_key(|(r, _)| *r);

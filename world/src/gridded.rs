@@ -145,7 +145,8 @@ impl GriddedFlow {
             }
         }
         let frames = vec![Frame { t: self.frames[0].t, u, v }];
-        GriddedFlow { frames, period: self.period, ..self.clone() }
+        // Built field by field: cloning `self` would copy every frame only to drop them.
+        GriddedFlow { x: self.x.clone(), y: self.y.clone(), frames, outside: self.outside, after: self.after, period: self.period }
     }
 
     /// The index i of the grid interval [c[i], c[i+1]] holding `p` and the fraction along it;
