@@ -4,6 +4,7 @@ mod bad_input;
 mod docs;
 mod faults;
 mod ftle;
+mod golden;
 mod gridded;
 mod in_process;
 mod plot;
