@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use cellbus::schedule::{Schedule, ScheduleError};
+
 /// Which policy a robot runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -89,83 +91,13 @@ impl Default for ControllerConfig {
     }
 }
 
-/// The auction period and actuation window in whole control ticks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Schedule {
-    /// Control ticks per auction period, T_a / control period.
-    pub ticks_per_auction: u64,
-    /// Control ticks at the start of each period in which the robot may actuate.
-    pub active_ticks: u64,
-}
-
-/// Why T_a and T_c do not fit the control period.
+/// Why a robot's controller cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ScheduleError {
-    /// T_a is not a whole number of at least two control periods.
-    #[error("T_a = {t_a} is not a whole number of at least two control periods of {control_dt}")]
-    AuctionPeriod { t_a: f64, control_dt: f64 },
-    /// T_c is negative, not finite, or larger than T_a.
-    #[error("T_c = {t_c} must lie in [0, T_a = {t_a}]")]
-    ActuationWindow { t_c: f64, t_a: f64 },
+pub enum ControllerError {
+    /// T_a and T_c do not fit the control period.
+    #[error(transparent)]
+    Schedule(#[from] ScheduleError),
     /// A baseline robot was built without the target cell the plan gives it.
     #[error("the baseline controller of robot {0} needs its planned target cell")]
     BaselineTarget(u32),
-}
-
-impl Schedule {
-    /// The schedule for a control period of `control_dt` time units.
-    pub fn new(t_a: f64, t_c: f64, control_dt: f64) -> Result<Schedule, ScheduleError> {
-        let ticks = t_a / control_dt;
-        let whole = ticks.round();
-        // At least two ticks: a round is decided at the tick after its auction, and the robots'
-        // cell buses hand over at the tick after that (`cellbus::ipc::cell`).
-        if !ticks.is_finite() || whole < 2.0 || (ticks - whole).abs() > 1e-6 * whole.max(1.0) {
-            return Err(ScheduleError::AuctionPeriod { t_a, control_dt });
-        }
-        if !t_c.is_finite() || t_c < 0.0 || t_c > t_a {
-            return Err(ScheduleError::ActuationWindow { t_c, t_a });
-        }
-        let ticks_per_auction = whole as u64;
-        let active_ticks = ((t_c / control_dt).round() as u64).min(ticks_per_auction);
-        Ok(Schedule { ticks_per_auction, active_ticks })
-    }
-
-    /// Whether `tick` starts an auction round.
-    pub fn is_auction(&self, tick: u64) -> bool {
-        tick.is_multiple_of(self.ticks_per_auction)
-    }
-
-    /// The auction round that `tick` belongs to.
-    pub fn round(&self, tick: u64) -> u64 {
-        tick / self.ticks_per_auction
-    }
-
-    /// Whether `tick` lies in the actuation window, the first T_c of its auction period.
-    pub fn is_active(&self, tick: u64) -> bool {
-        tick % self.ticks_per_auction < self.active_ticks
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn schedule_counts_whole_control_periods() {
-        let s = Schedule::new(10.0, 8.0, 0.1).expect("fits");
-        assert_eq!(s, Schedule { ticks_per_auction: 100, active_ticks: 80 });
-        assert!(s.is_auction(0) && s.is_auction(200) && !s.is_auction(150));
-        assert!(s.is_active(279) && !s.is_active(280) && s.is_active(300));
-        assert_eq!(s.round(250), 2);
-    }
-
-    #[test]
-    fn schedule_rejects_periods_that_do_not_fit() {
-        assert!(matches!(Schedule::new(10.05, 8.0, 0.1), Err(ScheduleError::AuctionPeriod { .. })));
-        assert!(matches!(Schedule::new(0.0, 0.0, 0.1), Err(ScheduleError::AuctionPeriod { .. })));
-        assert!(matches!(Schedule::new(0.1, 0.0, 0.1), Err(ScheduleError::AuctionPeriod { .. })));
-        assert!(Schedule::new(0.2, 0.1, 0.1).is_ok());
-        assert!(matches!(Schedule::new(10.0, 11.0, 0.1), Err(ScheduleError::ActuationWindow { .. })));
-        assert!(matches!(Schedule::new(10.0, f64::NAN, 0.1), Err(ScheduleError::ActuationWindow { .. })));
-    }
 }

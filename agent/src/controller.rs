@@ -15,7 +15,7 @@ use std::sync::Arc;
 use cellbus::{Bid, CellId, Command, Mode, RobotId, Sample};
 use cellmap::{CellMap, Point};
 
-use crate::config::{ControllerConfig, Policy, Schedule, ScheduleError};
+use crate::config::{ControllerConfig, ControllerError, Policy, Schedule};
 
 /// What one step produces.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,7 +46,7 @@ impl Controller {
         map: Arc<CellMap>,
         desired: Arc<[u32]>,
         target: Option<CellId>,
-    ) -> Result<Controller, ScheduleError> {
+    ) -> Result<Controller, ControllerError> {
         Ok(match config.policy {
             Policy::Auction => {
                 let schedule = Schedule::new(config.t_a, config.t_c, control_dt)?;
@@ -64,7 +64,7 @@ impl Controller {
             }
             Policy::Passive => Controller::Passive(Passive { robot }),
             Policy::Baseline => {
-                let target = target.filter(|c| c.index() < map.len()).ok_or(ScheduleError::BaselineTarget(robot.0))?;
+                let target = target.filter(|c| c.index() < map.len()).ok_or(ControllerError::BaselineTarget(robot.0))?;
                 Controller::Baseline(Baseline {
                     robot,
                     config: config.baseline.clone(),
@@ -549,6 +549,9 @@ mod tests {
         assert_eq!(modes[0], Some(Mode::Transit));
         assert_eq!(modes.last().copied().flatten(), Some(Mode::Hold));
         // Without its planned target it refuses to exist rather than guess.
-        assert!(matches!(Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), None), Err(ScheduleError::BaselineTarget(3))));
+        assert!(matches!(
+            Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), None),
+            Err(ControllerError::BaselineTarget(3))
+        ));
     }
 }

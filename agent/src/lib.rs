@@ -11,5 +11,5 @@ pub mod controller;
 pub mod process;
 pub mod spec;
 
-pub use config::{BaselineConfig, ControllerConfig, Policy, Schedule, ScheduleError};
+pub use config::{BaselineConfig, ControllerConfig, ControllerError, Policy, Schedule, ScheduleError};
 pub use controller::{Controller, Output};

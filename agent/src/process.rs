@@ -37,7 +37,7 @@ pub enum AgentError {
     #[error(transparent)]
     Spec(#[from] crate::spec::SpecError),
     #[error("robot {robot}: cannot build its controller")]
-    Controller { robot: u32, source: crate::config::ScheduleError },
+    Controller { robot: u32, source: crate::config::ControllerError },
     #[error("robot {robot}: the world link failed")]
     Link { robot: u32, source: cellbus::ipc::LinkError },
     #[error("robot {robot}: the cell bus failed")]
@@ -57,7 +57,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let target = spec.targets.get(robot.index()).map(|&c| CellId(c));
     let mut controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(&map), desired, target)
         .map_err(|source| AgentError::Controller { robot: r, source })?;
-    let schedule = spec.controller.auction_schedule(spec.control_dt).map_err(|source| AgentError::Controller { robot: r, source })?;
+    let schedule = spec.controller.auction_schedule(spec.control_dt).map_err(|e| AgentError::Controller { robot: r, source: e.into() })?;
     let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells: map.len() as u32 };
     let link_err = |source| AgentError::Link { robot: r, source };
     let cell_err = |source| AgentError::Cell { robot: r, source };

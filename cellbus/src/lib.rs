@@ -12,7 +12,9 @@ pub mod latency;
 pub mod local;
 pub mod msg;
 pub mod procstat;
+pub mod schedule;
 
 pub use cellmap::CellId;
 pub use ids::RobotId;
 pub use msg::{Bid, Command, Mode, Sample};
+pub use schedule::{Schedule, ScheduleError};

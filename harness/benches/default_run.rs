@@ -2,7 +2,7 @@
 //! single-threaded, timed over a few runs. Target: under 1 s per run on a 2-core machine.
 
 fn main() {
-    let resolved = match harness::scenario::resolve(None, &harness::scenario::Overrides::default()) {
+    let resolved = match scenario::resolve(None, &scenario::Overrides::default()) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("bench: {e}");

@@ -5,8 +5,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::inproc::{self, RunError};
-use crate::record::NullSink;
-use crate::scenario::Resolved;
+use scenario::Resolved;
+use scenario::record::NullSink;
 
 /// One timed run.
 #[derive(Debug, Clone, Copy, PartialEq)]

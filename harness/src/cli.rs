@@ -4,7 +4,7 @@
 use clap::{Parser, Subcommand};
 
 use crate::command;
-use crate::scenario::Overrides;
+use scenario::Overrides;
 
 /// Launch and study swarms of mobile sensors holding a distribution in a gyre flow.
 #[derive(Debug, Parser)]

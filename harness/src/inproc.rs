@@ -13,19 +13,22 @@ use agent::Controller;
 use cellbus::fault::{BidFate, CommandFate, Held};
 use cellbus::local::LocalBus;
 use cellbus::{CellId, RobotId};
-use world::fault::FaultKind;
-use world::record::{Recorder, Sink, Status, Summary};
-use world::scenario::Scenario;
+use scenario::Scenario;
+use scenario::fault::FaultKind;
+use scenario::record::{Recorder, Sink, Status, Summary};
 
 /// Why an in-process run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     /// The map, the desired counts or the world cannot be built.
     #[error(transparent)]
-    Setup(#[from] world::scenario::SetupError),
+    Setup(#[from] scenario::SetupError),
     /// T_a or T_c do not fit the control period.
     #[error("cannot build the controllers")]
-    Controller(#[from] agent::ScheduleError),
+    Controller(#[from] agent::ControllerError),
+    /// T_a or T_c do not fit the control period.
+    #[error("cannot build the auction schedule")]
+    Schedule(#[from] agent::ScheduleError),
     /// The baseline's plan cannot be made.
     #[error("cannot plan the baseline's allocation")]
     Plan(#[from] cellmap::AssignError),
@@ -38,11 +41,11 @@ pub enum RunError {
 /// when `stop` becomes true (checked every 1024 robots, so even a huge tick ends promptly).
 /// `source` names the scenario's origin.
 pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, stop: &AtomicBool) -> Result<Summary, RunError> {
-    let world::scenario::Setup { map, desired, mut world } = scenario.setup()?;
+    let scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let n = scenario.robots as usize;
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
-    let targets = world::plan::targets(scenario.controller.policy, &world, &desired)?;
+    let targets = scenario::plan::targets(scenario.controller.policy, &world, &desired)?;
     let mut controllers = (0..scenario.robots)
         .map(|r| {
             let target = targets.get(r as usize).copied();
@@ -57,7 +60,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
     // Robots a fault ended.
     let mut gone = vec![false; n];
     // Message faults, and the bids they hold back.
-    let faults = world::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
+    let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
     let mut held = vec![Held::default(); n];
     let mut last_bid: Vec<Option<cellbus::Bid>> = vec![None; n];
 
@@ -102,7 +105,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
                     bid_cell[r.index()] = None;
                 } else if !gone[r.index()] {
                     gone[r.index()] = true;
-                    let lost = world::record::Lost { robot: r.0, tick, t: world.time(), detected_ms: 0.0, rejoined_tick: None };
+                    let lost = scenario::record::Lost { robot: r.0, tick, t: world.time(), detected_ms: 0.0, rejoined_tick: None };
                     rec.lost(lost, Some((f, 0.0)));
                 }
             }
@@ -164,7 +167,7 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
         }
         bus.advance();
         for q in world.advance(&commands) {
-            world::record::log_quarantine(&q);
+            scenario::record::log_quarantine(&q);
         }
         rec.tick(&world, &modes)?;
     }
@@ -174,8 +177,8 @@ pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, st
 #[cfg(test)]
 mod tests {
     use super::*;
-    use world::record::Row;
-    use world::scenario::{Overrides, resolve};
+    use scenario::record::Row;
+    use scenario::{Overrides, resolve};
 
     /// Keeps every row and the final summary in memory.
     #[derive(Debug, Default)]

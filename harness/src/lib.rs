@@ -14,8 +14,6 @@ pub mod spawn;
 pub mod swarm;
 pub mod sweep;
 
-pub use world::{record, scenario};
-
 use std::process::ExitCode;
 
 pub use cli::Cli;

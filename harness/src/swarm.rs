@@ -21,9 +21,9 @@ use cellbus::ipc::{Limits, RunNamespace};
 use rustix::process::Signal;
 use serde::Serialize;
 
-use crate::record::Summary;
-use crate::scenario::Resolved;
 use crate::spawn;
+use scenario::Resolved;
+use scenario::record::Summary;
 
 /// How to run the swarm.
 #[derive(Debug, Clone)]
@@ -392,10 +392,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let spec_path = root.join("agent.json");
     // The baseline's plan needs the initial positions: the same initial World the world
     // process builds.
-    let targets: Vec<u32> = world::plan::targets(s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
+    let targets: Vec<u32> = scenario::plan::targets(s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
     let spec = AgentSpec {
         targets,
-        message_faults: world::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
+        message_faults: scenario::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
         profile: opts.profile,
         robots: s.robots,
         control_dt: s.physics.control_dt(),

@@ -27,8 +27,8 @@ use anyhow::{Context, bail};
 use serde::Deserialize;
 
 use crate::inproc;
-use crate::record::{RunDir, Status, Summary};
-use crate::scenario::{self, Overrides, Resolved};
+use scenario::record::{RunDir, Status, Summary};
+use scenario::{self, Overrides, Resolved};
 
 /// The sweep file, as written.
 #[derive(Debug, Clone, Deserialize)]

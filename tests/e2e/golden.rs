@@ -21,8 +21,7 @@ const WALL_CLOCK: &[&str] = &["wall_s", "detected_ms", "detection_ms"];
 
 /// The files compared, and whether they are compared as bytes (else as JSON with the
 /// wall-clock fields blanked).
-const FILES: &[(&str, bool)] =
-    &[("population.csv", true), ("snapshots.csv", true), ("positions_final.csv", true), ("summary.json", false)];
+const FILES: &[(&str, bool)] = &[("population.csv", true), ("snapshots.csv", true), ("positions_final.csv", true), ("summary.json", false)];
 
 /// Two message and process faults played in both modes.
 const FAULTS: &[&str] = &["--fault", "kill:at=20:fraction=0.2", "--fault", "drop-bids:at=10:fraction=0.3:p=0.5"];

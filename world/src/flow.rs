@@ -7,7 +7,6 @@
 use std::f64::consts::PI;
 
 use cellmap::{Point, Rect};
-use serde::{Deserialize, Serialize};
 
 /// A deterministic velocity field.
 pub trait Flow: Send + Sync + std::fmt::Debug {
@@ -18,75 +17,38 @@ pub trait Flow: Send + Sync + std::fmt::Debug {
     fn bounds(&self) -> Rect;
 }
 
-/// The scenario's `[flow]` table: eq. (2)'s parameters and the gyre grid. Defaults are Case I.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FlowConfig {
-    /// The flow model: `multi-gyre` (eq. (2)) or `gridded` (a record, `[flow.data]`).
-    pub kind: FlowKind,
-    /// Velocity amplitude A. Default 0.5.
-    #[serde(rename = "A")]
+/// Eq. (2)'s parameters and the gyre grid (the multi-gyre fields of the scenario's `[flow]`
+/// table). Defaults are Case I.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gyres {
+    /// Velocity amplitude A.
     pub a: f64,
-    /// Gyre size s, in length units; the workspace is `[0, cols*s] x [0, rows*s]`. Default 20.
+    /// Gyre size s, in length units; the workspace is `[0, cols*s] x [0, rows*s]`.
     pub s: f64,
-    /// Dissipation mu, per time unit. Default 0.005.
+    /// Dissipation mu, per time unit.
     pub mu: f64,
-    /// Amplitude eps of the separatrices' left-right oscillation, in length units. Default 0.
+    /// Amplitude eps of the separatrices' left-right oscillation, in length units.
     pub eps: f64,
-    /// Angular frequency omega of the oscillation, in radians per time unit. Default 0.
+    /// Angular frequency omega of the oscillation, in radians per time unit.
     pub omega: f64,
-    /// Phase psi of the oscillation, in radians. Default 0.
+    /// Phase psi of the oscillation, in radians.
     pub psi: f64,
-    /// Gyre columns. Default 4.
+    /// Gyre columns.
     pub cols: u32,
-    /// Gyre rows. Default 4.
+    /// Gyre rows.
     pub rows: u32,
-    /// The cells of the `cols` x `rows` grid that are the workspace (numbered row by row from
-    /// the bottom left), renumbered 0.. in that order; the rest of the flow is outside, where
-    /// robots count in no cell (the paper's Case III keeps the tank's two centre cells).
-    /// Default: every cell.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub cells: Option<Vec<u32>>,
-    /// `gridded` only: where the record comes from. `cols` x `rows` cells then tile its
-    /// workspace, and the multi-gyre fields above are unused.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub data: Option<crate::gridded::FlowData>,
 }
 
-/// Which flow model a `[flow]` table describes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum FlowKind {
-    MultiGyre,
-    Gridded,
-}
-
-impl Default for FlowConfig {
-    fn default() -> FlowConfig {
-        FlowConfig {
-            kind: FlowKind::MultiGyre,
-            a: 0.5,
-            s: 20.0,
-            mu: 0.005,
-            eps: 0.0,
-            omega: 0.0,
-            psi: 0.0,
-            cols: 4,
-            rows: 4,
-            cells: None,
-            data: None,
-        }
+impl Default for Gyres {
+    fn default() -> Gyres {
+        Gyres { a: 0.5, s: 20.0, mu: 0.005, eps: 0.0, omega: 0.0, psi: 0.0, cols: 4, rows: 4 }
     }
 }
 
-impl FlowConfig {
-    /// The workspace rectangle: the gyre grid's, or a gridded record's `workspace` (filled in
-    /// from the record when the scenario is resolved).
+impl Gyres {
+    /// The workspace rectangle of the gyre grid.
     pub fn bounds(&self) -> Rect {
-        match (&self.kind, self.data.as_ref().and_then(|d| d.workspace)) {
-            (FlowKind::Gridded, Some([x0, y0, x1, y1])) => Rect { x0, y0, x1, y1 },
-            _ => Rect { x0: 0.0, y0: 0.0, x1: f64::from(self.cols) * self.s, y1: f64::from(self.rows) * self.s },
-        }
+        Rect { x0: 0.0, y0: 0.0, x1: f64::from(self.cols) * self.s, y1: f64::from(self.rows) * self.s }
     }
 }
 
@@ -99,13 +61,13 @@ impl FlowConfig {
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct MultiGyre {
-    config: FlowConfig,
+    config: Gyres,
     pi_a: f64,
     k: f64,
 }
 
 impl MultiGyre {
-    pub fn new(config: FlowConfig) -> MultiGyre {
+    pub fn new(config: Gyres) -> MultiGyre {
         let pi_a = PI * config.a;
         let k = PI / config.s;
         MultiGyre { config, pi_a, k }
@@ -142,7 +104,7 @@ mod tests {
     use super::*;
 
     fn gyre(eps: f64, mu: f64) -> MultiGyre {
-        MultiGyre::new(FlowConfig { eps, mu, omega: PI / 5.0, psi: 0.3, ..FlowConfig::default() })
+        MultiGyre::new(Gyres { eps, mu, omega: PI / 5.0, psi: 0.3, ..Gyres::default() })
     }
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -160,13 +122,13 @@ mod tests {
         let v = g.velocity(Point::new(10.0, 10.0), 0.0);
         assert!(close(v.x, -0.05, 1e-12) && close(v.y, -0.05, 1e-12), "{v:?}");
         // (10, 0): bottom edge of the first gyre, flow goes left at full speed pi A.
-        let v = MultiGyre::new(FlowConfig { mu: 0.0, ..FlowConfig::default() }).velocity(Point::new(10.0, 0.0), 0.0);
+        let v = MultiGyre::new(Gyres { mu: 0.0, ..Gyres::default() }).velocity(Point::new(10.0, 0.0), 0.0);
         assert!(close(v.x, -PI * 0.5, 1e-12) && close(v.y, 0.0, 1e-12), "{v:?}");
     }
 
     #[test]
     fn the_time_dependent_term_follows_f() {
-        let g = MultiGyre::new(FlowConfig { eps: 5.0, omega: PI / 8.0, psi: 0.0, mu: 0.0, ..FlowConfig::default() });
+        let g = MultiGyre::new(Gyres { eps: 5.0, omega: PI / 8.0, psi: 0.0, mu: 0.0, ..Gyres::default() });
         // t = 4: sin(omega t) = 1. x = 10: sin(pi x / 2s) = sin(pi/4) = cos(pi/4) = r, so
         // f = 10 + 5 r and df/dx = 1 + 5 (pi/40) r.
         let r = std::f64::consts::FRAC_1_SQRT_2;

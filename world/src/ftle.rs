@@ -265,7 +265,7 @@ fn flow_map<F: Flow + ?Sized>(flow: &F, x: f64, y: f64, t0: f64, h: f64, steps: 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{FlowConfig, MultiGyre};
+    use crate::{Gyres, MultiGyre};
 
     /// u = lambda x, v = -lambda y: phi = (x e^{lambda T}, y e^{-lambda T}), so the FTLE is
     /// lambda at every point, forward and backward.
@@ -285,7 +285,7 @@ mod tests {
     }
 
     fn steady_gyres() -> MultiGyre {
-        MultiGyre::new(FlowConfig { mu: 0.0, eps: 0.0, ..FlowConfig::default() })
+        MultiGyre::new(Gyres { mu: 0.0, eps: 0.0, ..Gyres::default() })
     }
 
     fn threads(n: usize) -> Option<NonZeroUsize> {
@@ -347,7 +347,7 @@ mod tests {
 
     #[test]
     fn the_thread_count_does_not_change_a_bit() {
-        let flow = MultiGyre::new(FlowConfig { eps: 4.0, omega: 0.3, psi: 0.2, ..FlowConfig::default() });
+        let flow = MultiGyre::new(Gyres { eps: 4.0, omega: 0.3, psi: 0.2, ..Gyres::default() });
         let base = FtleParams { direction: Direction::Backward, threads: threads(1), ..FtleParams::new(23, 17, 1.5, 12.0) };
         let one = ftle(&flow, &base).expect("ftle");
         assert_eq!(one.threads, 1);

@@ -1,38 +1,26 @@
-//! The world: everything the robots do not know. It owns the flow model (`flow`), the
-//! stochastic integrator (`physics`), the ground-truth state of every vehicle (`world`), the
-//! random streams (`rng`) and the swarm metrics (`metrics`).
+//! The world: everything the robots do not know. It owns the flow models (`flow`: the
+//! paper's eq. (2); `gridded`: a flow given as frames on a grid), the stochastic integrator
+//! (`physics`), the ground-truth state of every vehicle (`world`), the random streams (`rng`)
+//! and the swarm metrics (`metrics`), with the analyses built on them: the finite-time
+//! Lyapunov exponent (`ftle`) and the paper's macroscopic model (`macroscopic`).
 //!
-//! Those five modules are a pure core: no files, threads, clocks or transports. A driver (the
-//! in-process run in the harness, or the world process) asks it for each robot's sample, hands
-//! it the robots' commands, and advances it one control period at a time. Around the core,
-//! `scenario` reads and checks the run's description and `record` writes its results; both
-//! modes share them, so they produce the same files. `swarm` is the world process's loop (the
-//! `world` binary), which drives the core over `cellbus::ipc` with the robots in their own
-//! processes. `gridded` is a flow given as data (frames on a grid), `piv` reads and writes
-//! PIV text records into it, and `tank` makes the synthetic stand-in for the paper's tank
-//! record.
+//! It is a pure core: no files, transports, clocks or process-wide state (`ftle` alone uses
+//! threads, and gives the same bits for any number). A flow comes in as a value (`Box<dyn
+//! Flow>`); reading records is `flowdata`'s job, describing a run `scenario`'s, and driving
+//! the core tick by tick the world driver's (`world_process`). It depends on no robot code:
+//! what it shares with the robots (ids, messages, the auction schedule) is `cellbus`'s.
 
-pub mod fault;
 pub mod flow;
 pub mod ftle;
 pub mod gridded;
 pub mod macroscopic;
 pub mod metrics;
-#[cfg(feature = "netcdf")]
-pub mod netcdf;
 pub mod physics;
-pub mod piv;
-pub mod plan;
-pub mod record;
 pub mod rng;
-pub mod scenario;
-pub mod swarm;
-pub mod tank;
 pub mod world;
 
-pub use cellbus::latency;
 pub use cellmap as map;
-pub use flow::{Flow, FlowConfig, MultiGyre};
+pub use flow::{Flow, Gyres, MultiGyre};
 pub use ftle::{Direction, FtleError, FtleField, FtleParams, ftle};
 pub use metrics::{Population, RunMetrics, Transition, effort_stats, percentile, rmse, transitions};
 pub use physics::{Boundary, NoiseConfig, NoiseScheme, PhysicsConfig};

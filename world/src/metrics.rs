@@ -5,8 +5,8 @@
 
 use std::collections::BTreeMap;
 
-use agent::Schedule;
 use cellbus::CellId;
+use cellbus::Schedule;
 use serde::{Deserialize, Serialize};
 
 use crate::world::{RobotStatus, World};

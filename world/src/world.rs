@@ -296,15 +296,15 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flow::{FlowConfig, MultiGyre};
+    use crate::flow::{Gyres, MultiGyre};
     use cellmap::Rect;
 
     fn grid() -> Arc<CellMap> {
-        Arc::new(CellMap::grid(4, 4, FlowConfig::default().bounds()).expect("grid"))
+        Arc::new(CellMap::grid(4, 4, Gyres::default().bounds()).expect("grid"))
     }
 
     fn world(robots: u32, seed: u64, physics: PhysicsConfig) -> World {
-        let flow = Box::new(MultiGyre::new(FlowConfig::default()));
+        let flow = Box::new(MultiGyre::new(Gyres::default()));
         World::new(flow, grid(), NoiseConfig::default(), physics, robots, seed, &Initial::default()).expect("world")
     }
 
@@ -317,7 +317,7 @@ mod tests {
             if p.x < 10.0 { Point::new(f64::NAN, 0.0) } else { Point::new(0.0, 0.0) }
         }
         fn bounds(&self) -> Rect {
-            FlowConfig::default().bounds()
+            Gyres::default().bounds()
         }
     }
 
@@ -330,7 +330,7 @@ mod tests {
             Point::new(0.0, 0.0)
         }
         fn bounds(&self) -> Rect {
-            FlowConfig::default().bounds()
+            Gyres::default().bounds()
         }
     }
 
@@ -360,10 +360,10 @@ mod tests {
 
     #[test]
     fn robots_measure_the_noise_free_flow_unless_measurement_noise_is_set() {
-        let flow = || Box::new(MultiGyre::new(FlowConfig::default()));
+        let flow = || Box::new(MultiGyre::new(Gyres::default()));
         let mut exact =
             World::new(flow(), grid(), NoiseConfig::default(), PhysicsConfig::default(), 500, 2, &Initial::default()).expect("world");
-        let truth = MultiGyre::new(FlowConfig::default());
+        let truth = MultiGyre::new(Gyres::default());
         for r in 0..500 {
             let s = exact.sample(RobotId(r)).expect("live");
             let f = truth.velocity(Point::new(s.pos[0], s.pos[1]), s.t);
@@ -480,13 +480,13 @@ mod tests {
 
     #[test]
     fn initial_cells_place_robots_only_in_those_cells() {
-        let flow = Box::new(MultiGyre::new(FlowConfig::default()));
+        let flow = Box::new(MultiGyre::new(Gyres::default()));
         let w = World::new(flow, grid(), NoiseConfig::default(), PhysicsConfig::default(), 200, 1, &Initial::Cells { cells: vec![5, 6] })
             .expect("world");
         let pop = crate::metrics::Population::of(&w);
         assert_eq!(pop.per_cell[5] + pop.per_cell[6], 200);
         assert!(pop.per_cell[5] > 50 && pop.per_cell[6] > 50);
-        let flow = Box::new(MultiGyre::new(FlowConfig::default()));
+        let flow = Box::new(MultiGyre::new(Gyres::default()));
         let e = World::new(flow, grid(), NoiseConfig::default(), PhysicsConfig::default(), 1, 1, &Initial::Cells { cells: vec![16] });
         assert!(matches!(e, Err(BuildWorldError::NoSuchCell { cell: 16, .. })));
     }

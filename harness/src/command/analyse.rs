@@ -13,7 +13,7 @@ use serde::Serialize;
 use world::macroscopic::{self, Auctions, Rate};
 
 use crate::plot::{self, figure};
-use crate::record::Summary;
+use scenario::record::Summary;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {

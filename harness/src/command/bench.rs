@@ -8,8 +8,8 @@ use std::sync::atomic::AtomicBool;
 use anyhow::Context;
 
 use crate::cli::ScenarioArgs;
-use crate::scenario::Overrides;
-use crate::{bench, fanout, scenario, swarm};
+use crate::{bench, fanout, swarm};
+use scenario::Overrides;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
@@ -79,7 +79,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             profile: false,
         };
         let o = swarm::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
-        if o.summary.status != crate::record::Status::Completed {
+        if o.summary.status != scenario::record::Status::Completed {
             return Ok(ExitCode::from(crate::exit::INTERRUPTED));
         }
         let bare = fanout::measure(n, args.ticks).with_context(|| format!("the bare fan-out at N = {n} failed"))?;

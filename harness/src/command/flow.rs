@@ -1,5 +1,5 @@
 //! `harness flow`: flow records. `harness flow synth-tank OUT` writes the SYNTHETIC stand-in
-//! for the paper's tank PIV record (`world::tank`) as PIV text files, with a manifest, its
+//! for the paper's tank PIV record (`flowdata::tank`) as PIV text files, with a manifest, its
 //! parameters, and a scenario that runs on the files; with `--format netcdf` (a build with
 //! the feature `netcdf`) as one CF NetCDF file, `tank.nc`, and the scenario on it.
 
@@ -53,7 +53,7 @@ pub enum Format {
 
 /// The scenario written beside the record: the built-in `tank` on the files.
 fn scenario_text(format: Format) -> String {
-    let builtin = world::scenario::BUILTIN.iter().find(|(n, _)| *n == "tank").map_or("", |(_, t)| *t);
+    let builtin = scenario::BUILTIN.iter().find(|(n, _)| *n == "tank").map_or("", |(_, t)| *t);
     let data = match format {
         Format::Piv => {
             "# The PIV files beside this scenario (paths are taken from this file's directory).\nformat = \"piv\"\nframes = \"frames.csv\""
@@ -67,18 +67,18 @@ fn scenario_text(format: Format) -> String {
 
 /// Write the record as `tank.nc` in `out` (created); refuses to overwrite one.
 #[cfg(feature = "netcdf")]
-fn write_netcdf(record: &world::tank::TankRecord, out: &std::path::Path) -> anyhow::Result<PathBuf> {
+fn write_netcdf(record: &flowdata::tank::TankRecord, out: &std::path::Path) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
     let path = out.join("tank.nc");
     if path.exists() {
         anyhow::bail!("`{}` already holds a record (tank.nc); choose another directory or remove it", out.display());
     }
-    world::netcdf::write_tank(&path, record)?;
+    flowdata::netcdf::write_tank(&path, record)?;
     Ok(path)
 }
 
 #[cfg(not(feature = "netcdf"))]
-fn write_netcdf(_: &world::tank::TankRecord, _: &std::path::Path) -> anyhow::Result<PathBuf> {
+fn write_netcdf(_: &flowdata::tank::TankRecord, _: &std::path::Path) -> anyhow::Result<PathBuf> {
     anyhow::bail!(
         "--format netcdf: this build has no NetCDF support; install the system NetCDF library (Debian: apt-get install libnetcdf-dev) and build with `--features netcdf`, or write PIV text (--format piv)"
     )
@@ -88,7 +88,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     match &args.what {
         What::SynthTank(a) => {
             let params =
-                world::tank::TankParams { seed: a.seed, duration_s: a.duration, rate_hz: a.rate, nodes: a.nodes, ..Default::default() };
+                flowdata::tank::TankParams { seed: a.seed, duration_s: a.duration, rate_hz: a.rate, nodes: a.nodes, ..Default::default() };
             let record = params.generate().map_err(|e| anyhow::anyhow!("the tank record: {e} (set by --duration, --rate and --nodes)"))?;
             let (files, what) = match a.format {
                 Format::Piv => (record.write(&a.out)?, "manifest"),

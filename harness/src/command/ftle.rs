@@ -15,7 +15,7 @@ use world::ftle::{self, Direction, FtleField, FtleParams};
 
 use crate::cli::ScenarioArgs;
 use crate::plot::figure::{self, HeatMap};
-use crate::{record, scenario};
+use scenario::record;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
@@ -118,7 +118,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = params(args)?;
     let mut resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
     if args.mean {
-        if resolved.scenario.flow.kind != world::flow::FlowKind::Gridded {
+        if resolved.scenario.flow.kind != scenario::FlowKind::Gridded {
             anyhow::bail!("--mean: `{}` is not a gridded flow (flow.kind = \"gridded\"), so it has no record to average", resolved.source);
         }
         let mut overrides = args.scenario.overrides();

@@ -14,7 +14,8 @@ use cellbus::latency::{LatencyReport, Percentiles};
 use cellbus::procstat::Resources;
 use serde::Serialize;
 
-use crate::{fanout, record, scenario, swarm};
+use crate::{fanout, swarm};
+use scenario::record;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {

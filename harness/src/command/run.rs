@@ -14,8 +14,8 @@ use crate::cli::ScenarioArgs;
 use std::io::IsTerminal;
 
 use crate::inproc;
-use crate::record::{self, RunDir, Status, Summary};
-use crate::{exit, scenario, swarm};
+use crate::{exit, swarm};
+use scenario::record::{self, RunDir, Status, Summary};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {

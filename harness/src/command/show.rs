@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use crate::cli::ScenarioArgs;
-use crate::scenario;
+use scenario;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {

@@ -15,11 +15,12 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use cellbus::ipc::{RunNamespace, process_running};
 use rand::{RngExt, SeedableRng};
+use scenario::fault::{Fault, FaultKind};
 use serde::Serialize;
-use world::fault::{Fault, FaultKind};
 
 use crate::cli::ScenarioArgs;
-use crate::{record, scenario, swarm};
+use crate::swarm;
+use scenario::record;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {

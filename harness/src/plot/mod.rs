@@ -20,9 +20,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 
-use crate::record::Summary;
-use crate::scenario::{self, Overrides, Scenario};
 use figure::{CellValues, GridValues, Lines, MODES, Series, Swarm};
+use scenario::record::Summary;
+use scenario::{self, Overrides, Scenario};
 
 /// Chart sizes in pixels.
 const WIDE: (u32, u32) = (900, 560);
@@ -157,10 +157,10 @@ pub fn plot_dir(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
 
 /// A scenario's length and time units: metres and seconds for a gridded flow (data are in SI),
 /// the paper's dimensionless units for eq. (2).
-pub fn units(scenario: &world::scenario::Scenario) -> (&'static str, &'static str) {
+pub fn units(scenario: &scenario::Scenario) -> (&'static str, &'static str) {
     match scenario.flow.kind {
-        world::flow::FlowKind::Gridded => ("m", "s"),
-        world::flow::FlowKind::MultiGyre => ("length units", "time units"),
+        scenario::FlowKind::Gridded => ("m", "s"),
+        scenario::FlowKind::MultiGyre => ("length units", "time units"),
     }
 }
 

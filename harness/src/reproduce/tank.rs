@@ -175,8 +175,8 @@ pub(super) fn section(
 /// The forward FTLE (T = 20 s) of the built-in tank record's temporal mean on a 121 x 121
 /// grid, drawn with the whole 3 x 4 grid of cells into `figures/case3-ftle.png`.
 fn mean_ftle(figures: &Path) -> anyhow::Result<Option<std::path::PathBuf>> {
-    let overrides = world::scenario::Overrides { set: vec!["flow.data.mean=true".into()], ..Default::default() };
-    let tank = world::scenario::resolve(Some("tank"), &overrides)?.scenario;
+    let overrides = scenario::Overrides { set: vec!["flow.data.mean=true".into()], ..Default::default() };
+    let tank = scenario::resolve(Some("tank"), &overrides)?.scenario;
     let flow = tank.build_flow().context("cannot build the tank's mean flow")?;
     let params = world::FtleParams::new(121, 121, 0.0, 20.0);
     let field = world::ftle(flow.as_ref(), &params).context("cannot compute the tank's FTLE")?;

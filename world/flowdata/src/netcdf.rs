@@ -44,7 +44,7 @@ use std::path::{Path, PathBuf};
 
 use netcdf::{AttributeValue, Extent, Variable};
 
-use crate::gridded::{After, FlowData, Frame, GridError, GriddedFlow, Outside};
+use world::gridded::{After, Frame, GridError, GriddedFlow, Outside};
 
 /// The Earth's mean radius (m), for the local projection of longitude and latitude.
 pub const EARTH_RADIUS_M: f64 = 6_371_000.0;
@@ -737,37 +737,6 @@ pub fn read(path: &Path, options: &NetcdfOptions) -> Result<(GriddedFlow, ReadRe
     Ok((flow, report))
 }
 
-/// `FlowData::load`'s NetCDF branch: the file is `flow.data.frames`; `fill_value`, `outside`
-/// and `after` apply; the PIV text options do not (a NetCDF file states its units, axes and
-/// times), so setting one is an error rather than silently ignored.
-pub fn load(data: &FlowData) -> Result<(GriddedFlow, crate::piv::ReadReport), String> {
-    let path = data.frames.as_deref().ok_or("flow.data.frames: give the path of the NetCDF file")?;
-    let piv_only = [
-        ("frame_dt", data.frame_dt.is_some()),
-        ("t0", data.t0 != 0.0),
-        ("length_scale", data.length_scale != 1.0),
-        ("velocity_scale", data.velocity_scale != 1.0),
-        ("y_down", data.y_down),
-    ];
-    if let Some((field, _)) = piv_only.iter().find(|(_, set)| *set) {
-        return Err(format!(
-            "flow.data.{field} is for PIV text; a NetCDF file states its own units, axes and times (from its attributes): remove it"
-        ));
-    }
-    let options = NetcdfOptions { fill_value: data.fill_value, outside: data.outside, after: data.after };
-    let (flow, report) = read(Path::new(path), &options).map_err(|e| format!("flow.data: {e}"))?;
-    if !report.flipped.is_empty() {
-        tracing::info!(file = path, flipped = ?report.flipped, "decreasing coordinates flipped, with the data");
-    }
-    if let Some((variable, index, value)) = &report.level {
-        tracing::info!(file = path, variable, index, value, "the velocity taken at the level nearest the surface");
-    }
-    if let Some((lon0, lat0)) = report.centre {
-        tracing::info!(file = path, lon0, lat0, "longitude and latitude projected to metres about the grid's centre");
-    }
-    Ok((flow, crate::piv::ReadReport { frames: report.frames, nx: report.nx, ny: report.ny, filled: report.filled, masked: 0 }))
-}
-
 /// What `write` puts into a file: a grid, frames on it (as `GriddedFlow` holds them: index
 /// `j * nx + i`), which vectors are missing, and global attributes.
 #[derive(Debug, Clone, Copy)]
@@ -889,7 +858,7 @@ pub fn write_tank(path: &Path, record: &crate::tank::TankRecord) -> Result<(), W
     let attributes = [
         ("title", title.as_str()),
         ("synthetic", "true"),
-        ("source", "gyreswarm `harness flow synth-tank --format netcdf` (world/src/tank.rs); generated, not measured"),
+        ("source", "gyreswarm `harness flow synth-tank --format netcdf` (world/flowdata/src/tank.rs); generated, not measured"),
         (
             "comment",
             "SYNTHETIC stand-in for the tank PIV data of Mallory et al. (2013), Case III, which is not public. \
@@ -904,9 +873,9 @@ pub fn write_tank(path: &Path, record: &crate::tank::TankRecord) -> Result<(), W
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Flow;
     use crate::tank::TankParams;
     use cellmap::Point;
+    use world::Flow;
 
     /// The shipped sample's parameters (tests/data/README.txt).
     fn sample_params() -> TankParams {
@@ -914,7 +883,7 @@ mod tests {
     }
 
     fn sample_path() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/tank-small.nc")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/tank-small.nc")
     }
 
     #[test]

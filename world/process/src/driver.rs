@@ -12,14 +12,14 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use agent::Schedule;
+use cellbus::Schedule;
 use cellbus::ipc::{LinkError, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, WorldLink, now_ns};
 use cellbus::procstat::ProcStats;
 use cellbus::{Mode, RobotId, Sample};
 
-use crate::World;
-use crate::record::{Lost, Recorder, RunDir, Status, Summary, log_quarantine};
-use crate::scenario::Scenario;
+use scenario::Scenario;
+use scenario::record::{Lost, Recorder, RunDir, Status, Summary, log_quarantine};
+use world::World;
 
 /// How long the world waits.
 #[derive(Debug, Clone, Copy)]
@@ -60,7 +60,7 @@ pub trait Harness {
 #[derive(Debug)]
 pub struct Injection<'a> {
     pub index: usize,
-    pub fault: &'a crate::fault::Fault,
+    pub fault: &'a scenario::fault::Fault,
     pub tick: u64,
     pub robots: &'a [RobotId],
 }
@@ -69,11 +69,11 @@ pub struct Injection<'a> {
 #[derive(Debug, thiserror::Error)]
 pub enum SwarmError {
     #[error(transparent)]
-    Setup(#[from] crate::scenario::SetupError),
+    Setup(#[from] scenario::SetupError),
     #[error("T_a or T_c do not fit the control period")]
-    Schedule(#[from] agent::ScheduleError),
+    Schedule(#[from] cellbus::ScheduleError),
     #[error(transparent)]
-    Output(#[from] crate::record::OutputError),
+    Output(#[from] scenario::record::OutputError),
     #[error("the robot link failed")]
     Link(#[from] LinkError),
     #[error("{missing} of {robots} robots never connected within {waited_ms} ms (first missing: {first:?})")]
@@ -92,7 +92,7 @@ pub struct LinkStats {
     /// command received), in microseconds.
     pub tick_us: Vec<u32>,
     /// The hops the world sees, as histograms (`latency.json`).
-    pub hops: crate::latency::WorldHops,
+    pub hops: cellbus::latency::WorldHops,
 }
 
 impl LinkStats {
@@ -103,7 +103,7 @@ impl LinkStats {
         }
         let mut ms: Vec<f64> = self.tick_us.iter().map(|&us| f64::from(us) / 1000.0).collect();
         ms.sort_unstable_by(f64::total_cmp);
-        crate::metrics::percentile(&ms, q)
+        world::metrics::percentile(&ms, q)
     }
 }
 
@@ -117,7 +117,7 @@ pub fn run_world(
     stop: &AtomicBool,
     harness: &mut dyn Harness,
 ) -> Result<(Summary, LinkStats), SwarmError> {
-    let crate::scenario::Setup { map, desired, mut world } = scenario.setup()?;
+    let scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
     let n = scenario.robots as usize;

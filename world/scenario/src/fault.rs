@@ -21,7 +21,7 @@ use cellbus::{CellId, RobotId};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use crate::rng::{Purpose, stream};
+use world::rng::{Purpose, stream};
 
 /// What a fault does to its robots' processes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

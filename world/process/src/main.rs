@@ -15,8 +15,8 @@ use std::time::Duration;
 
 use cellbus::RobotId;
 use clap::Parser;
-use world::record::Status;
-use world::swarm::{Deadlines, Harness, Injection, Progress};
+use scenario::record::Status;
+use world_process::driver::{Deadlines, Harness, Injection, Progress};
 
 /// The world process of a swarm run. Started by `harness run`, not by hand.
 #[derive(Debug, Parser)]
@@ -69,14 +69,14 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let text = std::fs::read_to_string(&args.scenario).with_context(|| format!("cannot read `{}`", args.scenario.display()))?;
     let path = args.scenario.display().to_string();
-    let scenario = world::scenario::parse(&path, &text, &world::scenario::Overrides::default())?;
-    world::scenario::validate(&path, &scenario)?;
+    let scenario = scenario::parse(&path, &text, &scenario::Overrides::default())?;
+    scenario::validate(&path, &scenario)?;
     let cells = scenario.cell_map()?.len() as u32;
     let ns = cellbus::ipc::RunNamespace { id: args.namespace.clone(), shm: args.shm.clone(), robots: scenario.robots, cells };
     let deadlines = Deadlines { connect: Duration::from_millis(args.connect_ms), command: Duration::from_millis(args.deadline_ms) };
     // Faults: the harness carries them out and answers `go <index>` on stdin.
     let mut harness = Pipes { answers: read_lines(std::io::stdin()) };
-    let (summary, _stats) = world::swarm::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut harness)
+    let (summary, _stats) = world_process::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut harness)
         .with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;
     Ok(if summary.status == Status::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
 }

@@ -8,7 +8,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use world::scenario::{Overrides, parse, validate};
+use scenario::{Overrides, parse, validate};
 
 const FIELDS: [&str; 32] = [
     "seed",

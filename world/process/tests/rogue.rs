@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use cellbus::ipc::{RobotLink, RunNamespace, ToRobotKind, ToWorld, ToWorldKind};
 use cellbus::{Command, RobotId};
-use world::scenario::{Overrides, resolve};
-use world::swarm::{Deadlines, Harness, Injection, Progress, run_world};
+use scenario::{Overrides, resolve};
+use world_process::driver::{Deadlines, Harness, Injection, Progress, run_world};
 
 /// A harness that only listens.
 struct Quiet;
@@ -104,7 +104,7 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
     });
     drop(cleanup);
     assert!(started.elapsed() < Duration::from_secs(60), "the run took {:?}", started.elapsed());
-    assert_eq!(summary.status, world::record::Status::Completed);
+    assert_eq!(summary.status, scenario::record::Status::Completed);
     assert_eq!(summary.ticks, 30);
     // Robot 1's one usable-looking command was non-finite: its vehicle, and only it, is
     // quarantined; every other reply of its was ignored as a miss.

@@ -5,7 +5,7 @@
 
 use cellmap::{AssignError, CellId};
 
-use crate::world::World;
+use world::world::World;
 
 /// The plan for `policy`: robot i's target cell for the baseline, nothing for the others.
 pub fn targets(policy: agent::Policy, world: &World, desired: &[u32]) -> Result<Vec<CellId>, AssignError> {

@@ -23,8 +23,8 @@ use std::path::Path;
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::gridded::{After, Frame, GridError, GriddedFlow, Outside};
-use crate::rng::{Purpose, stream};
+use world::gridded::{After, Frame, GridError, GriddedFlow, Outside};
+use world::rng::{Purpose, stream};
 
 /// The synthetic tank's parameters.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -87,9 +87,29 @@ pub struct TankRecord {
     pub flags: Vec<Vec<bool>>,
 }
 
+/// Why tank parameters make no record. Each message starts with the field it names.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TankError {
+    /// A length, rate, duration or speed that must be positive is not.
+    #[error("{field} = {value}: must be a positive number")]
+    NotPositive { field: &'static str, value: f64 },
+    /// A modulation or noise amplitude is negative or not finite.
+    #[error("{field} = {value}: must be a number of at least 0")]
+    Negative { field: &'static str, value: f64 },
+    /// The share of spurious vectors is not a probability.
+    #[error("spurious = {0}: must lie in [0, 1]")]
+    Spurious(f64),
+    /// Too few gyres or nodes.
+    #[error("{cols} x {rows} gyres on {nodes} nodes: need at least one gyre each way and 3 nodes")]
+    Grid { cols: u32, rows: u32, nodes: u32 },
+    /// More frames than a record may have.
+    #[error("{0} frames: at most 100000 (rate_hz * duration_s)")]
+    TooManyFrames(usize),
+}
+
 impl TankParams {
     /// Check the parameters, naming the first bad one.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), TankError> {
         let positive = [
             ("side_m", self.side_m),
             ("rate_hz", self.rate_hz),
@@ -97,27 +117,24 @@ impl TankParams {
             ("peak_speed", self.peak_speed),
             ("t_mod_s", self.t_mod_s),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} = {v}: must be a positive number"));
+        for (field, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(TankError::NotPositive { field, value });
             }
         }
-        for (name, v) in [("delta", self.delta), ("eps_m", self.eps_m), ("omega", self.omega), ("noise", self.noise)] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name} = {v}: must be a number of at least 0"));
+        for (field, value) in [("delta", self.delta), ("eps_m", self.eps_m), ("omega", self.omega), ("noise", self.noise)] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(TankError::Negative { field, value });
             }
         }
         if !(0.0..=1.0).contains(&self.spurious) {
-            return Err(format!("spurious = {}: must lie in [0, 1]", self.spurious));
+            return Err(TankError::Spurious(self.spurious));
         }
         if self.cols == 0 || self.rows == 0 || self.nodes < 3 {
-            return Err(format!(
-                "{} x {} gyres on {} nodes: need at least one gyre each way and 3 nodes",
-                self.cols, self.rows, self.nodes
-            ));
+            return Err(TankError::Grid { cols: self.cols, rows: self.rows, nodes: self.nodes });
         }
         if self.frames() > 100_000 {
-            return Err(format!("{} frames: at most 100000 (rate_hz * duration_s)", self.frames()));
+            return Err(TankError::TooManyFrames(self.frames()));
         }
         Ok(())
     }
@@ -143,7 +160,7 @@ impl TankParams {
     }
 
     /// Generate the record.
-    pub fn generate(&self) -> Result<TankRecord, String> {
+    pub fn generate(&self) -> Result<TankRecord, TankError> {
         self.check()?;
         let n = self.nodes as usize;
         let node = |i: usize| self.side_m * i as f64 / (n - 1) as f64;
@@ -238,7 +255,7 @@ impl TankRecord {
             "SYNTHETIC DATA. A stand-in for the paper's tank PIV record, which is not public: {} x {} counter-rotating \
              gyres in a {} m square tank, a {n} x {n} grid at {} Hz for {} s, with slow fluctuation and PIV-like noise \
              (tank.json holds every parameter). Columns: x y (m, y up) u v (m/s) flags (1 = spurious) mask. \
-             Made by `harness flow synth-tank`; see world/src/tank.rs.",
+             Made by `harness flow synth-tank`; see world/flowdata/src/tank.rs.",
             self.params.cols,
             self.params.rows,
             self.params.side_m,
@@ -253,8 +270,8 @@ impl TankRecord {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Flow;
     use cellmap::Point;
+    use world::Flow;
 
     fn small() -> TankParams {
         TankParams { nodes: 13, duration_s: 2.0, ..TankParams::default() }
@@ -309,8 +326,8 @@ mod tests {
 
     #[test]
     fn bad_parameters_are_named() {
-        assert!(TankParams { rate_hz: 0.0, ..small() }.generate().expect_err("rate").contains("rate_hz"));
-        assert!(TankParams { spurious: 2.0, ..small() }.generate().expect_err("spurious").contains("spurious"));
-        assert!(TankParams { nodes: 2, ..small() }.generate().expect_err("nodes").contains("nodes"));
+        assert!(TankParams { rate_hz: 0.0, ..small() }.generate().expect_err("rate").to_string().contains("rate_hz"));
+        assert!(TankParams { spurious: 2.0, ..small() }.generate().expect_err("spurious").to_string().contains("spurious"));
+        assert!(TankParams { nodes: 2, ..small() }.generate().expect_err("nodes").to_string().contains("nodes"));
     }
 }

@@ -8,10 +8,12 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use crate::{FlowConfig, Initial, NoiseConfig, PhysicsConfig};
-use agent::{ControllerConfig, Schedule};
+use crate::FlowConfig;
+use agent::ControllerConfig;
+use cellbus::Schedule;
 use cellmap::{CellMap, Pattern};
 use serde::{Deserialize, Serialize};
+use world::{Initial, NoiseConfig, PhysicsConfig};
 
 /// A run's complete description.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -114,12 +116,12 @@ impl Default for Scenario {
 
 /// The built-in scenarios, embedded from `world/scenarios/`.
 pub const BUILTIN: [(&str, &str); 6] = [
-    ("ring", include_str!("../scenarios/ring.toml")),
-    ("block", include_str!("../scenarios/block.toml")),
-    ("l-shape", include_str!("../scenarios/l-shape.toml")),
-    ("passive", include_str!("../scenarios/passive.toml")),
-    ("baseline", include_str!("../scenarios/baseline.toml")),
-    ("tank", include_str!("../scenarios/tank.toml")),
+    ("ring", include_str!("../../scenarios/ring.toml")),
+    ("block", include_str!("../../scenarios/block.toml")),
+    ("l-shape", include_str!("../../scenarios/l-shape.toml")),
+    ("passive", include_str!("../../scenarios/passive.toml")),
+    ("baseline", include_str!("../../scenarios/baseline.toml")),
+    ("tank", include_str!("../../scenarios/tank.toml")),
 ];
 
 /// The largest swarm a scenario may ask for.
@@ -169,7 +171,7 @@ fn builtin_names() -> String {
 pub struct Setup {
     pub map: Arc<CellMap>,
     pub desired: Arc<[u32]>,
-    pub world: crate::World,
+    pub world: world::World,
 }
 
 /// Why a validated scenario still cannot be set up.
@@ -183,10 +185,13 @@ pub enum SetupError {
     Desired(#[from] cellmap::DesiredError),
     /// The initial distribution names cells the map does not have.
     #[error("cannot build the world")]
-    World(#[from] crate::BuildWorldError),
+    World(#[from] world::BuildWorldError),
     /// A gridded flow's record cannot be read.
     #[error("cannot load the flow record: {0}")]
-    Data(String),
+    Data(#[from] flowdata::load::LoadFlowError),
+    /// A gridded flow without its `[flow.data]` table.
+    #[error("cannot load the flow record: flow.kind = \"gridded\" needs a [flow.data] table")]
+    NoData,
 }
 
 /// A scenario and where it came from.
@@ -248,9 +253,9 @@ pub fn complete(source: &str, s: &mut Scenario, dir: Option<&Path>) -> Result<()
             source_name: source.to_string(),
             path: "flow.data".into(),
             value: data.frames.clone().unwrap_or_else(|| format!("{:?}", data.format)),
-            allowed: message,
+            allowed: message.to_string(),
         })?;
-        let b = crate::Flow::bounds(&flow);
+        let b = world::Flow::bounds(&flow);
         data.workspace = Some([b.x0, b.y0, b.x1, b.y1]);
     }
     Ok(())
@@ -353,11 +358,11 @@ impl Scenario {
     }
 
     /// The scenario's flow model, as the world integrates it (and `harness ftle` reads it).
-    pub fn build_flow(&self) -> Result<Box<dyn crate::Flow>, SetupError> {
+    pub fn build_flow(&self) -> Result<Box<dyn world::Flow>, SetupError> {
         match (&self.flow.kind, &self.flow.data) {
-            (crate::flow::FlowKind::Gridded, Some(data)) => Ok(Box::new(data.load().map_err(SetupError::Data)?.0)),
-            (crate::flow::FlowKind::Gridded, None) => Err(SetupError::Data("flow.kind = \"gridded\" needs a [flow.data] table".into())),
-            (crate::flow::FlowKind::MultiGyre, _) => Ok(Box::new(crate::MultiGyre::new(self.flow.clone()))),
+            (crate::flow::FlowKind::Gridded, Some(data)) => Ok(Box::new(data.load()?.0)),
+            (crate::flow::FlowKind::Gridded, None) => Err(SetupError::NoData),
+            (crate::flow::FlowKind::MultiGyre, _) => Ok(Box::new(world::MultiGyre::new(self.flow.gyres()))),
         }
     }
 
@@ -368,7 +373,7 @@ impl Scenario {
         let desired = self.desired_counts(&map)?;
         let flow = self.build_flow()?;
         let world =
-            crate::World::new(flow, Arc::clone(&map), self.noise.clone(), self.physics.clone(), self.robots, self.seed, &self.initial)?;
+            world::World::new(flow, Arc::clone(&map), self.noise.clone(), self.physics.clone(), self.robots, self.seed, &self.initial)?;
         Ok(Setup { map, desired, world })
     }
 
@@ -431,9 +436,10 @@ fn validate_data(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     if !data.t0.is_finite() {
         return Err(bad("flow.data.t0", &data.t0, "must be a finite number"));
     }
-    let (flow, _) =
-        data.load().map_err(|message| bad("flow.data", &data.frames.clone().unwrap_or_else(|| "(synthetic)".into()), &message))?;
-    let extent = crate::Flow::bounds(&flow);
+    let (flow, _) = data
+        .load()
+        .map_err(|message| bad("flow.data", &data.frames.clone().unwrap_or_else(|| "(synthetic)".into()), &message.to_string()))?;
+    let extent = world::Flow::bounds(&flow);
     let Some([x0, y0, x1, y1]) = data.workspace else {
         return Err(bad(
             "flow.data.workspace",
@@ -563,13 +569,12 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     non_negative("controller.baseline.kd", c.baseline.kd)?;
     if let Err(e) = Schedule::new(c.t_a, c.t_c, control_dt) {
         return Err(match e {
-            agent::ScheduleError::AuctionPeriod { .. } => {
+            cellbus::ScheduleError::AuctionPeriod { .. } => {
                 bad("controller.T_a", &c.t_a, &format!("must be a whole number of at least two control periods ({control_dt})"))
             }
-            agent::ScheduleError::ActuationWindow { .. } => {
+            cellbus::ScheduleError::ActuationWindow { .. } => {
                 bad("controller.T_c", &c.t_c, &format!("must lie in [0, controller.T_a = {}]", c.t_a))
             }
-            agent::ScheduleError::BaselineTarget(_) => bad("controller.policy", &"baseline", "has no plan"),
         });
     }
 

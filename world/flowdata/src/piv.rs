@@ -17,7 +17,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::gridded::{After, Frame, GridError, GriddedFlow, Outside};
+use world::gridded::{After, Frame, GridError, GriddedFlow, Outside};
 
 /// How to read a PIV record.
 #[derive(Debug, Clone, PartialEq)]
@@ -353,8 +353,8 @@ pub fn write_frame(path: &Path, x: &[f64], y: &[f64], u: &[f64], v: &[f64], flag
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Flow;
     use cellmap::Point;
+    use world::Flow;
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
         let p = dir.join(name);

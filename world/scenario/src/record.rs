@@ -14,13 +14,13 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use agent::Schedule;
+use cellbus::Schedule;
 use cellbus::{Mode, RobotId};
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{Population, RegimeCounts, RegimeMetrics, RunMetrics, Transition, effort_stats, transitions};
 use crate::scenario::Scenario;
-use crate::world::{Quarantine, RobotStatus, World};
+use world::metrics::{Population, RegimeCounts, RegimeMetrics, RunMetrics, Transition, effort_stats, transitions};
+use world::world::{Quarantine, RobotStatus, World};
 
 /// One row of `population.csv`.
 #[derive(Debug, Clone, PartialEq)]
@@ -469,7 +469,7 @@ impl<'s> Recorder<'s> {
             }
         }
         match cellmap::scale_counts(self.metrics.desired(), live) {
-            Ok(desired) => crate::metrics::rmse(&per_cell, &desired),
+            Ok(desired) => world::metrics::rmse(&per_cell, &desired),
             Err(_) => f64::NAN,
         }
     }
