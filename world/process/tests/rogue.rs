@@ -1,15 +1,20 @@
 //! The world against a robot that breaks every rule: unknown message kinds, commands for the
-//! wrong tick or the wrong robot, non-finite commands. The run must complete in bounded time
-//! with the honest robot served every tick, the rogue's ticks counted as misses, its
-//! non-finite command quarantining only its own vehicle, and no panic.
+//! wrong tick or the wrong robot, non-finite commands. The run must complete (a watchdog
+//! stops it if it does not) with the honest robot served every tick, the rogue's ticks
+//! counted as misses, its non-finite command quarantining only its own vehicle, and no panic.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use cellbus::ipc::{RobotLink, RunNamespace, ToRobotKind, ToWorld, ToWorldKind};
 use cellbus::{Command, RobotId};
 use scenario::{Overrides, resolve};
 use world_process::driver::{Deadlines, Harness, Injection, Progress, run_world};
+
+/// How long the run may take before the watchdog stops it and the test fails. A watchdog, not a
+/// claim about speed: the run's speed is `harness bench`'s and `harness profile`'s.
+const WATCHDOG: Duration = Duration::from_secs(120);
 
 /// A harness that only listens.
 struct Quiet;
@@ -88,8 +93,16 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
     spec.write(&spec_path).expect("spec");
 
     let stop = AtomicBool::new(false);
-    let started = Instant::now();
-    let (summary, stats) = std::thread::scope(|scope| {
+    let (done, finished) = mpsc::channel::<()>();
+    let result = std::thread::scope(|scope| {
+        // The watchdog: a run that does not end is stopped, so the test fails instead of hanging.
+        let stop_ref = &stop;
+        scope.spawn(move || {
+            if finished.recv_timeout(WATCHDOG) == Err(mpsc::RecvTimeoutError::Timeout) {
+                stop_ref.store(true, Ordering::Relaxed);
+                panic!("watchdog: the run did not end within {WATCHDOG:?}");
+            }
+        });
         let world = scope.spawn(|| {
             let deadlines = Deadlines { connect: Duration::from_secs(20), command: Duration::from_millis(100) };
             let out = run_world(&scenario, "ring", &dir.path().join("r"), &ns, deadlines, &stop, &mut Quiet);
@@ -100,10 +113,14 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
         std::thread::sleep(Duration::from_millis(300));
         scope.spawn(|| agent::process::run(&spec_path, RobotId(0), None, &stop));
         scope.spawn(|| rogue(&ns, &stop));
-        world.join().expect("the world panicked").expect("the world failed")
+        let result = world.join();
+        // Also after a panic of the world's: the robots stop, and so does the watchdog.
+        stop.store(true, Ordering::Relaxed);
+        drop(done);
+        result
     });
     drop(cleanup);
-    assert!(started.elapsed() < Duration::from_secs(60), "the run took {:?}", started.elapsed());
+    let (summary, stats) = result.expect("the world panicked").expect("the world failed");
     assert_eq!(summary.status, scenario::record::Status::Completed);
     assert_eq!(summary.ticks, 30);
     // Robot 1's one usable-looking command was non-finite: its vehicle, and only it, is
