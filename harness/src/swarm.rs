@@ -24,6 +24,7 @@ use serde::Serialize;
 use crate::spawn;
 use scenario::Resolved;
 use scenario::record::Summary;
+use world_process::control::{Answer, Report};
 
 /// How to run the swarm.
 #[derive(Debug, Clone)]
@@ -520,11 +521,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
                 last_heard = Instant::now();
                 match inject(&mut swarm, &line) {
                     Ok((index, hit)) => {
-                        let hit: Vec<String> = hit.iter().map(ToString::to_string).collect();
-                        let hit = if hit.is_empty() { "-".to_string() } else { hit.join(",") };
+                        let answer = Answer::Go { index, hit: hit.iter().map(|&r| r as u32).collect() };
                         if let Some(stdin) = world_stdin.as_mut() {
                             // If the world is gone, its end is noticed below.
-                            let _ = writeln!(stdin, "go {index} {hit}").and_then(|()| stdin.flush());
+                            let _ = writeln!(stdin, "{}", answer.encode()).and_then(|()| stdin.flush());
                         }
                     }
                     Err(e) => tracing::warn!(line = %line, "cannot carry out the fault: {e:#}"),
@@ -645,12 +645,8 @@ fn start_due_restarts(swarm: &mut Swarm) {
 /// process was running (a robot killed earlier, or between a restart's kill and its new
 /// process, is skipped).
 fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> {
-    let fields: Vec<&str> = line.split_whitespace().collect();
-    let [_, index, kind, tick, seconds, robots @ ..] = fields.as_slice() else { bail!("not a fault line") };
-    let index: usize = index.parse().context("fault index")?;
-    let seconds: f64 = seconds.parse().context("fault duration")?;
-    let robots: Vec<usize> =
-        robots.first().map_or(Ok(Vec::new()), |list| list.split(',').map(str::parse).collect::<Result<_, _>>()).context("fault robots")?;
+    let Report::Fault { index, kind, tick, seconds, robots } = Report::decode(line)? else { bail!("not a fault line: `{line}`") };
+    let robots: Vec<usize> = robots.into_iter().map(|r| r as usize).collect();
     let mut pids = Vec::new();
     let mut hit = Vec::new();
     for &r in &robots {
@@ -663,7 +659,7 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> 
         }
     }
     tracing::info!(fault = index, kind, tick, robots = robots.len(), "injecting a fault");
-    match *kind {
+    match kind.as_str() {
         "kill" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL)),
         "exit" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::USR1)),
         "restart" => {

@@ -159,13 +159,15 @@ impl WorldLink {
     /// is ever left without an answer: a rejected one (late, from an earlier phase) is answered
     /// at the next `answer_all`, which brings that robot back into step. A robot whose
     /// request was rejected is no longer awaited (it will not send another). Returns how many
-    /// awaited robots gave no accepted request.
+    /// awaited robots gave no accepted request. `waiting_still` is called at least every
+    /// 50 ms while it waits (the world's heartbeat to the harness goes out from there).
     pub fn collect(
         &mut self,
         waiting: &mut [bool],
         missing: usize,
         deadline: Instant,
         stop: &AtomicBool,
+        waiting_still: &mut dyn FnMut(),
         mut on: impl FnMut(RobotId, &ToWorld) -> bool,
     ) -> Result<usize, LinkError> {
         let mut target = missing as u32;
@@ -177,6 +179,7 @@ impl WorldLink {
             if stop.load(Ordering::Relaxed) {
                 return Err(LinkError::Stopped);
             }
+            waiting_still();
             // Note the count before looking: a reply after this makes the wait return at once.
             let seen = self.clock.replies_now();
             let now = Instant::now();

@@ -18,6 +18,8 @@ use cellbus::procstat::ProcStats;
 use cellbus::{Mode, RobotId, Sample};
 
 use scenario::Scenario;
+
+use crate::control::{Ended, Report};
 use scenario::record::{Lost, Recorder, RunDir, Status, Summary, log_quarantine};
 use world::World;
 
@@ -30,26 +32,15 @@ pub struct Deadlines {
     pub command: Duration,
 }
 
-/// What the world reports as it goes (the world binary prints these for the harness).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Progress {
-    /// The services exist: robots may start.
-    Ready,
-    /// Every robot has said hello, after `ms` since `Ready`.
-    Connected { ms: u64 },
-    /// Robot `robot`'s process was found dead in tick `tick`.
-    Lost { robot: u32, tick: u64 },
-    /// Tick `tick` of `ticks` is done.
-    Tick { tick: u64, ticks: u64, t: f64, rmse: f64 },
-    /// The results are written; the robots are told to stop next.
-    Done { status: Status, misses: u64, tick_p50_ms: f64, tick_p99_ms: f64, tick_max_ms: f64 },
-}
-
 /// The world's side of its exchange with the harness (the world binary talks over stdout and
 /// stdin).
 pub trait Harness {
     /// Say how the run goes.
-    fn report(&mut self, progress: Progress);
+    fn report(&mut self, report: Report);
+    /// Called at least every 50 ms while the world waits for the robots, and after every
+    /// tick: the world process says `Heartbeat` from here when it has been silent for
+    /// `control::HEARTBEAT_EVERY`.
+    fn waiting(&mut self) {}
     /// Have a fault carried out now; once the harness confirms it, the robots it hit (those
     /// of `injection.robots` whose process was running); None if it did not confirm.
     fn inject(&mut self, injection: &Injection) -> Option<Vec<RobotId>>;
@@ -123,16 +114,18 @@ pub fn run_world(
     let n = scenario.robots as usize;
     let mut sink = RunDir::create(out, scenario, map.len())?;
     let mut link = WorldLink::create(ns)?;
-    harness.report(Progress::Ready);
+    harness.report(Report::Ready);
 
     let started = Instant::now();
     let mut waiting = vec![true; n];
-    let missing = link.collect(&mut waiting, n, started + deadlines.connect, stop, |_, m| m.kind() == Some(ToWorldKind::Hello))?;
+    let missing = link.collect(&mut waiting, n, started + deadlines.connect, stop, &mut || harness.waiting(), |_, m| {
+        m.kind() == Some(ToWorldKind::Hello)
+    })?;
     if missing > 0 {
         let first = waiting.iter().enumerate().filter(|(_, w)| **w).map(|(i, _)| i as u32).take(10).collect();
         return Err(SwarmError::NotConnected { missing, robots: n, waited_ms: started.elapsed().as_millis() as u64, first });
     }
-    harness.report(Progress::Connected { ms: started.elapsed().as_millis() as u64 });
+    harness.report(Report::Connected { ms: started.elapsed().as_millis() as u64 });
 
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("world", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
@@ -189,6 +182,7 @@ pub fn run_world(
             schedule,
             deadlines.command,
             stop,
+            harness,
         );
         let exchange = tick_started.elapsed();
         stats.tick_us.push(exchange.as_micros().min(u128::from(u32::MAX)) as u32);
@@ -211,7 +205,7 @@ pub fn run_world(
                             .find(|(_, _, robots)| robots.contains(&robot))
                             .map(|(f, at, _)| (*f, found.duration_since(*at).as_secs_f64() * 1000.0));
                         rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms, rejoined_tick: None }, cause);
-                        harness.report(Progress::Lost { robot: robot.0, tick });
+                        harness.report(Report::Lost { robot: robot.0, tick });
                     }
                 }
                 // A lost robot with a request held is a new process for it (a restart): it is
@@ -243,10 +237,11 @@ pub fn run_world(
             }
             Err(e) => return Err(e.into()),
         }
+        harness.waiting();
         if last_report.elapsed() >= Duration::from_millis(200) || tick + 1 == ticks {
             last_report = Instant::now();
             timeline.flush()?;
-            harness.report(Progress::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
+            harness.report(Report::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
         }
     }
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
@@ -257,8 +252,8 @@ pub fn run_world(
     let report = stats.hops.report(scenario.robots, world.tick(), stats.misses, ProcStats::own().since(&first_tick));
     let latency = serde_json::to_string_pretty(&report).map_err(std::io::Error::other)?;
     std::fs::write(out.join("latency.json"), latency)?;
-    harness.report(Progress::Done {
-        status: summary.status,
+    harness.report(Report::Done {
+        ended: if summary.status == Status::Interrupted { Ended::Interrupted } else { Ended::Completed },
         misses: stats.misses,
         tick_p50_ms: stats.tick_ms(0.5),
         tick_p99_ms: stats.tick_ms(0.99),
@@ -282,6 +277,7 @@ fn world_tick(
     schedule: Option<Schedule>,
     deadline: Duration,
     stop: &AtomicBool,
+    harness: &mut dyn Harness,
 ) -> Result<Phases, LinkError> {
     if stop.load(std::sync::atomic::Ordering::Relaxed) {
         return Err(LinkError::Stopped);
@@ -308,7 +304,7 @@ fn world_tick(
     if schedule.is_some_and(|s| s.is_auction(tick)) {
         let barrier = Instant::now();
         let ready = |_: RobotId, m: &ToWorld| m.kind() == Some(ToWorldKind::Ready) && m.command.tick == tick;
-        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, ready)?;
+        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || harness.waiting(), ready)?;
         if missing > 0 {
             tracing::warn!(tick, missing, "robots missed the auction barrier");
         }
@@ -347,7 +343,7 @@ fn world_tick(
         stats.hops.command.record(now_ns().saturating_sub(m.command.sent_ns));
         true
     };
-    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, take)?;
+    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || harness.waiting(), take)?;
     if missing > 0 {
         tracing::warn!(tick, missing, "robots missed the command deadline; they get u = 0 this tick");
         stats.misses += missing as u64;
@@ -414,7 +410,7 @@ fn stop_robots(link: &mut WorldLink, n: usize) {
     let missing = waiting.iter().filter(|w| **w).count();
     let quiet = AtomicBool::new(false);
     // Robots still computing (a stop mid-tick) get a moment to ask, so they can be answered.
-    if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, |_, _| true) {
+    if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, &mut || {}, |_, _| true) {
         tracing::warn!(error = %e, "cannot collect the robots' last requests");
     }
     if let Err(e) = link.answer_all(&mut waiting, |robot, _| Some(ToRobot::new(ToRobotKind::Stop, bare_sample(0, robot)))) {

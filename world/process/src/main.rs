@@ -1,7 +1,7 @@
 //! The `world` binary: the world process of a multi-process swarm. It owns the flow, the
 //! physics, the clock and the metrics, and writes the run's results as it goes
-//! (`world::swarm`). The harness starts it; its stdout is a line protocol for the harness:
-//! `ready`, `connected <ms>`, `progress <tick> <ticks> <t> <rmse>`, `done <status> <misses> <tick p50 ms> <tick p99 ms> <tick max ms>`.
+//! (`world_process::driver`). The harness starts it; its stdout and stdin are the control
+//! channel (`world_process::control`).
 //!
 //! Exit codes: 0 when the run completed, 130 when a signal stopped it (results so far are
 //! kept), 1 on any failure (the message on stderr says what failed).
@@ -11,12 +11,13 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use cellbus::RobotId;
 use clap::Parser;
 use scenario::record::Status;
-use world_process::driver::{Deadlines, Harness, Injection, Progress};
+use world_process::control::{Answer, HEARTBEAT_EVERY, Report};
+use world_process::driver::{Deadlines, Harness, Injection};
 
 /// The world process of a swarm run. Started by `harness run`, not by hand.
 #[derive(Debug, Parser)]
@@ -75,7 +76,7 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let ns = cellbus::ipc::RunNamespace { id: args.namespace.clone(), shm: args.shm.clone(), robots: scenario.robots, cells };
     let deadlines = Deadlines { connect: Duration::from_millis(args.connect_ms), command: Duration::from_millis(args.deadline_ms) };
     // Faults: the harness carries them out and answers `go <index>` on stdin.
-    let mut harness = Pipes { answers: read_lines(std::io::stdin()) };
+    let mut harness = Pipes { answers: read_lines(std::io::stdin()), last_said: Instant::now() };
     let (summary, _stats) = world_process::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut harness)
         .with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;
     Ok(if summary.status == Status::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
@@ -85,41 +86,34 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
 /// confirmations).
 struct Pipes {
     answers: std::sync::mpsc::Receiver<String>,
+    /// When the world last said something.
+    last_said: Instant,
 }
 
 impl Harness for Pipes {
-    fn report(&mut self, p: Progress) {
-        let line = match p {
-            Progress::Ready => "ready".to_string(),
-            Progress::Connected { ms } => format!("connected {ms}"),
-            Progress::Lost { robot, tick } => format!("lost {robot} {tick}"),
-            Progress::Tick { tick, ticks, t, rmse } => format!("progress {tick} {ticks} {t} {rmse}"),
-            Progress::Done { status, misses, tick_p50_ms, tick_p99_ms, tick_max_ms } => {
-                let status = if status == Status::Interrupted { "interrupted" } else { "completed" };
-                format!("done {status} {misses} {tick_p50_ms} {tick_p99_ms} {tick_max_ms}")
-            }
-        };
-        say(&line);
+    fn report(&mut self, report: Report) {
+        say(&report.encode());
+        self.last_said = Instant::now();
+    }
+
+    fn waiting(&mut self) {
+        if self.last_said.elapsed() >= HEARTBEAT_EVERY {
+            self.report(Report::Heartbeat);
+        }
     }
 
     fn inject(&mut self, i: &Injection) -> Option<Vec<RobotId>> {
-        let robots: Vec<String> = i.robots.iter().map(|r| r.0.to_string()).collect();
-        let duration = i.fault.duration_s.unwrap_or(0.0);
-        say(&format!("fault {} {} {} {} {}", i.index, i.fault.kind.name(), i.tick, duration, robots.join(",")));
-        // The answer: `go <index> <robots hit, comma-separated, or ->`.
-        let want = format!("go {}", i.index);
-        let until = std::time::Instant::now() + FAULT_ANSWER;
-        while let Some(left) = until.checked_duration_since(std::time::Instant::now()) {
+        let robots = i.robots.iter().map(|r| r.0).collect();
+        let kind = i.fault.kind.name().to_string();
+        say(&Report::Fault { index: i.index, kind, tick: i.tick, seconds: i.fault.duration_s.unwrap_or(0.0), robots }.encode());
+        let until = Instant::now() + FAULT_ANSWER;
+        while let Some(left) = until.checked_duration_since(Instant::now()) {
             match self.answers.recv_timeout(left) {
-                Ok(line) => {
-                    let line = line.trim();
-                    let Some(rest) = line.strip_prefix(&want) else { continue };
-                    let hit = rest.trim();
-                    if hit.is_empty() || hit == "-" {
-                        return Some(Vec::new());
-                    }
-                    return Some(hit.split(',').filter_map(|r| r.parse().ok()).map(RobotId).collect());
-                }
+                Ok(line) => match Answer::decode(&line) {
+                    Ok(Answer::Go { index, hit }) if index == i.index => return Some(hit.into_iter().map(RobotId).collect()),
+                    Ok(Answer::Go { .. }) => {}
+                    Err(e) => tracing::warn!(error = %e, "the harness sent a line the world does not understand; ignored"),
+                },
                 Err(_) => break,
             }
         }

@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 use cellbus::ipc::{RobotLink, RunNamespace, ToRobotKind, ToWorld, ToWorldKind};
 use cellbus::{Command, RobotId};
 use scenario::{Overrides, resolve};
-use world_process::driver::{Deadlines, Harness, Injection, Progress, run_world};
+use world_process::control::Report;
+use world_process::driver::{Deadlines, Harness, Injection, run_world};
 
 /// How long the run may take before the watchdog stops it and the test fails. A watchdog, not a
 /// claim about speed: the run's speed is `harness bench`'s and `harness profile`'s.
@@ -20,7 +21,7 @@ const WATCHDOG: Duration = Duration::from_secs(120);
 struct Quiet;
 
 impl Harness for Quiet {
-    fn report(&mut self, _: Progress) {}
+    fn report(&mut self, _: Report) {}
     fn inject(&mut self, _: &Injection) -> Option<Vec<RobotId>> {
         None
     }
