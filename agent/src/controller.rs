@@ -17,14 +17,8 @@ use cellmap::{CellMap, Point};
 
 use crate::config::{ControllerConfig, ControllerError, Policy, Schedule};
 
-/// What one step produces.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Output {
-    /// The control to hold until the next tick.
-    pub command: Command,
-    /// The bid to post to the robot's current cell, on auction ticks.
-    pub bid: Option<Bid>,
-}
+/// What one step produces (the protocol's `Decision`).
+pub type Output = cellbus::Decision;
 
 /// One robot's controller. A closed set of policies: the world and the transports drive any
 /// of them the same way.
@@ -87,13 +81,19 @@ impl Controller {
         }
     }
 
-    /// The robot this controller drives.
+    /// The robot this controller drives (see also `Decide`).
     pub fn robot(&self) -> RobotId {
         match self {
             Controller::Auction(a) => a.robot,
             Controller::Passive(p) => p.robot,
             Controller::Baseline(b) => b.robot,
         }
+    }
+}
+
+impl cellbus::Decide for Controller {
+    fn decide(&mut self, sample: &Sample, bids: &[Bid]) -> cellbus::Decision {
+        self.step(sample, bids)
     }
 }
 
@@ -105,7 +105,7 @@ pub struct Passive {
 
 impl Passive {
     fn step(&mut self, sample: &Sample) -> Output {
-        let command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: Mode::Passive as u32, u: [0.0; 2] };
+        let command = Command { tick: sample.tick, robot: self.robot, mode: Mode::Passive, u: [0.0; 2] };
         Output { command, bid: None }
     }
 }
@@ -153,7 +153,7 @@ impl Baseline {
             u = Point::zeros();
         }
         let mode = if arrived { Mode::Hold } else { Mode::Transit };
-        let command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: mode as u32, u: [u.x, u.y] };
+        let command = Command { tick: sample.tick, robot: self.robot, mode, u: [u.x, u.y] };
         Output { command, bid: None }
     }
 }
@@ -198,7 +198,7 @@ impl Auction {
             self.task = Task::Stay;
         }
 
-        let mut command = Command { tick: sample.tick, sent_ns: 0, robot: self.robot.0, mode: Mode::Outside as u32, u: [0.0; 2] };
+        let mut command = Command { tick: sample.tick, robot: self.robot, mode: Mode::Outside, u: [0.0; 2] };
         let Some(cell) = cell else {
             // Outside the workspace (open walls): no cell to bid in or to be kept in.
             return Output { command, bid: None };
@@ -207,9 +207,8 @@ impl Auction {
 
         let bid = self.schedule.is_auction(sample.tick).then(|| Bid {
             tick: sample.tick,
-            sent_ns: 0,
-            robot: self.robot.0,
-            cell: cell.0,
+            robot: self.robot,
+            cell,
             round: self.schedule.round(sample.tick),
             distance,
         });
@@ -220,7 +219,7 @@ impl Auction {
             Task::Stay if distance < self.d_min => (Mode::StayActive, -1.0),
             Task::Stay => (Mode::StayPassive, 0.0),
         };
-        command.mode = mode as u32;
+        command.mode = mode;
         if sign != 0.0 && self.schedule.is_active(sample.tick) {
             let n = outward_normal(pos, flow, self.map.centroid(cell), self.flow_floor);
             let u = n * (sign * self.c);
@@ -246,9 +245,9 @@ impl Auction {
             sorted.sort_by_key(|b| b.robot);
             tally(own, sorted.into_iter())
         };
-        let desired = self.desired.get(own.cell as usize).copied().unwrap_or(0) as usize;
+        let desired = self.desired.get(own.cell.index()).copied().unwrap_or(0) as usize;
         let surplus = members.saturating_sub(desired);
-        if ahead < surplus { Task::Leave { from: own.cell_id() } } else { Task::Stay }
+        if ahead < surplus { Task::Leave { from: own.cell } } else { Task::Stay }
     }
 }
 
@@ -257,13 +256,13 @@ impl Auction {
 fn tally<'a>(own: &Bid, bids: impl Iterator<Item = &'a Bid>) -> (usize, usize) {
     let mut members = 1;
     let mut ahead = 0;
-    let mut count = |robot: u32, distance: f64| {
+    let mut count = |robot: RobotId, distance: f64| {
         members += 1;
         if distance.total_cmp(&own.distance).then(robot.cmp(&own.robot)).is_lt() {
             ahead += 1;
         }
     };
-    let mut current: Option<(u32, f64)> = None;
+    let mut current: Option<(RobotId, f64)> = None;
     for b in bids {
         current = match current {
             Some((robot, d)) if robot == b.robot => Some((robot, d.min(b.distance))),
@@ -319,7 +318,7 @@ mod tests {
     }
 
     fn sample(robot: u32, tick: u64, pos: [f64; 2], flow: [f64; 2]) -> Sample {
-        Sample { tick, sent_ns: 0, robot, _pad: 0, t: tick as f64 * DT, pos, flow }
+        Sample { tick, robot: RobotId(robot), t: tick as f64 * DT, pos, flow }
     }
 
     fn u(out: &Output) -> Point {
@@ -351,7 +350,7 @@ mod tests {
             let mut c = controller(0, desired);
             let bid = c.step(&sample(0, 0, pos, flow), &[]).bid.expect("auction tick");
             let out = c.step(&sample(0, 1, pos, flow), &[bid]);
-            assert_eq!(out.command.mode(), Some(Mode::Leave));
+            assert_eq!(out.command.mode, Mode::Leave);
             let u = u(&out);
             let f = Point::new(flow[0], flow[1]);
             assert!(u.dot(&f).abs() < 1e-12, "u {u:?} not perpendicular to {f:?}");
@@ -367,7 +366,7 @@ mod tests {
         let mut c = controller(0, desired.clone());
         let near_edge = [38.0, 30.0]; // 2 from the right edge, d_min = 8
         let out = c.step(&sample(0, 0, near_edge, [0.0, 1.0]), &[]);
-        assert_eq!(out.command.mode(), Some(Mode::StayActive));
+        assert_eq!(out.command.mode, Mode::StayActive);
         let u = u(&out);
         assert!(u.x < 0.0 && u.y.abs() < 1e-12, "u {u:?} should point left, toward the centre");
         // And in general: perpendicular to the flow, speed c, toward the centroid side.
@@ -378,7 +377,7 @@ mod tests {
                 d
             });
             let out = c.step(&sample(0, 0, pos, flow), &[]);
-            assert_eq!(out.command.mode(), Some(Mode::StayActive));
+            assert_eq!(out.command.mode, Mode::StayActive);
             let (u, f) = (Point::new(out.command.u[0], out.command.u[1]), Point::new(flow[0], flow[1]));
             assert!(u.dot(&f).abs() < 1e-12 && (u.norm() - 2.0).abs() < 1e-12, "u {u:?}");
             assert!(u.dot(&(Point::new(pos[0], pos[1]) - Point::new(30.0, 30.0))) < 0.0, "u {u:?} at {pos:?}");
@@ -386,7 +385,7 @@ mod tests {
 
         let mut c = controller(0, desired);
         let out = c.step(&sample(0, 0, [30.0, 31.0], [1.0, 0.0]), &[]);
-        assert_eq!(out.command.mode(), Some(Mode::StayPassive));
+        assert_eq!(out.command.mode, Mode::StayPassive);
         assert_eq!(out.command.u, [0.0, 0.0]);
     }
 
@@ -400,7 +399,7 @@ mod tests {
             let out = c.step(&sample(0, tick, near_edge, [0.0, 1.0]), &[]);
             let active = tick % 100 < 80; // T_a = 10, T_c = 8, control period 0.1
             assert_eq!(out.command.u != [0.0, 0.0], active, "tick {tick}");
-            assert_eq!(out.command.mode(), Some(Mode::StayActive));
+            assert_eq!(out.command.mode, Mode::StayActive);
         }
     }
 
@@ -413,7 +412,7 @@ mod tests {
         for tick in 1..100 {
             let out = c.step(&sample(0, tick, pos, [1.0, 0.0]), &delivered);
             delivered.clear();
-            assert_eq!(out.command.mode(), Some(Mode::Leave), "tick {tick}");
+            assert_eq!(out.command.mode, Mode::Leave, "tick {tick}");
             assert_eq!(out.command.u != [0.0, 0.0], tick < 80, "tick {tick}");
         }
     }
@@ -424,7 +423,7 @@ mod tests {
         let positions = [[30.0, 30.0], [21.0, 30.0], [30.0, 38.0], [22.0, 30.0], [30.0, 22.0]];
         // distances:     10             1             2             2             2
         let outs = auction_in_cell_5(&positions, 2);
-        let modes: Vec<Mode> = outs.iter().map(|o| o.command.mode().expect("mode")).collect();
+        let modes: Vec<Mode> = outs.iter().map(|o| o.command.mode).collect();
         // Robot 1 (d=1) leaves, then the tie at d=2 goes to robots 2 and 3; robot 4 stays.
         assert_eq!(modes[1], Mode::Leave);
         assert_eq!(modes[2], Mode::Leave);
@@ -438,7 +437,7 @@ mod tests {
         let positions = [[30.0, 30.0], [21.0, 30.0], [30.0, 38.0], [22.0, 30.0], [30.0, 22.0], [25.0, 25.0]];
         let mut desired = vec![0; 16];
         desired[5] = 3;
-        let decide = |shuffle: &dyn Fn(Vec<Bid>) -> Vec<Bid>| -> Vec<Option<Mode>> {
+        let decide = |shuffle: &dyn Fn(Vec<Bid>) -> Vec<Bid>| -> Vec<Mode> {
             let mut robots: Vec<Controller> = (0..6).map(|r| controller(r, desired.clone())).collect();
             let bids: Vec<Bid> = robots
                 .iter_mut()
@@ -449,7 +448,7 @@ mod tests {
             robots
                 .iter_mut()
                 .zip(&positions)
-                .map(|(c, p)| c.step(&sample(c.robot().0, 1, *p, [0.0, 1.0]), &delivered).command.mode())
+                .map(|(c, p)| c.step(&sample(c.robot().0, 1, *p, [0.0, 1.0]), &delivered).command.mode)
                 .collect()
         };
         let sorted = decide(&|b| b);
@@ -461,14 +460,14 @@ mod tests {
         let doubled = decide(&|b: Vec<Bid>| b.iter().flat_map(|x| [*x, Bid { distance: x.distance + 5.0, ..*x }]).rev().collect());
         assert_eq!(sorted, reversed);
         assert_eq!(sorted, doubled);
-        assert_eq!(sorted.iter().filter(|m| **m == Some(Mode::Leave)).count(), 3);
+        assert_eq!(sorted.iter().filter(|m| **m == Mode::Leave).count(), 3);
     }
 
     #[test]
     fn nobody_leaves_a_cell_without_a_surplus() {
         let positions = [[30.0, 30.0], [21.0, 30.0], [30.0, 38.0]];
         let outs = auction_in_cell_5(&positions, 3);
-        assert!(outs.iter().all(|o| o.command.mode() != Some(Mode::Leave)));
+        assert!(outs.iter().all(|o| o.command.mode != Mode::Leave));
     }
 
     #[test]
@@ -477,12 +476,12 @@ mod tests {
         desired[5] = 1;
         let mut c = controller(0, desired);
         let own = c.step(&sample(0, 0, [30.0, 30.0], [0.0, 1.0]), &[]).bid.expect("auction tick");
-        let other = Bid { robot: 7, distance: 3.0, ..own };
-        let stale = Bid { robot: 8, round: 5, distance: 1.0, ..own };
-        let elsewhere = Bid { robot: 9, cell: 6, distance: 1.0, ..own };
+        let other = Bid { robot: RobotId(7), distance: 3.0, ..own };
+        let stale = Bid { robot: RobotId(8), round: 5, distance: 1.0, ..own };
+        let elsewhere = Bid { robot: RobotId(9), cell: CellId(6), distance: 1.0, ..own };
         // Two robots in the cell (us at d=10, robot 7 at d=3), one wanted: robot 7 leaves, we stay.
         let out = c.step(&sample(0, 1, [30.0, 30.0], [0.0, 1.0]), &[other, other, stale, elsewhere]);
-        assert_eq!(out.command.mode(), Some(Mode::StayPassive));
+        assert_eq!(out.command.mode, Mode::StayPassive);
     }
 
     #[test]
@@ -492,9 +491,9 @@ mod tests {
         let mut c = controller(0, desired);
         let bid = c.step(&sample(0, 0, [39.0, 30.0], [0.0, 1.0]), &[]).bid.expect("auction tick");
         let out = c.step(&sample(0, 1, [39.0, 30.0], [0.0, 1.0]), &[bid]);
-        assert_eq!(out.command.mode(), Some(Mode::Leave));
+        assert_eq!(out.command.mode, Mode::Leave);
         let out = c.step(&sample(0, 2, [41.0, 30.0], [0.0, 1.0]), &[]);
-        assert_ne!(out.command.mode(), Some(Mode::Leave));
+        assert_ne!(out.command.mode, Mode::Leave);
     }
 
     #[test]
@@ -512,7 +511,7 @@ mod tests {
         let mut c = controller(0, vec![1; 16]);
         let out = c.step(&sample(0, 0, [-5.0, 30.0], [0.0, 1.0]), &[]);
         assert_eq!(out.bid, None);
-        assert_eq!(out.command.mode(), Some(Mode::Outside));
+        assert_eq!(out.command.mode, Mode::Outside);
         assert_eq!(out.command.u, [0.0, 0.0]);
     }
 
@@ -536,18 +535,18 @@ mod tests {
         let mut pos = Point::new(5.0, 5.0);
         let mut modes = Vec::new();
         for tick in 0..1200u64 {
-            let sample = Sample { tick, sent_ns: 0, robot: 3, _pad: 0, t: tick as f64 * DT, pos: [pos.x, pos.y], flow: [0.0; 2] };
+            let sample = Sample { tick, robot: RobotId(3), t: tick as f64 * DT, pos: [pos.x, pos.y], flow: [0.0; 2] };
             let out = c.step(&sample, &[]);
             assert!(out.bid.is_none(), "the baseline never bids");
             let u = Point::new(out.command.u[0], out.command.u[1]);
             assert!(u.norm() <= config.baseline.u_max + 1e-12);
-            modes.push(out.command.mode());
+            modes.push(out.command.mode);
             pos += u * DT;
         }
         assert!((pos - Point::new(50.0, 50.0)).norm() < 0.05, "ends at the centre of cell 10, not {pos:?}");
         assert_eq!(map().locate(pos), Some(CellId(10)));
-        assert_eq!(modes[0], Some(Mode::Transit));
-        assert_eq!(modes.last().copied().flatten(), Some(Mode::Hold));
+        assert_eq!(modes[0], Mode::Transit);
+        assert_eq!(modes.last().copied(), Some(Mode::Hold));
         // Without its planned target it refuses to exist rather than guess.
         assert!(matches!(
             Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), None),

@@ -212,13 +212,13 @@ mod tests {
 
     #[test]
     fn held_bids_come_out_when_due_in_order() {
-        let bid = |robot| crate::msg::Bid { tick: 0, sent_ns: 0, robot, cell: 0, round: 0, distance: 1.0 };
+        let bid = |robot| crate::msg::Bid { tick: 0, robot: RobotId(robot), cell: cellmap::CellId(0), round: 0, distance: 1.0 };
         let mut held = Held::default();
         held.hold(bid(1), 5);
         held.hold(bid(2), 3);
         held.hold(bid(3), 5);
         assert!(held.take_due(2).is_empty());
-        assert_eq!(held.take_due(3).iter().map(|b| b.robot).collect::<Vec<_>>(), [2]);
-        assert_eq!(held.take_due(9).iter().map(|b| b.robot).collect::<Vec<_>>(), [1, 3]);
+        assert_eq!(held.take_due(3).iter().map(|b| b.robot.0).collect::<Vec<_>>(), [2]);
+        assert_eq!(held.take_due(9).iter().map(|b| b.robot.0).collect::<Vec<_>>(), [1, 3]);
     }
 }

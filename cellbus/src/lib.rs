@@ -1,9 +1,10 @@
-//! The swarm's protocol boundary: typed ids, the message types that cross between the world
-//! and the robots and between the robots of a cell, and the transports that carry them.
-//!
-//! Today it holds the messages and the in-memory transport (`local`) used by the in-process
-//! reference run. The iceoryx2 transport joins here and only here; every transport honours the
-//! auction semantics documented in `local`, so both modes give the same answer.
+//! The swarm's protocol boundary: typed ids (`ids`), the messages as domain types (`msg`),
+//! the auction schedule both sides share (`schedule`), message faults (`fault`), and the tick
+//! protocol itself (`protocol`: the robot's side as one state machine, the world's side as a
+//! transport trait), with its two transports: in memory (`local`) for the in-process run and
+//! iceoryx2 (`ipc`), the only place in the workspace that touches iceoryx2 and the only place
+//! where messages take their fixed-size wire layout. Every transport honours the auction
+//! semantics documented in `local`, so every mode gives the same answer.
 
 pub mod fault;
 pub mod ids;
@@ -12,9 +13,11 @@ pub mod latency;
 pub mod local;
 pub mod msg;
 pub mod procstat;
+pub mod protocol;
 pub mod schedule;
 
 pub use cellmap::CellId;
 pub use ids::RobotId;
 pub use msg::{Bid, Command, Mode, Sample};
+pub use protocol::{Decide, Decision, PROTOCOL_VERSION, RobotSide};
 pub use schedule::{Schedule, ScheduleError};

@@ -1,4 +1,7 @@
-//! The in-memory cell bus of the in-process reference run.
+//! The in-memory transport of the in-process reference run: `LocalBus`, the cell bus, and
+//! `LocalSwarm`, N robots' `RobotSide`s stepped in one thread behind the world's half of the
+//! protocol (`protocol::WorldTransport`), so the one world driver runs them as it runs robot
+//! processes.
 //!
 //! The auction's message semantics, which every transport honours: at auction round r each
 //! robot sends one bid to the peers of its current cell i; at the next control tick it is
@@ -6,9 +9,14 @@
 //! sees the same set and decides consistently, with no coordinator. Bids are delivered in
 //! robot-id order, so even an order-sensitive consumer sees the same thing in every mode.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
 use cellmap::CellId;
 
+use crate::ids::RobotId;
 use crate::msg::Bid;
+use crate::protocol::{Action, Decide, Event, Gone, RobotSide, ToRobot, ToWorld, TransportError, WorldTransport};
 
 /// Bids posted during one tick, grouped by cell, handed out at the next tick.
 #[derive(Debug, Clone)]
@@ -25,7 +33,7 @@ impl LocalBus {
     /// Post a bid to its cell's bus for delivery at the next tick. A bid for a cell that does
     /// not exist is dropped: a robot outside the workspace has no bus.
     pub fn post(&mut self, bid: Bid) {
-        if let Some(cell) = self.posted.get_mut(bid.cell as usize) {
+        if let Some(cell) = self.posted.get_mut(bid.cell.index()) {
             cell.push(bid);
         }
     }
@@ -47,12 +55,178 @@ impl LocalBus {
     }
 }
 
+/// N robots in one thread: each robot's `RobotSide` is stepped the moment the world answers
+/// it, its messages are held for the world as a process's requests would be, and its bids go
+/// through one `LocalBus`. A robot whose side was ended (`end`) is gone, as a dead process:
+/// the world finds it when it waits for it.
+#[derive(Debug)]
+pub struct LocalSwarm<'s, C> {
+    sides: Vec<Option<RobotSide<C>>>,
+    /// The message the world holds for each robot (its request).
+    held: Vec<Option<ToWorld>>,
+    /// What each robot sent and the world has not taken yet.
+    sent: Vec<Option<ToWorld>>,
+    bus: LocalBus,
+    /// When each ended robot was ended; it is reported gone once.
+    ended: Vec<Option<Instant>>,
+    gone: Vec<Gone>,
+    /// Checked every 1024 robots, so even a huge tick ends promptly on a signal.
+    stop: &'s AtomicBool,
+}
+
+impl<'s, C: Decide> LocalSwarm<'s, C> {
+    /// The swarm of `sides` (robot i's at index i) over `cells` cells; every robot has said
+    /// hello.
+    pub fn new(sides: Vec<RobotSide<C>>, cells: usize, stop: &'s AtomicBool) -> LocalSwarm<'s, C> {
+        let n = sides.len();
+        let sent = sides.iter().map(|s| Some(s.hello())).collect();
+        LocalSwarm {
+            sides: sides.into_iter().map(Some).collect(),
+            held: vec![None; n],
+            sent,
+            bus: LocalBus::new(cells),
+            ended: vec![None; n],
+            gone: Vec::new(),
+            stop,
+        }
+    }
+
+    /// Whether robot `robot` still runs (its side was not ended).
+    pub fn running(&self, robot: RobotId) -> bool {
+        self.sides.get(robot.index()).is_some_and(Option::is_some)
+    }
+
+    /// End robot `robot` now, as a killed process: it answers no more.
+    pub fn end(&mut self, robot: RobotId) {
+        if let Some(side) = self.sides.get_mut(robot.index())
+            && side.take().is_some()
+        {
+            self.ended[robot.index()] = Some(Instant::now());
+        }
+    }
+
+    /// Give robot `robot` a new side (a restart): it takes the world's next answer to its
+    /// held request as its first sample.
+    pub fn replace(&mut self, side: RobotSide<C>) {
+        let i = side.robot().index();
+        self.ended[i] = None;
+        self.sides[i] = Some(side);
+    }
+
+    /// Hand `message` to robot `i` and carry out what it does.
+    fn deliver(&mut self, i: usize, message: ToRobot) -> Result<(), TransportError> {
+        let Some(side) = self.sides[i].as_mut() else { return Ok(()) };
+        let mut event = Event::World(message);
+        loop {
+            let actions = side.handle(event).map_err(|e| TransportError::Failed(Box::new(e)))?;
+            let mut fetch = None;
+            for action in actions {
+                match *action {
+                    Action::Send(m) => self.sent[i] = Some(m),
+                    Action::FetchSet { cell, .. } => fetch = Some(cell),
+                    Action::Publish(bid) | Action::PublishLate(bid) => self.bus.post(bid),
+                    // Membership and wall-clock delays are the process transport's.
+                    Action::Locate { .. } | Action::Quarantined { .. } | Action::Join(_) | Action::Delay(_) | Action::Stopped => {}
+                }
+            }
+            match fetch {
+                // The set: the round's bids of the cell, posted at the previous tick.
+                Some(cell) => event = Event::Set(Some(self.bus.delivered(cell))),
+                None => return Ok(()),
+            }
+        }
+    }
+}
+
+impl<C: Decide> WorldTransport for LocalSwarm<'_, C> {
+    fn answer_all(
+        &mut self,
+        answered: &mut [bool],
+        answer: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>,
+    ) -> Result<usize, TransportError> {
+        let mut count = 0;
+        for (i, was_answered) in answered.iter_mut().enumerate().take(self.held.len()) {
+            *was_answered = false;
+            if i % 1024 == 1023 && self.stop.load(Ordering::Relaxed) {
+                return Err(TransportError::Stopped);
+            }
+            let Some(request) = self.held[i] else { continue };
+            let Some(message) = answer(RobotId(i as u32), Some(&request)) else { continue };
+            self.held[i] = None;
+            *was_answered = true;
+            count += 1;
+            self.deliver(i, message)?;
+        }
+        Ok(count)
+    }
+
+    fn collect(
+        &mut self,
+        waiting: &mut [bool],
+        _missing: usize,
+        _deadline: Instant,
+        _stop: &AtomicBool,
+        _waiting_still: &mut dyn FnMut(),
+        accept: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> bool,
+    ) -> Result<usize, TransportError> {
+        // Every robot has answered by now (each was stepped when it was answered): take what
+        // they sent, then give up on awaited robots that are gone.
+        let mut missing = 0;
+        for (i, awaited) in waiting.iter_mut().enumerate().take(self.held.len()) {
+            if self.held[i].is_none()
+                && let Some(m) = self.sent[i].take()
+            {
+                let accepted = accept(RobotId(i as u32), Some(&m));
+                self.held[i] = Some(m);
+                if *awaited {
+                    *awaited = false;
+                    missing += usize::from(!accepted);
+                }
+            }
+            if *awaited {
+                *awaited = false;
+                if self.sides[i].is_none() {
+                    self.check_silent(RobotId(i as u32));
+                } else {
+                    missing += 1;
+                }
+            }
+        }
+        Ok(missing)
+    }
+
+    fn holds(&self, robot: RobotId) -> bool {
+        self.held.get(robot.index()).is_some_and(Option::is_some)
+    }
+
+    fn check_silent(&mut self, robot: RobotId) {
+        let i = robot.index();
+        if self.held[i].is_none()
+            && let Some(at) = self.ended[i].take()
+        {
+            self.gone.push((robot, at));
+        }
+    }
+
+    fn gone_pending(&self) -> usize {
+        self.gone.len()
+    }
+
+    fn take_gone(&mut self) -> Vec<Gone> {
+        std::mem::take(&mut self.gone)
+    }
+
+    fn end_tick(&mut self) {
+        self.bus.advance();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn bid(robot: u32, cell: u32) -> Bid {
-        Bid { tick: 0, sent_ns: 0, robot, cell, round: 0, distance: 1.0 }
+        Bid { tick: 0, robot: RobotId(robot), cell: CellId(cell), round: 0, distance: 1.0 }
     }
 
     #[test]
@@ -64,7 +238,7 @@ mod tests {
         bus.post(bid(9, 7)); // no such cell: dropped
         assert!(bus.delivered(CellId(1)).is_empty());
         bus.advance();
-        let robots: Vec<u32> = bus.delivered(CellId(1)).iter().map(|b| b.robot).collect();
+        let robots: Vec<u32> = bus.delivered(CellId(1)).iter().map(|b| b.robot.0).collect();
         assert_eq!(robots, vec![1, 3]);
         assert_eq!(bus.delivered(CellId(0)).len(), 1);
         bus.advance();

@@ -1,26 +1,20 @@
-//! The message types: the protocol. Each is `#[repr(C)]`, fixed size and plain data, and
-//! carries the control `tick` it belongs to and `sent_ns`, the sender's CLOCK_MONOTONIC time at
-//! sending (0 in the in-process mode, which has no wall clock in its core). Changing a field
-//! here is a protocol change.
+//! The messages of the protocol as domain types: what the world tells a robot (`Sample`),
+//! what a robot answers (`Command`) and what it tells the peers of its cell (`Bid`). Ids are
+//! typed, a mode is a `Mode`. These are what the controller, the world and every transport's
+//! API work on; the fixed-size `#[repr(C)]` layouts that cross process boundaries are the
+//! iceoryx2 transport's business (`ipc::wire`), converted at its edge and nowhere else.
 
 use cellmap::CellId;
-use iceoryx2::prelude::ZeroCopySend;
 
 use crate::ids::RobotId;
 
-/// "No cell": the robot is outside the workspace, used where a `u32` cell field must say so.
-pub const NO_CELL: u32 = u32::MAX;
-
 /// World -> one robot, once per control tick: the robot's own localisation and the fluid
 /// velocity it measures at its own position. Nothing about any other robot.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("gyreswarm::Sample/1")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
+    pub robot: RobotId,
+    /// The control tick it belongs to.
     pub tick: u64,
-    pub sent_ns: u64,
-    pub robot: u32,
-    pub _pad: u32,
     /// Simulation time at this tick.
     pub t: f64,
     /// The robot's position.
@@ -29,39 +23,22 @@ pub struct Sample {
     pub flow: [f64; 2],
 }
 
-impl Sample {
-    pub fn robot_id(&self) -> RobotId {
-        RobotId(self.robot)
-    }
-}
-
 /// Robot -> the peers of its cell, once per auction round: its claim in the ranking.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("gyreswarm::Bid/1")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bid {
-    pub tick: u64,
-    pub sent_ns: u64,
-    pub robot: u32,
+    pub robot: RobotId,
     /// The cell the robot is in when it bids; the bid is for this cell's auction.
-    pub cell: u32,
+    pub cell: CellId,
+    /// The tick it was made at (an auction tick).
+    pub tick: u64,
     /// The auction round, `tick / ticks_per_auction`.
     pub round: u64,
     /// The robot's distance to its cell's boundary, d(q_k, dV_i).
     pub distance: f64,
 }
 
-impl Bid {
-    pub fn robot_id(&self) -> RobotId {
-        RobotId(self.robot)
-    }
-
-    pub fn cell_id(&self) -> CellId {
-        CellId(self.cell)
-    }
-}
-
 /// What a robot's controller is doing; carried in each command for the record and plots.
+/// The discriminants are the wire values (`ipc::wire`).
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Mode {
@@ -82,10 +59,11 @@ pub enum Mode {
 }
 
 impl Mode {
+    pub const ALL: [Mode; 7] = [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside, Mode::Transit, Mode::Hold];
+
+    /// The mode a wire value stands for (None for a value no mode has).
     pub fn from_u32(v: u32) -> Option<Mode> {
-        [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside, Mode::Transit, Mode::Hold]
-            .into_iter()
-            .find(|m| *m as u32 == v)
+        Mode::ALL.into_iter().find(|m| *m as u32 == v)
     }
 
     pub fn name(self) -> &'static str {
@@ -103,22 +81,21 @@ impl Mode {
 
 /// Robot -> world, once per control tick: the control velocity to hold over the next control
 /// period.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("gyreswarm::Command/1")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Command {
+    pub robot: RobotId,
+    /// The control tick it answers.
     pub tick: u64,
-    pub sent_ns: u64,
-    pub robot: u32,
-    /// `Mode as u32`.
-    pub mode: u32,
+    pub mode: Mode,
     /// The control velocity u.
     pub u: [f64; 2],
 }
 
 impl Command {
-    pub fn mode(&self) -> Option<Mode> {
-        Mode::from_u32(self.mode)
+    /// No control: what a robot with nothing to do (quarantined, or before its first step)
+    /// answers.
+    pub fn quiet(robot: RobotId, tick: u64) -> Command {
+        Command { robot, tick, mode: Mode::Passive, u: [0.0; 2] }
     }
 }
 
@@ -127,15 +104,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn messages_have_fixed_sizes_without_hidden_padding() {
-        assert_eq!(std::mem::size_of::<Sample>(), 64);
-        assert_eq!(std::mem::size_of::<Bid>(), 40);
-        assert_eq!(std::mem::size_of::<Command>(), 40);
-    }
-
-    #[test]
     fn modes_round_trip_through_their_wire_value() {
-        for m in [Mode::Passive, Mode::StayPassive, Mode::StayActive, Mode::Leave, Mode::Outside, Mode::Transit, Mode::Hold] {
+        for m in Mode::ALL {
             assert_eq!(Mode::from_u32(m as u32), Some(m));
         }
         assert_eq!(Mode::from_u32(99), None);

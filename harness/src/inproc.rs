@@ -1,21 +1,25 @@
-//! The in-process reference run: the world's physics and N controllers in one process, with
-//! the in-memory cell bus (`cellbus::local`) in between.
+//! The in-process reference run: the world and N robots in one process. It is the one world
+//! driver (`world_process::driver`) over the in-memory transport (`cellbus::local::LocalSwarm`,
+//! which steps every robot's `RobotSide` in one thread), so both modes run the same tick.
 //!
-//! Per control tick: every live robot gets its own sample and the bids its cell's bus
-//! delivered, steps its controller, posts its bid (on auction ticks) and hands back its
-//! command; the bus then turns this tick's bids into next tick's deliveries and the world
-//! integrates one control period. Results go to a `Sink` as the run goes.
+//! Process faults are played on the robot sides: a killed or exited robot's side ends (its
+//! vehicle drifts with u = 0, it bids no more), a restarted robot gets a new side at once
+//! (there is no process to wait for), `sigint` and `sigterm` end the run after their tick; a
+//! stall or a killed world need a process, so they are reported as not injected.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use agent::Controller;
-use cellbus::fault::{BidFate, CommandFate, Held};
-use cellbus::local::LocalBus;
-use cellbus::{CellId, RobotId};
+use cellbus::fault::MessageFaults;
+use cellbus::local::LocalSwarm;
+use cellbus::{CellId, RobotId, RobotSide, Schedule};
+use cellmap::CellMap;
 use scenario::Scenario;
 use scenario::fault::FaultKind;
-use scenario::record::{Recorder, Sink, Status, Summary};
+use scenario::record::{Sink, Summary};
+use world_process::control::Report;
+use world_process::driver::{self, Deadlines, Host, Injection, Run, SwarmError};
 
 /// Why an in-process run failed.
 #[derive(Debug, thiserror::Error)]
@@ -23,7 +27,7 @@ pub enum RunError {
     /// The map, the desired counts or the world cannot be built.
     #[error(transparent)]
     Setup(#[from] scenario::SetupError),
-    /// T_a or T_c do not fit the control period.
+    /// A robot's controller cannot be built.
     #[error("cannot build the controllers")]
     Controller(#[from] agent::ControllerError),
     /// T_a or T_c do not fit the control period.
@@ -32,152 +36,107 @@ pub enum RunError {
     /// The baseline's plan cannot be made.
     #[error("cannot plan the baseline's allocation")]
     Plan(#[from] cellmap::AssignError),
-    /// A result file could not be written; what was written before stays.
-    #[error("cannot write results")]
-    Io(#[from] std::io::Error),
+    /// The run itself failed; what was written before stays.
+    #[error(transparent)]
+    Run(#[from] SwarmError),
+}
+
+/// What a robot's side is made from, kept to make a restarted robot's new one.
+struct Robots<'a> {
+    scenario: &'a Scenario,
+    map: Arc<CellMap>,
+    desired: Arc<[u32]>,
+    targets: Vec<CellId>,
+    schedule: Option<Schedule>,
+    faults: Arc<MessageFaults>,
+}
+
+impl Robots<'_> {
+    fn side(&self, robot: RobotId) -> Result<RobotSide<Controller>, agent::ControllerError> {
+        let control_dt = self.scenario.physics.control_dt();
+        let target = self.targets.get(robot.index()).copied();
+        let controller =
+            Controller::new(robot, &self.scenario.controller, control_dt, Arc::clone(&self.map), Arc::clone(&self.desired), target)?;
+        Ok(RobotSide::new(robot, controller, Arc::clone(&self.map), self.schedule, Arc::clone(&self.faults)))
+    }
+}
+
+/// The in-process run's host: it plays process faults on the robot sides.
+struct InProcess<'a> {
+    robots: Robots<'a>,
+    /// A `sigint` or `sigterm` fault was played: the run ends after this tick.
+    signalled: bool,
+}
+
+impl<'s> Host<LocalSwarm<'s, Controller>> for InProcess<'_> {
+    fn report(&mut self, _: Report) {}
+
+    fn inject(&mut self, swarm: &mut LocalSwarm<'s, Controller>, i: &Injection) -> Option<Vec<RobotId>> {
+        match i.fault.kind {
+            // As the signal would: the run stops at the end of this tick's record.
+            FaultKind::Sigint | FaultKind::Sigterm => {
+                self.signalled = true;
+                Some(i.robots.to_vec())
+            }
+            FaultKind::Restart => {
+                let mut hit = Vec::new();
+                let running: Vec<RobotId> = i.robots.iter().copied().filter(|&r| swarm.running(r)).collect();
+                for r in running {
+                    match self.robots.side(r) {
+                        Ok(side) => {
+                            swarm.replace(side);
+                            hit.push(r);
+                        }
+                        Err(e) => tracing::warn!(robot = r.0, error = %e, "cannot restart the robot"),
+                    }
+                }
+                Some(hit)
+            }
+            kind if kind.ends_robots() => {
+                let hit: Vec<RobotId> = i.robots.iter().copied().filter(|&r| swarm.running(r)).collect();
+                hit.iter().for_each(|&r| swarm.end(r));
+                Some(hit)
+            }
+            _ => {
+                tracing::warn!(
+                    fault = i.index,
+                    kind = i.fault.kind.name(),
+                    "an in-process run has no process for this fault; it is skipped"
+                );
+                None
+            }
+        }
+    }
+
+    fn ends_after_tick(&mut self) -> bool {
+        self.signalled
+    }
 }
 
 /// Run `scenario` in one process, reporting to `sink`; stops early, keeping what it has,
 /// when `stop` becomes true (checked every 1024 robots, so even a huge tick ends promptly).
 /// `source` names the scenario's origin.
 pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, stop: &AtomicBool) -> Result<Summary, RunError> {
-    let scenario::Setup { map, desired, mut world } = scenario.setup()?;
-    let n = scenario.robots as usize;
+    let scenario::Setup { map, desired, world } = scenario.setup()?;
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
     let targets = scenario::plan::targets(scenario.controller.policy, &world, &desired)?;
-    let mut controllers = (0..scenario.robots)
-        .map(|r| {
-            let target = targets.get(r as usize).copied();
-            Controller::new(RobotId(r), &scenario.controller, control_dt, Arc::clone(&map), Arc::clone(&desired), target)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut bus = LocalBus::new(map.len());
-    // The cell each robot bid to at the previous tick: where its deliveries come from.
-    let mut bid_cell: Vec<Option<CellId>> = vec![None; n];
-    let mut commands = vec![[0.0; 2]; n];
-    let mut modes = vec![None; n];
-    // Robots a fault ended.
-    let mut gone = vec![false; n];
-    // Message faults, and the bids they hold back.
     let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
-    let mut held = vec![Held::default(); n];
-    let mut last_bid: Vec<Option<cellbus::Bid>> = vec![None; n];
-
-    let ticks = scenario.ticks();
-    let _span = tracing::info_span!("run", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
-    tracing::info!(ticks, control_dt, "in-process run starts");
-    let mut rec = Recorder::start(scenario, source, desired.to_vec(), schedule, &world, sink)?;
-    let mut status = Status::Completed;
-
-    while world.tick() < ticks {
-        if stop.load(Ordering::Relaxed) {
-            status = Status::Interrupted;
-            break;
-        }
-        let tick = world.tick();
-        // Faults: a killed or exited robot's controller stops (its vehicle drifts with u = 0,
-        // it bids no more), as in the multi-process run; a restarted robot gets a new
-        // controller at once (there is no process to wait for); a stall needs a process, so
-        // it is reported as not injected.
-        for (f, fault) in scenario.faults.iter().enumerate().filter(|(_, fault)| fault.tick(control_dt) == tick) {
-            let robots = fault.targets(f, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
-            if fault.kind.message().is_some() {
-                rec.fault(fault, tick, &robots, true);
-                continue;
-            }
-            if matches!(fault.kind, FaultKind::Sigint | FaultKind::Sigterm) {
-                // As the signal would: the run stops at the end of this tick's record.
-                rec.fault(fault, tick, &robots, true);
-                stop.store(true, Ordering::Relaxed);
-                continue;
-            }
-            let injected = fault.kind.ends_robots();
-            if !injected {
-                tracing::warn!(fault = f, kind = fault.kind.name(), "an in-process run has no process for this fault; it is skipped");
-            }
-            rec.fault(fault, tick, &robots, injected);
-            for &r in robots.iter().filter(|_| injected) {
-                if fault.kind == FaultKind::Restart {
-                    let target = targets.get(r.index()).copied();
-                    controllers[r.index()] =
-                        Controller::new(r, &scenario.controller, control_dt, Arc::clone(&map), Arc::clone(&desired), target)?;
-                    bid_cell[r.index()] = None;
-                } else if !gone[r.index()] {
-                    gone[r.index()] = true;
-                    let lost = scenario::record::Lost { robot: r.0, tick, t: world.time(), detected_ms: 0.0, rejoined_tick: None };
-                    rec.lost(lost, Some((f, 0.0)));
-                }
-            }
-        }
-        let mut stopped = false;
-        for (i, controller) in controllers.iter_mut().enumerate() {
-            // A stop mid-tick abandons the tick: the results end at the last whole one.
-            if i % 1024 == 1023 && stop.load(Ordering::Relaxed) {
-                stopped = true;
-                break;
-            }
-            let sample = if gone[i] { None } else { world.sample(RobotId(i as u32)) };
-            let Some(sample) = sample else {
-                commands[i] = [0.0; 2];
-                modes[i] = None;
-                bid_cell[i] = None;
-                continue;
-            };
-            let robot = RobotId(i as u32);
-            let bids = bid_cell[i].map_or(&[][..], |c| bus.delivered(c));
-            let out = controller.step(&sample, bids);
-            bid_cell[i] = out.bid.map(|b| b.cell_id());
-            for late in held[i].take_due(tick) {
-                bus.post(late);
-            }
-            if let Some(bid) = out.bid {
-                // The same fates as the multi-process transport gives (`cellbus::fault`).
-                match faults.bid(robot, bid.cell, tick) {
-                    _ if faults.partitioned(bid.cell, tick) => bid_cell[i] = None,
-                    BidFate::Send => bus.post(bid),
-                    BidFate::Drop => {}
-                    BidFate::Delay(k) => held[i].hold(bid, tick + k),
-                    BidFate::Duplicate => {
-                        bus.post(bid);
-                        bus.post(bid);
-                    }
-                    BidFate::Reorder => {
-                        bus.post(bid);
-                        if let Some(previous) = last_bid[i] {
-                            bus.post(previous);
-                        }
-                    }
-                }
-                last_bid[i] = Some(bid);
-            }
-            let cell = world.state().vehicles[i].cell.map(|c| c.0);
-            if faults.command(robot, cell, tick) == CommandFate::Spoil {
-                // It reaches the world unusable: a miss, u = 0.
-                commands[i] = [0.0; 2];
-                modes[i] = None;
-                continue;
-            }
-            commands[i] = out.command.u;
-            modes[i] = out.command.mode();
-        }
-        if stopped {
-            status = Status::Interrupted;
-            break;
-        }
-        bus.advance();
-        for q in world.advance(&commands) {
-            scenario::record::log_quarantine(&q);
-        }
-        rec.tick(&world, &modes)?;
-    }
-    Ok(rec.finish(&world, status)?)
+    let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults) };
+    let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
+    let mut swarm = LocalSwarm::new(sides, map.len(), stop);
+    let mut host = InProcess { robots, signalled: false };
+    // No deadline binds: every robot answers the moment it is asked.
+    let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO };
+    let run = Run { scenario, source, deadlines, profile_dir: None };
+    let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
+    Ok(summary)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use scenario::record::Row;
+    use scenario::record::{Row, Status};
     use scenario::{Overrides, resolve};
 
     /// Keeps every row and the final summary in memory.

@@ -212,7 +212,7 @@ impl World {
             let ny: f64 = StandardNormal.sample(&mut v.measurement);
             flow += Point::new(nx, ny) * self.noise.measurement_std;
         }
-        Some(Sample { tick, sent_ns: 0, robot: robot.0, _pad: 0, t, pos: v.pos, flow: [flow.x, flow.y] })
+        Some(Sample { robot, tick, t, pos: v.pos, flow: [flow.x, flow.y] })
     }
 
     /// Advance one control period with `commands[robot]` held by each robot (quarantined

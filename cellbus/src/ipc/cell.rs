@@ -55,7 +55,7 @@ use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 
 use super::names;
-use crate::msg::Bid;
+use super::wire::WireBid as Bid;
 
 type Srv = ipc::Service;
 type BidsFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, Bid, ()>;

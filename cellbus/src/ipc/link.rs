@@ -24,9 +24,12 @@ use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 use super::clock::{TickClock, Waited};
 use super::names;
 use super::run::RunNamespace;
+use super::run::now_ns;
 use super::run::process_running;
-use super::wire::{ToRobot, ToWorld};
+use super::wire::{ToRobotWire as ToRobot, ToWorldKind, ToWorldWire as ToWorld};
 use crate::ids::RobotId;
+use crate::latency::{Hop, WorldHops};
+use crate::protocol::{self, Gone, TransportError, WorldTransport};
 
 type Srv = ipc::Service;
 type LinkFactory = RrFactory<Srv, ToWorld, (), ToRobot, ()>;
@@ -101,6 +104,8 @@ pub struct WorldLink {
     /// have had their resources removed.
     gone: Vec<(RobotId, Instant)>,
     cleaned: usize,
+    /// A command's send stamp to the world taking it.
+    command_hop: Hop,
 }
 
 impl std::fmt::Debug for WorldLink {
@@ -150,7 +155,18 @@ impl WorldLink {
             TickClock::create(&path).map_err(|e| LinkError::Setup(format!("cannot create the tick clock `{}`: {e}", path.display())))?;
         clock.expect(ns.robots);
         let pids = vec![0; ns.robots as usize];
-        Ok(WorldLink { _cells: cells, node, servers, held, answers: Vec::new(), clock, pids, gone: Vec::new(), cleaned: 0 })
+        Ok(WorldLink {
+            _cells: cells,
+            node,
+            servers,
+            held,
+            answers: Vec::new(),
+            clock,
+            pids,
+            gone: Vec::new(),
+            cleaned: 0,
+            command_hop: Hop::default(),
+        })
     }
 
     /// Wait until every robot with `waiting[i]` has sent a request `on` accepts, or until
@@ -168,7 +184,7 @@ impl WorldLink {
         deadline: Instant,
         stop: &AtomicBool,
         waiting_still: &mut dyn FnMut(),
-        mut on: impl FnMut(RobotId, &ToWorld) -> bool,
+        on: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool,
     ) -> Result<usize, LinkError> {
         let mut target = missing as u32;
         let mut tally = Tally { missing, rejected: 0 };
@@ -184,7 +200,7 @@ impl WorldLink {
             let seen = self.clock.replies_now();
             let now = Instant::now();
             if seen >= target || now >= deadline {
-                self.look(waiting, &mut tally, &mut on)?;
+                self.look(waiting, &mut tally, on)?;
                 looked = true;
             }
             if tally.missing == 0 || now >= deadline {
@@ -193,7 +209,7 @@ impl WorldLink {
             if now >= next_check {
                 next_check = now + LIVENESS_EVERY;
                 // Still waiting: look once more, then give up on robots whose process is gone.
-                self.look(waiting, &mut tally, &mut on)?;
+                self.look(waiting, &mut tally, on)?;
                 let dead = self.sweep_dead(waiting);
                 if dead > 0 {
                     self.clean_up_dead(dead);
@@ -209,7 +225,7 @@ impl WorldLink {
             }
         }
         if !looked {
-            self.look(waiting, &mut tally, &mut on)?;
+            self.look(waiting, &mut tally, on)?;
         }
         Ok(tally.missing + tally.rejected)
     }
@@ -269,7 +285,12 @@ impl WorldLink {
     }
 
     /// Take the request of every robot that has one and is not held yet.
-    fn look(&mut self, waiting: &mut [bool], tally: &mut Tally, on: &mut impl FnMut(RobotId, &ToWorld) -> bool) -> Result<(), LinkError> {
+    fn look(
+        &mut self,
+        waiting: &mut [bool],
+        tally: &mut Tally,
+        on: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool,
+    ) -> Result<(), LinkError> {
         for (id, server) in self.servers.iter().enumerate() {
             if self.held[id].is_some() {
                 continue;
@@ -282,7 +303,10 @@ impl WorldLink {
             if message.pid != 0 {
                 self.pids[id] = message.pid;
             }
-            let accepted = on(RobotId(id as u32), &message);
+            if message.kind() == Some(ToWorldKind::Command) {
+                self.command_hop.record(now_ns().saturating_sub(message.command.sent_ns));
+            }
+            let accepted = on(RobotId(id as u32), message.message().as_ref());
             self.held[id] = Some(request);
             if waiting[id] {
                 waiting[id] = false;
@@ -306,11 +330,13 @@ impl WorldLink {
     pub fn answer_all(
         &mut self,
         answered: &mut [bool],
-        mut answer: impl FnMut(RobotId, &ToWorld) -> Option<ToRobot>,
+        answer: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot>,
     ) -> Result<usize, LinkError> {
         self.answers.clear();
         for (i, slot) in self.held.iter().enumerate() {
-            self.answers.push(slot.as_ref().and_then(|request| answer(RobotId(i as u32), request.payload())));
+            let robot = RobotId(i as u32);
+            let message = slot.as_ref().and_then(|request| answer(robot, request.payload().message().as_ref()));
+            self.answers.push(message.map(|m| ToRobot::new(robot, &m, now_ns())));
         }
         let count = self.answers.iter().filter(|a| a.is_some()).count();
         // Before any answer goes out, so no reply to it can be counted for the old phase.
@@ -325,6 +351,56 @@ impl WorldLink {
         }
         self.clock.wake_all();
         Ok(count)
+    }
+}
+
+fn failed(e: LinkError) -> TransportError {
+    match e {
+        LinkError::Stopped => TransportError::Stopped,
+        e => TransportError::Failed(Box::new(e)),
+    }
+}
+
+impl WorldTransport for WorldLink {
+    fn answer_all(
+        &mut self,
+        answered: &mut [bool],
+        answer: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot>,
+    ) -> Result<usize, TransportError> {
+        WorldLink::answer_all(self, answered, answer).map_err(failed)
+    }
+
+    fn collect(
+        &mut self,
+        waiting: &mut [bool],
+        missing: usize,
+        deadline: Instant,
+        stop: &AtomicBool,
+        waiting_still: &mut dyn FnMut(),
+        accept: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool,
+    ) -> Result<usize, TransportError> {
+        WorldLink::collect(self, waiting, missing, deadline, stop, waiting_still, accept).map_err(failed)
+    }
+
+    fn holds(&self, robot: RobotId) -> bool {
+        WorldLink::holds(self, robot)
+    }
+
+    fn check_silent(&mut self, robot: RobotId) {
+        WorldLink::check_silent(self, robot);
+    }
+
+    fn gone_pending(&self) -> usize {
+        WorldLink::gone_pending(self)
+    }
+
+    fn take_gone(&mut self) -> Vec<Gone> {
+        WorldLink::take_gone(self)
+    }
+
+    fn measured(&mut self, hops: &mut WorldHops) {
+        hops.command.merge(&self.command_hop);
+        self.command_hop = Hop::default();
     }
 }
 
@@ -374,12 +450,18 @@ impl RobotLink {
     /// Send `message` to the world and count it on the clock. A request the server cannot
     /// take yet (it has not let go of the one it just answered, or, for the hello, it is not
     /// connected yet) is sent again until `connect` has passed.
-    pub fn send(&mut self, message: ToWorld, connect: Duration) -> Result<(), LinkError> {
+    pub fn send(&mut self, message: &protocol::ToWorld, connect: Duration) -> Result<(), LinkError> {
+        self.send_wire(ToWorld::new(message, now_ns()), connect)
+    }
+
+    /// Send a wire message as it is, also one that breaks the protocol (the world's tests
+    /// play a rogue robot with it).
+    pub fn send_wire(&mut self, wire: ToWorld, connect: Duration) -> Result<(), LinkError> {
         let send_err = |e: String| LinkError::Send { service: names::robot_link(self.robot), message: e };
         self.pending = None;
         let started = Instant::now();
         let pending = loop {
-            let pending = self.client.send_copy(message).map_err(|e| send_err(format!("{e:?}")))?;
+            let pending = self.client.send_copy(wire).map_err(|e| send_err(format!("{e:?}")))?;
             if pending.number_of_server_connections() > 0 {
                 break pending;
             }

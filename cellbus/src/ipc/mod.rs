@@ -4,13 +4,16 @@
 //! - `run`: a run's namespace (a private root under `/dev/shm` and a file prefix) and the
 //!   iceoryx2 configuration derived from it and from N; `RunNamespace::remove` wipes it.
 //! - `names`: every service name, from typed ids, in one place.
-//! - `wire`: the envelopes the world and a robot exchange (`ToRobot`, `ToWorld`).
+//! - `wire`: the fixed-size layouts of the messages and the envelopes the world and a robot
+//!   exchange (`ToRobotWire`, `ToWorldWire`), converted from and to the protocol's types.
 //! - `link`: the world <-> robot tick link. Each robot has its own request-response service
 //!   (the robot is the client, the world the server): the robot's request carries its command,
 //!   the world's response carries the robot's next sample. Only the world and that robot map
 //!   its segments. Two shared events, which carry no data, wake the robots (`wake`, one
 //!   notifier, N listeners) and tell the world who has answered (`reply`, N notifiers, one
 //!   listener, event id = robot id).
+//! - `robot`: a robot's loop, carrying out its `protocol::RobotSide`'s actions on its link
+//!   and its cell's bus.
 //! - `cell`: the cell bus, where the robots of a cell exchange their bids peer to peer through
 //!   an auctioneer role held by one of them (see `cell` for the protocol and its cost).
 
@@ -18,10 +21,11 @@ pub mod cell;
 pub mod clock;
 pub mod link;
 pub mod names;
+pub mod robot;
 pub mod run;
 pub mod wire;
 
 pub use cell::{CellBus, CellError, Membership};
 pub use link::{LinkError, RobotLink, WorldLink};
 pub use run::{Limits, ProcessWatch, RunNamespace, init_logging, now_ns, process_alive, process_running};
-pub use wire::{ToRobot, ToRobotKind, ToWorld, ToWorldKind};
+pub use wire::{ToRobotKind, ToRobotWire, ToWorldKind, ToWorldWire};

@@ -1,23 +1,104 @@
-//! The envelopes of the world <-> robot link. Every tick is one exchange per robot: the robot's
-//! request (`ToWorld`) carries its command, the world's response (`ToRobot`) the robot's next
-//! sample. On auction ticks a second exchange (`Ready` / `Go`) is the barrier the cell bus
-//! needs (see `cell`).
+//! The wire: the fixed-size `#[repr(C)]` layouts the iceoryx2 transport sends, with their
+//! iceoryx2 type names, and their conversion from and to the protocol's domain types
+//! (`crate::msg`, `crate::protocol`). Nothing outside `ipc` sees these. Changing a layout
+//! here is a protocol change: its type name and `PROTOCOL_VERSION` change with it.
+//!
+//! Every tick is one exchange per robot: the robot's request (`ToWorldWire`) carries its
+//! command, the world's response (`ToRobotWire`) the robot's next sample. On auction ticks a
+//! second exchange (`Ready` / `Go`) is the barrier the cell bus needs (see `cell`). Every
+//! message carries `sent_ns`, the sender's CLOCK_MONOTONIC time at sending, for the latency
+//! profile.
 
+use cellmap::CellId;
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::msg::{Command, Sample};
+use crate::ids::RobotId;
+use crate::msg::{Bid, Command, Mode, Sample};
+use crate::protocol::{PROTOCOL_VERSION, ToRobot, ToWorld};
 
-/// What a `ToRobot` says.
+/// `Sample` on the wire.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Sample/1")]
+pub struct WireSample {
+    pub tick: u64,
+    pub sent_ns: u64,
+    pub robot: u32,
+    pub _pad: u32,
+    pub t: f64,
+    pub pos: [f64; 2],
+    pub flow: [f64; 2],
+}
+
+impl WireSample {
+    pub fn new(s: &Sample, sent_ns: u64) -> WireSample {
+        WireSample { tick: s.tick, sent_ns, robot: s.robot.0, _pad: 0, t: s.t, pos: s.pos, flow: s.flow }
+    }
+
+    /// A sample slot with only its tick and robot (the other kinds of `ToRobotWire`).
+    pub fn bare(tick: u64, robot: RobotId, sent_ns: u64) -> WireSample {
+        WireSample { tick, sent_ns, robot: robot.0, _pad: 0, t: 0.0, pos: [0.0; 2], flow: [0.0; 2] }
+    }
+
+    pub fn sample(&self) -> Sample {
+        Sample { robot: RobotId(self.robot), tick: self.tick, t: self.t, pos: self.pos, flow: self.flow }
+    }
+}
+
+/// `Bid` on the wire.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Bid/1")]
+pub struct WireBid {
+    pub tick: u64,
+    pub sent_ns: u64,
+    pub robot: u32,
+    pub cell: u32,
+    pub round: u64,
+    pub distance: f64,
+}
+
+impl WireBid {
+    pub fn new(b: &Bid, sent_ns: u64) -> WireBid {
+        WireBid { tick: b.tick, sent_ns, robot: b.robot.0, cell: b.cell.0, round: b.round, distance: b.distance }
+    }
+
+    pub fn bid(&self) -> Bid {
+        Bid { robot: RobotId(self.robot), cell: CellId(self.cell), tick: self.tick, round: self.round, distance: self.distance }
+    }
+}
+
+/// `Command` on the wire.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Command/1")]
+pub struct WireCommand {
+    pub tick: u64,
+    pub sent_ns: u64,
+    pub robot: u32,
+    /// `Mode as u32`.
+    pub mode: u32,
+    pub u: [f64; 2],
+}
+
+impl WireCommand {
+    pub fn new(c: &Command, sent_ns: u64) -> WireCommand {
+        WireCommand { tick: c.tick, sent_ns, robot: c.robot.0, mode: c.mode as u32, u: c.u }
+    }
+
+    /// The command, if its mode is one there is.
+    pub fn command(&self) -> Option<Command> {
+        Some(Command { robot: RobotId(self.robot), tick: self.tick, mode: Mode::from_u32(self.mode)?, u: self.u })
+    }
+}
+
+/// What a `ToRobotWire` says.
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ToRobotKind {
-    /// Here is your sample for `sample.tick`: step and answer with a command.
     Sample = 1,
-    /// Every robot has left the cells it no longer is in: bid now (auction ticks only).
     Go = 2,
-    /// The run is over: exit cleanly.
     Stop = 3,
-    /// You have no sample this tick (the world quarantined you): answer, do not step.
     Idle = 4,
 }
 
@@ -25,21 +106,39 @@ pub enum ToRobotKind {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("gyreswarm::ToRobot/1")]
-pub struct ToRobot {
+pub struct ToRobotWire {
     /// `ToRobotKind as u32`.
     pub kind: u32,
     pub _pad: u32,
     /// The sample (its `tick` is the tick of every kind).
-    pub sample: Sample,
+    pub sample: WireSample,
 }
 
-impl ToRobot {
-    pub fn new(kind: ToRobotKind, sample: Sample) -> ToRobot {
-        ToRobot { kind: kind as u32, _pad: 0, sample }
+impl ToRobotWire {
+    /// `message` for `robot`, stamped `sent_ns`.
+    pub fn new(robot: RobotId, message: &ToRobot, sent_ns: u64) -> ToRobotWire {
+        let (kind, sample) = match message {
+            ToRobot::Sample(s) => (ToRobotKind::Sample, WireSample::new(s, sent_ns)),
+            ToRobot::Idle { tick } => (ToRobotKind::Idle, WireSample::bare(*tick, robot, sent_ns)),
+            ToRobot::Go { tick } => (ToRobotKind::Go, WireSample::bare(*tick, robot, sent_ns)),
+            ToRobot::Stop => (ToRobotKind::Stop, WireSample::bare(0, robot, sent_ns)),
+        };
+        ToRobotWire { kind: kind as u32, _pad: 0, sample }
     }
 
     pub fn kind(&self) -> Option<ToRobotKind> {
         [ToRobotKind::Sample, ToRobotKind::Go, ToRobotKind::Stop, ToRobotKind::Idle].into_iter().find(|k| *k as u32 == self.kind)
+    }
+
+    /// The message, if its kind is one there is.
+    pub fn message(&self) -> Option<ToRobot> {
+        let tick = self.sample.tick;
+        Some(match self.kind()? {
+            ToRobotKind::Sample => ToRobot::Sample(self.sample.sample()),
+            ToRobotKind::Go => ToRobot::Go { tick },
+            ToRobotKind::Stop => ToRobot::Stop,
+            ToRobotKind::Idle => ToRobot::Idle { tick },
+        })
     }
 }
 
@@ -50,39 +149,55 @@ fn own_pid() -> u32 {
     *PID.get_or_init(std::process::id)
 }
 
-/// What a `ToWorld` says.
+/// What a `ToWorldWire` says.
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ToWorldKind {
-    /// The robot is connected and waits for its first sample.
     Hello = 1,
-    /// The robot has let go of stale cell buses (auction ticks, before `Go`).
     Ready = 2,
-    /// The robot's command for `command.tick`.
     Command = 3,
 }
 
 /// Robot -> world.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("gyreswarm::ToWorld/2")]
-pub struct ToWorld {
+#[type_name("gyreswarm::ToWorld/3")]
+pub struct ToWorldWire {
     /// `ToWorldKind as u32`.
     pub kind: u32,
     /// The sending process's id, so the world can tell a robot that died from one that is
     /// slow (see `WorldLink::collect`).
     pub pid: u32,
+    /// The sender's `PROTOCOL_VERSION`.
+    pub version: u32,
+    pub _pad: u32,
     /// The command (its `tick` and `robot` identify every kind).
-    pub command: Command,
+    pub command: WireCommand,
 }
 
-impl ToWorld {
-    pub fn new(kind: ToWorldKind, command: Command) -> ToWorld {
-        ToWorld { kind: kind as u32, pid: own_pid(), command }
+impl ToWorldWire {
+    /// `message`, stamped `sent_ns`, from this process.
+    pub fn new(message: &ToWorld, sent_ns: u64) -> ToWorldWire {
+        let (kind, command, version) = match message {
+            ToWorld::Hello { robot, version } => (ToWorldKind::Hello, Command::quiet(*robot, 0), *version),
+            ToWorld::Ready { robot, tick } => (ToWorldKind::Ready, Command::quiet(*robot, *tick), PROTOCOL_VERSION),
+            ToWorld::Command(c) => (ToWorldKind::Command, *c, PROTOCOL_VERSION),
+        };
+        ToWorldWire { kind: kind as u32, pid: own_pid(), version, _pad: 0, command: WireCommand::new(&command, sent_ns) }
     }
 
     pub fn kind(&self) -> Option<ToWorldKind> {
         [ToWorldKind::Hello, ToWorldKind::Ready, ToWorldKind::Command].into_iter().find(|k| *k as u32 == self.kind)
+    }
+
+    /// The message, if it is one of the protocol's (a known kind; for a command, a known mode).
+    pub fn message(&self) -> Option<ToWorld> {
+        let robot = RobotId(self.command.robot);
+        Some(match self.kind()? {
+            ToWorldKind::Hello => ToWorld::Hello { robot, version: self.version },
+            ToWorldKind::Ready => ToWorld::Ready { robot, tick: self.command.tick },
+            ToWorldKind::Command => ToWorld::Command(self.command.command()?),
+        })
     }
 }
 
@@ -91,17 +206,37 @@ mod tests {
     use super::*;
 
     #[test]
-    fn envelopes_are_fixed_size_and_kinds_round_trip() {
-        assert_eq!(std::mem::size_of::<ToRobot>(), 72);
-        assert_eq!(std::mem::size_of::<ToWorld>(), 48);
-        for k in [ToRobotKind::Sample, ToRobotKind::Go, ToRobotKind::Stop, ToRobotKind::Idle] {
-            let m = ToRobot::new(k, Sample { tick: 0, sent_ns: 0, robot: 0, _pad: 0, t: 0.0, pos: [0.0; 2], flow: [0.0; 2] });
-            assert_eq!(m.kind(), Some(k));
+    fn wire_layouts_have_fixed_sizes_without_hidden_padding() {
+        assert_eq!(std::mem::size_of::<WireSample>(), 64);
+        assert_eq!(std::mem::size_of::<WireBid>(), 40);
+        assert_eq!(std::mem::size_of::<WireCommand>(), 40);
+        assert_eq!(std::mem::size_of::<ToRobotWire>(), 72);
+        assert_eq!(std::mem::size_of::<ToWorldWire>(), 56);
+    }
+
+    #[test]
+    fn every_message_survives_the_wire() {
+        let robot = RobotId(7);
+        let sample = Sample { robot, tick: 12, t: 1.2, pos: [3.0, 4.0], flow: [-0.5, 0.25] };
+        for m in [ToRobot::Sample(sample), ToRobot::Idle { tick: 5 }, ToRobot::Go { tick: 9 }, ToRobot::Stop] {
+            let wire = ToRobotWire::new(robot, &m, 77);
+            assert_eq!(wire.message(), Some(m));
+            assert_eq!(wire.sample.sent_ns, 77);
         }
-        let c = Command { tick: 0, sent_ns: 0, robot: 0, mode: 0, u: [0.0; 2] };
-        for k in [ToWorldKind::Hello, ToWorldKind::Ready, ToWorldKind::Command] {
-            assert_eq!(ToWorld::new(k, c).kind(), Some(k));
+        let command = Command { robot, tick: 3, mode: Mode::Leave, u: [1.5, -2.0] };
+        for m in [ToWorld::Hello { robot, version: PROTOCOL_VERSION }, ToWorld::Ready { robot, tick: 100 }, ToWorld::Command(command)] {
+            assert_eq!(ToWorldWire::new(&m, 1).message(), Some(m));
         }
-        assert_eq!(ToWorld { kind: 77, ..ToWorld::new(ToWorldKind::Hello, c) }.kind(), None);
+        let bid = Bid { robot, cell: CellId(5), tick: 100, round: 1, distance: 2.5 };
+        assert_eq!(WireBid::new(&bid, 9).bid(), bid);
+        // Unknown kinds and modes are no messages.
+        let mut w = ToWorldWire::new(&ToWorld::Command(command), 1);
+        w.command.mode = 99;
+        assert_eq!(w.message(), None);
+        w.kind = 77;
+        assert_eq!(w.kind(), None);
+        let mut r = ToRobotWire::new(robot, &ToRobot::Stop, 0);
+        r.kind = 0;
+        assert_eq!(r.message(), None);
     }
 }

@@ -1,27 +1,29 @@
-//! The world process's loop: the same `World` and `Recorder` as the in-process run, with the
-//! robots in their own processes at the other end of `cellbus::ipc`.
+//! The one world driver: the world's half of the tick protocol over any transport
+//! (`cellbus::protocol::WorldTransport`), the same loop for the robots in their own processes
+//! (iceoryx2) and for the in-process run (N robot sides in memory).
 //!
-//! Per control tick: answer every robot's held request with its own sample (or `Idle` for a
-//! quarantined robot) and wake them; on auction ticks wait until every robot is `Ready` and
-//! answer `Go` (the cell bus's barrier); wait, event-driven and up to the deadline, for every
-//! robot's command; integrate; record. A robot that misses the deadline gets u = 0 for that
-//! tick and is counted as a miss. At the end every robot is told `Stop`.
+//! Per control tick: play the faults due; answer every robot's held request with its own
+//! sample (or `Idle` for a quarantined robot) and wake them; on auction ticks wait until every
+//! robot is `Ready` and answer `Go` (the cell bus's barrier); wait, up to the deadline, for
+//! every robot's command; integrate; record. A robot that misses the deadline gets u = 0 for
+//! that tick and is counted as a miss. At the end every robot is told `Stop`.
 
 use std::io::Write as _;
 use std::path::Path;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use cellbus::Schedule;
-use cellbus::ipc::{LinkError, RunNamespace, ToRobot, ToRobotKind, ToWorld, ToWorldKind, WorldLink, now_ns};
+use cellbus::ipc::{RunNamespace, WorldLink};
 use cellbus::procstat::ProcStats;
-use cellbus::{Mode, RobotId, Sample};
+use cellbus::protocol::{PROTOCOL_VERSION, ToRobot, ToWorld, TransportError, WorldTransport};
+use cellbus::{Mode, RobotId};
 
 use scenario::Scenario;
+use scenario::record::{Lost, Recorder, RunDir, Sink, Status, Summary, log_quarantine};
+use world::World;
 
 use crate::control::{Ended, Report};
-use scenario::record::{Lost, Recorder, RunDir, Status, Summary, log_quarantine};
-use world::World;
 
 /// How long the world waits.
 #[derive(Debug, Clone, Copy)]
@@ -32,22 +34,26 @@ pub struct Deadlines {
     pub command: Duration,
 }
 
-/// The world's side of its exchange with the harness (the world binary talks over stdout and
-/// stdin).
-pub trait Harness {
+/// What runs the world besides its transport: who hears its reports and carries out its
+/// process faults (the harness, for a world process; the in-process run for itself).
+pub trait Host<T> {
     /// Say how the run goes.
     fn report(&mut self, report: Report);
     /// Called at least every 50 ms while the world waits for the robots, and after every
     /// tick: the world process says `Heartbeat` from here when it has been silent for
     /// `control::HEARTBEAT_EVERY`.
     fn waiting(&mut self) {}
-    /// Have a fault carried out now; once the harness confirms it, the robots it hit (those
-    /// of `injection.robots` whose process was running); None if it did not confirm.
-    fn inject(&mut self, injection: &Injection) -> Option<Vec<RobotId>>;
+    /// Carry out a process fault now; the robots it hit (those of `injection.robots` still
+    /// running), or None if it was not carried out (then it is reported as not injected).
+    fn inject(&mut self, transport: &mut T, injection: &Injection) -> Option<Vec<RobotId>>;
+    /// Whether the run ends after this tick (a fault that stands for a signal, in-process).
+    fn ends_after_tick(&mut self) -> bool {
+        false
+    }
 }
 
-/// A fault of the schedule for the harness to carry out now, before tick `tick`: the world
-/// waits for `inject` to return.
+/// A fault of the schedule to carry out now, before tick `tick`: the world waits for
+/// `Host::inject` to return.
 #[derive(Debug)]
 pub struct Injection<'a> {
     pub index: usize,
@@ -56,7 +62,7 @@ pub struct Injection<'a> {
     pub robots: &'a [RobotId],
 }
 
-/// Why the world process failed.
+/// Why a run of the world failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SwarmError {
     #[error(transparent)]
@@ -65,12 +71,22 @@ pub enum SwarmError {
     Schedule(#[from] cellbus::ScheduleError),
     #[error(transparent)]
     Output(#[from] scenario::record::OutputError),
-    #[error("the robot link failed")]
-    Link(#[from] LinkError),
+    #[error("the robot transport failed")]
+    Transport(#[source] TransportError),
     #[error("{missing} of {robots} robots never connected within {waited_ms} ms (first missing: {first:?})")]
     NotConnected { missing: usize, robots: usize, waited_ms: u64, first: Vec<u32> },
+    #[error(
+        "robot {robot} speaks protocol version {theirs}, this world speaks {ours}: the agent program is from another build; build both from the same source (cargo build --workspace --bins)"
+    )]
+    Version { robot: u32, theirs: u32, ours: u32 },
     #[error("cannot write results")]
     Io(#[from] std::io::Error),
+}
+
+impl From<TransportError> for SwarmError {
+    fn from(e: TransportError) -> SwarmError {
+        SwarmError::Transport(e)
+    }
 }
 
 /// Per-run figures about the transport, not the science (they are not in `summary.json`,
@@ -98,43 +114,65 @@ impl LinkStats {
     }
 }
 
-/// Run `scenario` as the world process of the run in `ns`, writing results into `out`.
-pub fn run_world(
-    scenario: &Scenario,
-    source: &str,
-    out: &Path,
-    ns: &RunNamespace,
-    deadlines: Deadlines,
+/// A run of the world: the scenario, where it came from, and what the driver writes beyond
+/// the results.
+#[derive(Debug, Clone, Copy)]
+pub struct Run<'a> {
+    pub scenario: &'a Scenario,
+    pub source: &'a str,
+    pub deadlines: Deadlines,
+    /// Where a process run writes `timeline.csv` and `latency.json` (None in-process, where
+    /// a tick has no transport to time).
+    pub profile_dir: Option<&'a Path>,
+}
+
+/// Run the world of `run` over `transport`, writing results to `sink`; `host` hears how it
+/// goes and carries out process faults. Stops early, keeping what it has, when `stop` is set.
+pub fn run<T: WorldTransport, H: Host<T>>(
+    run: &Run<'_>,
+    mut world: World,
+    desired: &[u32],
+    transport: &mut T,
+    sink: &mut dyn Sink,
     stop: &AtomicBool,
-    harness: &mut dyn Harness,
+    host: &mut H,
 ) -> Result<(Summary, LinkStats), SwarmError> {
-    let scenario::Setup { map, desired, mut world } = scenario.setup()?;
+    let scenario = run.scenario;
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
     let n = scenario.robots as usize;
-    let mut sink = RunDir::create(out, scenario, map.len())?;
-    let mut link = WorldLink::create(ns)?;
-    harness.report(Report::Ready);
+    host.report(Report::Ready);
 
     let started = Instant::now();
     let mut waiting = vec![true; n];
-    let missing = link.collect(&mut waiting, n, started + deadlines.connect, stop, &mut || harness.waiting(), |_, m| {
-        m.kind() == Some(ToWorldKind::Hello)
-    })?;
+    let mut version = None;
+    let hello = &mut |robot: RobotId, m: Option<&ToWorld>| match m {
+        Some(ToWorld::Hello { version: v, .. }) => {
+            if *v != PROTOCOL_VERSION && version.is_none() {
+                version = Some((robot.0, *v));
+            }
+            true
+        }
+        _ => false,
+    };
+    let missing = transport.collect(&mut waiting, n, started + run.deadlines.connect, stop, &mut || host.waiting(), hello)?;
+    if let Some((robot, theirs)) = version {
+        return Err(SwarmError::Version { robot, theirs, ours: PROTOCOL_VERSION });
+    }
     if missing > 0 {
         let first = waiting.iter().enumerate().filter(|(_, w)| **w).map(|(i, _)| i as u32).take(10).collect();
         return Err(SwarmError::NotConnected { missing, robots: n, waited_ms: started.elapsed().as_millis() as u64, first });
     }
-    harness.report(Report::Connected { ms: started.elapsed().as_millis() as u64 });
+    host.report(Report::Connected { ms: started.elapsed().as_millis() as u64 });
 
     let ticks = scenario.ticks();
     let _span = tracing::info_span!("world", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
-    tracing::info!(ticks, control_dt, "multi-process run starts");
-    let mut rec = Recorder::start(scenario, source, desired.to_vec(), schedule, &world, &mut sink)?;
+    tracing::info!(ticks, control_dt, "the run starts");
+    let mut rec = Recorder::start(scenario, run.source, desired.to_vec(), schedule, &world, sink)?;
     let mut stats = LinkStats::default();
     let mut commands = vec![[0.0; 2]; n];
     let mut modes = vec![None; n];
-    // Robots whose process was found dead: they are not awaited, and their misses not counted.
+    // Robots found gone: they are not awaited, and their misses not counted.
     let mut lost = vec![false; n];
     // Ticks each robot sent no command for by the deadline.
     let mut misses = vec![0u64; n];
@@ -142,47 +180,49 @@ pub fn run_world(
     let mut injected: Vec<(usize, Instant, Vec<RobotId>)> = Vec::new();
     let mut status = Status::Completed;
     let mut last_report = Instant::now();
-    let mut timeline = Timeline::create(&out.join("timeline.csv"))?;
+    let mut timeline = run.profile_dir.map(|dir| Timeline::create(&dir.join("timeline.csv"))).transpose()?;
     let mut first_tick = ProcStats::own();
 
     while world.tick() < ticks {
+        if stop.load(Ordering::Relaxed) {
+            status = Status::Interrupted;
+            break;
+        }
         let tick = world.tick();
         for (i, fault) in scenario.faults.iter().enumerate().filter(|(_, f)| f.tick(control_dt) == tick) {
             let robots = fault.targets(i, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
             if fault.kind.message().is_some() {
-                // The robots' transports carry message faults out themselves (`AgentSpec`).
+                // The robots' sides carry message faults out themselves (`cellbus::fault`).
                 rec.fault(fault, tick, &robots, true);
                 continue;
             }
-            match harness.inject(&Injection { index: i, fault, tick, robots: &robots }) {
+            match host.inject(transport, &Injection { index: i, fault, tick, robots: &robots }) {
                 Some(hit) => {
                     if fault.kind.ends_robots() {
                         injected.push((i, Instant::now(), hit.clone()));
                     }
                     rec.fault(fault, tick, &hit, true);
                 }
-                None => {
-                    tracing::warn!(fault = i, tick, "the harness did not confirm the fault; it is reported as not injected");
-                    rec.fault(fault, tick, &robots, false);
-                }
+                None => rec.fault(fault, tick, &robots, false),
             }
         }
         if tick == 0 {
             first_tick = ProcStats::own();
         }
         let tick_started = Instant::now();
+        let live = n - lost.iter().filter(|l| **l).count();
         let exchanged = world_tick(
             &mut world,
-            &mut link,
+            transport,
             &mut waiting,
             &mut commands,
             &mut modes,
             &mut stats,
-            n - lost.iter().filter(|l| **l).count(),
+            live,
             schedule,
-            deadlines.command,
+            run.deadlines.command,
             stop,
-            harness,
+            host,
         );
         let exchange = tick_started.elapsed();
         stats.tick_us.push(exchange.as_micros().min(u128::from(u32::MAX)) as u32);
@@ -191,27 +231,27 @@ pub fn run_world(
             Ok(phases) => {
                 for (i, m) in modes.iter().enumerate() {
                     if m.is_none() && !lost[i] {
-                        link.check_silent(RobotId(i as u32));
+                        transport.check_silent(RobotId(i as u32));
                     }
                 }
-                for (robot, found) in link.take_gone() {
+                for (robot, found) in transport.take_gone() {
                     if !lost[robot.index()] {
                         lost[robot.index()] = true;
-                        let detected_ms = found.duration_since(tick_started).as_secs_f64() * 1000.0;
+                        let detected_ms = found.saturating_duration_since(tick_started).as_secs_f64() * 1000.0;
                         // The fault that ended it, if one did, and the time from it to the finding.
                         let cause = injected
                             .iter()
                             .rev()
                             .find(|(_, _, robots)| robots.contains(&robot))
-                            .map(|(f, at, _)| (*f, found.duration_since(*at).as_secs_f64() * 1000.0));
+                            .map(|(f, at, _)| (*f, found.saturating_duration_since(*at).as_secs_f64() * 1000.0));
                         rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms, rejoined_tick: None }, cause);
-                        harness.report(Report::Lost { robot: robot.0, tick });
+                        host.report(Report::Lost { robot: robot.0, tick });
                     }
                 }
                 // A lost robot with a request held is a new process for it (a restart): it is
                 // answered with its sample at the next tick and is live again.
                 for (i, l) in lost.iter_mut().enumerate() {
-                    if *l && link.holds(RobotId(i as u32)) {
+                    if *l && transport.holds(RobotId(i as u32)) {
                         *l = false;
                         rec.rejoined(RobotId(i as u32), tick);
                     }
@@ -222,53 +262,85 @@ pub fn run_world(
                     }
                 }
                 rec.set_misses(&misses);
+                transport.end_tick();
                 let integrating = Instant::now();
                 for q in world.advance(&commands) {
                     log_quarantine(&q);
                 }
                 let integrated = integrating.elapsed();
                 stats.hops.integrate.record(integrated.as_nanos().min(u128::from(u64::MAX)) as u64);
-                timeline.row(tick, world.time(), &phases, integrated, exchange, schedule.is_some_and(|s| s.is_auction(tick)))?;
+                if let Some(t) = timeline.as_mut() {
+                    t.row(tick, world.time(), &phases, integrated, exchange, schedule.is_some_and(|s| s.is_auction(tick)))?;
+                }
                 rec.tick(&world, &modes)?;
             }
-            Err(LinkError::Stopped) => {
+            Err(TransportError::Stopped) => {
                 status = Status::Interrupted;
                 break;
             }
             Err(e) => return Err(e.into()),
         }
-        harness.waiting();
+        host.waiting();
         if last_report.elapsed() >= Duration::from_millis(200) || tick + 1 == ticks {
             last_report = Instant::now();
-            timeline.flush()?;
-            harness.report(Report::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
+            if let Some(t) = timeline.as_mut() {
+                t.flush()?;
+            }
+            host.report(Report::Tick { tick: world.tick(), ticks, t: world.time(), rmse: rec.rmse() });
+        }
+        if host.ends_after_tick() {
+            status = Status::Interrupted;
+            break;
         }
     }
-    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+    if stop.load(Ordering::Relaxed) {
         status = Status::Interrupted;
     }
-    timeline.flush()?;
+    if let Some(t) = timeline.as_mut() {
+        t.flush()?;
+    }
     let summary = rec.finish(&world, status)?;
-    let report = stats.hops.report(scenario.robots, world.tick(), stats.misses, ProcStats::own().since(&first_tick));
-    let latency = serde_json::to_string_pretty(&report).map_err(std::io::Error::other)?;
-    std::fs::write(out.join("latency.json"), latency)?;
-    harness.report(Report::Done {
+    transport.measured(&mut stats.hops);
+    if let Some(dir) = run.profile_dir {
+        let report = stats.hops.report(scenario.robots, world.tick(), stats.misses, ProcStats::own().since(&first_tick));
+        let latency = serde_json::to_string_pretty(&report).map_err(std::io::Error::other)?;
+        std::fs::write(dir.join("latency.json"), latency)?;
+    }
+    host.report(Report::Done {
         ended: if summary.status == Status::Interrupted { Ended::Interrupted } else { Ended::Completed },
         misses: stats.misses,
         tick_p50_ms: stats.tick_ms(0.5),
         tick_p99_ms: stats.tick_ms(0.99),
         tick_max_ms: stats.tick_ms(1.0),
     });
-    stop_robots(&mut link, n);
+    stop_robots(transport, n);
     Ok((summary, stats))
+}
+
+/// Run `scenario` as the world process of the run in `ns`, with the robots in their own
+/// processes: the run directory `out` gets the results and `timeline.csv` and `latency.json`.
+pub fn run_world<H: Host<WorldLink>>(
+    scenario: &Scenario,
+    source: &str,
+    out: &Path,
+    ns: &RunNamespace,
+    deadlines: Deadlines,
+    stop: &AtomicBool,
+    host: &mut H,
+) -> Result<(Summary, LinkStats), SwarmError> {
+    let scenario::Setup { map, desired, world } = scenario.setup()?;
+    let mut sink = RunDir::create(out, scenario, map.len())?;
+    let mut link = WorldLink::create(ns).map_err(|e| SwarmError::Transport(TransportError::Failed(Box::new(e))))?;
+    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out) };
+    run(&run_of, world, &desired, &mut link, &mut sink, stop, host)
 }
 
 /// One control tick's exchange with the robots: fills each robot's command and its mode
 /// (zero and `None` for a robot that missed the deadline).
 #[allow(clippy::too_many_arguments)]
-fn world_tick(
+fn world_tick<T: WorldTransport, H: Host<T>>(
     world: &mut World,
-    link: &mut WorldLink,
+    link: &mut T,
     waiting: &mut [bool],
     commands: &mut [[f64; 2]],
     modes: &mut [Option<Mode>],
@@ -277,10 +349,10 @@ fn world_tick(
     schedule: Option<Schedule>,
     deadline: Duration,
     stop: &AtomicBool,
-    harness: &mut dyn Harness,
-) -> Result<Phases, LinkError> {
-    if stop.load(std::sync::atomic::Ordering::Relaxed) {
-        return Err(LinkError::Stopped);
+    host: &mut H,
+) -> Result<Phases, TransportError> {
+    if stop.load(Ordering::Relaxed) {
+        return Err(TransportError::Stopped);
     }
     let started = Instant::now();
     let misses_before = stats.misses;
@@ -288,13 +360,10 @@ fn world_tick(
     let tick = world.tick();
     // Every held request gets this tick's sample, also one left over from a tick the robot
     // missed: that brings it back into step.
-    let awaited = link.answer_all(waiting, |robot, _| {
+    let awaited = link.answer_all(waiting, &mut |robot, _| {
         Some(match world.sample(robot) {
-            Some(mut s) => {
-                s.sent_ns = now_ns();
-                ToRobot::new(ToRobotKind::Sample, s)
-            }
-            None => ToRobot::new(ToRobotKind::Idle, bare_sample(tick, robot)),
+            Some(s) => ToRobot::Sample(s),
+            None => ToRobot::Idle { tick },
         })
     })?;
     stats.misses += live.saturating_sub(awaited) as u64;
@@ -303,15 +372,14 @@ fn world_tick(
     let mut awaited = awaited;
     if schedule.is_some_and(|s| s.is_auction(tick)) {
         let barrier = Instant::now();
-        let ready = |_: RobotId, m: &ToWorld| m.kind() == Some(ToWorldKind::Ready) && m.command.tick == tick;
-        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || harness.waiting(), ready)?;
+        let ready = &mut |_: RobotId, m: Option<&ToWorld>| matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick);
+        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), ready)?;
         if missing > 0 {
             tracing::warn!(tick, missing, "robots missed the auction barrier");
         }
         // Only this tick's `Ready`s get `Go`; anything else stays held for the next tick.
-        let go = |robot: RobotId, m: &ToWorld| {
-            (m.kind() == Some(ToWorldKind::Ready) && m.command.tick == tick)
-                .then(|| ToRobot::new(ToRobotKind::Go, bare_sample(tick, robot)))
+        let go = &mut |_: RobotId, m: Option<&ToWorld>| {
+            matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick).then_some(ToRobot::Go { tick })
         };
         awaited = link.answer_all(waiting, go)?;
         // Robots found dead in the barrier are no misses.
@@ -323,27 +391,26 @@ fn world_tick(
 
     commands.fill([0.0; 2]);
     modes.fill(None);
-    let take = |robot: RobotId, m: &ToWorld| {
-        if m.kind() == Some(ToWorldKind::Hello) {
-            // A new process for the robot (a restart): held, answered at the next tick.
-            return false;
-        }
-        if m.kind() == Some(ToWorldKind::Command) && m.command.robot == robot.0 && m.command.tick < tick {
+    let take = &mut |robot: RobotId, m: Option<&ToWorld>| match m {
+        // A new process for the robot (a restart): held, answered at the next tick.
+        Some(ToWorld::Hello { .. }) => false,
+        Some(ToWorld::Command(c)) if c.robot == robot && c.tick < tick => {
             // Late (a robot that fell behind, or a spoiled command): a miss, and the robot is
             // brought back into step at the next tick.
-            tracing::debug!(robot = robot.0, tick, their_tick = m.command.tick, "late command; ignored");
-            return false;
+            tracing::debug!(robot = robot.0, tick, their_tick = c.tick, "late command; ignored");
+            false
         }
-        if m.kind() != Some(ToWorldKind::Command) || m.command.tick != tick || m.command.robot != robot.0 {
-            tracing::warn!(robot = robot.0, tick, kind = m.kind, their_tick = m.command.tick, "unexpected message from a robot; ignored");
-            return false;
+        Some(ToWorld::Command(c)) if c.robot == robot && c.tick == tick => {
+            commands[robot.index()] = c.u;
+            modes[robot.index()] = Some(c.mode);
+            true
         }
-        commands[robot.index()] = m.command.u;
-        modes[robot.index()] = m.command.mode();
-        stats.hops.command.record(now_ns().saturating_sub(m.command.sent_ns));
-        true
+        other => {
+            tracing::warn!(robot = robot.0, tick, message = ?other, "unexpected message from a robot; ignored");
+            false
+        }
     };
-    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || harness.waiting(), take)?;
+    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), take)?;
     if missing > 0 {
         tracing::warn!(tick, missing, "robots missed the command deadline; they get u = 0 this tick");
         stats.misses += missing as u64;
@@ -405,19 +472,15 @@ impl Timeline {
 
 /// Tell every robot with a held request that the run is over, after a short wait for those
 /// that were still answering.
-fn stop_robots(link: &mut WorldLink, n: usize) {
+fn stop_robots<T: WorldTransport>(link: &mut T, n: usize) {
     let mut waiting: Vec<bool> = (0..n).map(|i| !link.holds(RobotId(i as u32))).collect();
     let missing = waiting.iter().filter(|w| **w).count();
     let quiet = AtomicBool::new(false);
     // Robots still computing (a stop mid-tick) get a moment to ask, so they can be answered.
-    if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, &mut || {}, |_, _| true) {
+    if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, &mut || {}, &mut |_, _| true) {
         tracing::warn!(error = %e, "cannot collect the robots' last requests");
     }
-    if let Err(e) = link.answer_all(&mut waiting, |robot, _| Some(ToRobot::new(ToRobotKind::Stop, bare_sample(0, robot)))) {
+    if let Err(e) = link.answer_all(&mut waiting, &mut |_, _| Some(ToRobot::Stop)) {
         tracing::warn!(error = %e, "cannot tell the robots to stop");
     }
-}
-
-fn bare_sample(tick: u64, robot: RobotId) -> Sample {
-    Sample { tick, sent_ns: now_ns(), robot: robot.0, _pad: 0, t: 0.0, pos: [0.0; 2], flow: [0.0; 2] }
 }

@@ -14,10 +14,11 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use cellbus::RobotId;
+use cellbus::ipc::WorldLink;
 use clap::Parser;
 use scenario::record::Status;
 use world_process::control::{Answer, HEARTBEAT_EVERY, Report};
-use world_process::driver::{Deadlines, Harness, Injection};
+use world_process::driver::{Deadlines, Host, Injection};
 
 /// The world process of a swarm run. Started by `harness run`, not by hand.
 #[derive(Debug, Parser)]
@@ -90,7 +91,7 @@ struct Pipes {
     last_said: Instant,
 }
 
-impl Harness for Pipes {
+impl Host<WorldLink> for Pipes {
     fn report(&mut self, report: Report) {
         say(&report.encode());
         self.last_said = Instant::now();
@@ -102,7 +103,7 @@ impl Harness for Pipes {
         }
     }
 
-    fn inject(&mut self, i: &Injection) -> Option<Vec<RobotId>> {
+    fn inject(&mut self, _: &mut WorldLink, i: &Injection) -> Option<Vec<RobotId>> {
         let robots = i.robots.iter().map(|r| r.0).collect();
         let kind = i.fault.kind.name().to_string();
         say(&Report::Fault { index: i.index, kind, tick: i.tick, seconds: i.fault.duration_s.unwrap_or(0.0), robots }.encode());
@@ -117,6 +118,7 @@ impl Harness for Pipes {
                 Err(_) => break,
             }
         }
+        tracing::warn!(fault = i.index, tick = i.tick, "the harness did not confirm the fault; it is reported as not injected");
         None
     }
 }

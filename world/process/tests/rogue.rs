@@ -7,11 +7,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use cellbus::ipc::{RobotLink, RunNamespace, ToRobotKind, ToWorld, ToWorldKind};
-use cellbus::{Command, RobotId};
+use cellbus::RobotId;
+use cellbus::ipc::WorldLink;
+use cellbus::ipc::wire::WireCommand;
+use cellbus::ipc::{RobotLink, RunNamespace, ToRobotKind, ToWorldKind, ToWorldWire};
+use cellbus::protocol::PROTOCOL_VERSION;
 use scenario::{Overrides, resolve};
 use world_process::control::Report;
-use world_process::driver::{Deadlines, Harness, Injection, run_world};
+use world_process::driver::{Deadlines, Host, Injection, run_world};
 
 /// How long the run may take before the watchdog stops it and the test fails. A watchdog, not a
 /// claim about speed: the run's speed is `harness bench`'s and `harness profile`'s.
@@ -20,9 +23,9 @@ const WATCHDOG: Duration = Duration::from_secs(120);
 /// A harness that only listens.
 struct Quiet;
 
-impl Harness for Quiet {
+impl Host<WorldLink> for Quiet {
     fn report(&mut self, _: Report) {}
-    fn inject(&mut self, _: &Injection) -> Option<Vec<RobotId>> {
+    fn inject(&mut self, _: &mut WorldLink, _: &Injection) -> Option<Vec<RobotId>> {
         None
     }
 }
@@ -39,8 +42,15 @@ impl Drop for Cleanup {
 /// Robot 1: says hello, then answers every sample with something wrong, in turn.
 fn rogue(ns: &RunNamespace, stop: &AtomicBool) {
     let mut link = RobotLink::open(ns, RobotId(1)).expect("rogue link");
-    let command = |tick: u64, robot: u32, u: [f64; 2]| Command { tick, sent_ns: 0, robot, mode: 1, u };
-    link.send(ToWorld::new(ToWorldKind::Hello, command(0, 1, [0.0; 2])), Duration::from_secs(10)).expect("hello");
+    let command = |tick: u64, robot: u32, u: [f64; 2]| WireCommand { tick, sent_ns: 0, robot, mode: 1, u };
+    let wire = |kind: ToWorldKind, command: WireCommand| ToWorldWire {
+        kind: kind as u32,
+        pid: std::process::id(),
+        version: PROTOCOL_VERSION,
+        _pad: 0,
+        command,
+    };
+    link.send_wire(wire(ToWorldKind::Hello, command(0, 1, [0.0; 2])), Duration::from_secs(10)).expect("hello");
     let until = Instant::now() + Duration::from_secs(60);
     for k in 0u64.. {
         if Instant::now() > until {
@@ -50,13 +60,13 @@ fn rogue(ns: &RunNamespace, stop: &AtomicBool) {
         let tick = msg.sample.tick;
         let reply = match (msg.kind(), k % 5) {
             (Some(ToRobotKind::Stop), _) => return,
-            (_, 0) => ToWorld { kind: 99, ..ToWorld::new(ToWorldKind::Command, command(tick, 1, [0.0; 2])) },
-            (_, 1) => ToWorld::new(ToWorldKind::Command, command(tick + 5, 1, [1.0; 2])),
-            (_, 2) => ToWorld::new(ToWorldKind::Command, command(tick, 7, [1.0; 2])),
-            (_, 3) => ToWorld::new(ToWorldKind::Ready, command(tick.wrapping_sub(3), 1, [0.0; 2])),
-            _ => ToWorld::new(ToWorldKind::Command, command(tick, 1, [f64::NAN, f64::INFINITY])),
+            (_, 0) => ToWorldWire { kind: 99, ..wire(ToWorldKind::Command, command(tick, 1, [0.0; 2])) },
+            (_, 1) => wire(ToWorldKind::Command, command(tick + 5, 1, [1.0; 2])),
+            (_, 2) => wire(ToWorldKind::Command, command(tick, 7, [1.0; 2])),
+            (_, 3) => wire(ToWorldKind::Ready, command(tick.wrapping_sub(3), 1, [0.0; 2])),
+            _ => wire(ToWorldKind::Command, command(tick, 1, [f64::NAN, f64::INFINITY])),
         };
-        if link.send(reply, Duration::from_secs(5)).is_err() {
+        if link.send_wire(reply, Duration::from_secs(5)).is_err() {
             return;
         }
     }

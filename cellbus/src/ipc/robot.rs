@@ -1,0 +1,211 @@
+//! A robot's side of the protocol over iceoryx2: the loop an agent process runs around its
+//! `RobotSide`. It carries out the side's actions on the robot's link to the world and on the
+//! bus of its cell (join, claim, publish, the round's set, when to let go of a membership) and
+//! feeds back what comes in. What the robot decides is the side's; this file only moves
+//! messages, and measures their hops when profiling.
+
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use super::cell::{CellBus, CellError, Membership};
+use super::link::{LinkError, RobotLink};
+use super::run::now_ns;
+use super::wire::WireBid;
+use crate::latency::RobotHops;
+use crate::msg::Bid;
+use crate::procstat::ProcStats;
+use crate::protocol::{Action, Decide, Event, ProtocolError, RobotSide, ToRobot, ToWorld};
+
+/// How long a request may wait for the world's server to take it.
+const SEND_PATIENCE: Duration = Duration::from_secs(2);
+
+/// How a robot's loop waits.
+#[derive(Debug, Clone, Copy)]
+pub struct Waits {
+    /// How long to wait for the world before asking whether it still runs.
+    pub patience: Duration,
+    /// How long a member waits for its cell's bid set.
+    pub set_wait: Duration,
+}
+
+/// How the loop ended without error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum End {
+    /// The world said the run is over.
+    Stopped,
+    /// A signal asked the process to end.
+    Signalled,
+}
+
+/// What a robot measured of itself, when profiling.
+#[derive(Debug, Default)]
+pub struct Profile {
+    pub hops: RobotHops,
+    /// This process's costs when its first sample came: its CPU per tick leaves out start-up.
+    pub first_sample: Option<ProcStats>,
+}
+
+/// Why a robot's loop failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    #[error("the world link failed")]
+    Link(#[from] LinkError),
+    #[error("the cell bus failed")]
+    Cell(#[from] CellError),
+    #[error(transparent)]
+    Protocol(#[from] ProtocolError),
+    #[error("the world sent a message of unknown kind {kind} at tick {tick}")]
+    Unknown { kind: u32, tick: u64 },
+}
+
+/// Run `side` over `link` and `bus` until the world stops it, the world vanishes (`alive`
+/// says no more), or `stop` is set. With `profile`, every hop is recorded into it.
+pub fn run<C: Decide>(
+    side: &mut RobotSide<C>,
+    link: &mut RobotLink,
+    bus: &CellBus,
+    waits: Waits,
+    stop: &AtomicBool,
+    alive: &dyn Fn() -> bool,
+    mut profile: Option<&mut Profile>,
+) -> Result<End, RobotError> {
+    let r = side.robot().0;
+    link.send(&side.hello(), waits.patience.max(Duration::from_secs(5)))?;
+    let mut member: Option<Membership> = None;
+    // A membership left at the previous tick. It is dropped only at the next tick: an
+    // auctioneer's set lives in its publisher, and a member that has not read it yet would
+    // lose it; by the next tick every member has (the world sent the tick only after every
+    // member's command, and a member reads the set before it commands).
+    let mut retired: Option<Membership> = None;
+    let mut wire_set: Vec<WireBid> = Vec::new();
+    let mut set: Vec<Bid> = Vec::new();
+    let mut received_ns = 0u64;
+    let mut bid_sent_ns = 0u64;
+    let mut sampled = false;
+    loop {
+        // A signal ends the robot between messages, even when answers keep coming at once.
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(End::Signalled);
+        }
+        let wire = match link.recv(waits.patience, stop, alive) {
+            Ok(m) => m,
+            Err(LinkError::Stopped) => return Ok(End::Signalled),
+            Err(e) => return Err(e.into()),
+        };
+        let Some(message) = wire.message() else { return Err(RobotError::Unknown { kind: wire.kind, tick: wire.sample.tick }) };
+        // Dropped in place: a membership is 3 KB, and `take` would copy it every tick.
+        if retired.is_some() {
+            retired = None;
+        }
+        // A command answers the last sample (on auction ticks, after the barrier's `Go`).
+        match message {
+            ToRobot::Sample(_) => sampled = true,
+            ToRobot::Idle { .. } => sampled = false,
+            ToRobot::Go { .. } | ToRobot::Stop => {}
+        }
+        if matches!(message, ToRobot::Sample(_)) {
+            received_ns = now_ns();
+            if let Some(p) = profile.as_deref_mut() {
+                if p.first_sample.is_none() {
+                    p.first_sample = Some(ProcStats::own());
+                }
+                p.hops.sample.record(received_ns.saturating_sub(wire.sample.sent_ns));
+            }
+        }
+        let mut event = Event::World(message);
+        loop {
+            let actions = side.handle(event)?;
+            let mut fetched = None;
+            for action in actions {
+                match *action {
+                    Action::Send(m) => {
+                        if let (ToWorld::Command(_), true, Some(p)) = (&m, sampled, profile.as_deref_mut()) {
+                            p.hops.compute.record(now_ns().saturating_sub(received_ns));
+                            sampled = false;
+                        }
+                        link.send(&m, SEND_PATIENCE)?;
+                    }
+                    Action::FetchSet { cell, round } => {
+                        set.clear();
+                        let got = match member.as_mut().filter(|m| m.cell() == cell) {
+                            Some(m) => {
+                                let got = m.round_set(round, Instant::now() + waits.set_wait, &mut wire_set)?;
+                                if got && let Some(p) = profile.as_deref_mut() {
+                                    let now = now_ns();
+                                    p.hops.round.record(now.saturating_sub(bid_sent_ns));
+                                    for b in wire_set.iter().filter(|b| b.robot != r) {
+                                        p.hops.bid.record(now.saturating_sub(b.sent_ns));
+                                    }
+                                }
+                                if !got {
+                                    tracing::warn!(
+                                        robot = r,
+                                        cell = cell.0,
+                                        round,
+                                        "no bid set from the cell's auctioneer in time; deciding alone"
+                                    );
+                                }
+                                set.extend(wire_set.iter().map(WireBid::bid));
+                                got
+                            }
+                            None => {
+                                tracing::warn!(robot = r, cell = cell.0, "bid without a cell bus membership");
+                                true
+                            }
+                        };
+                        fetched = Some(got);
+                    }
+                    Action::Locate { here, auction } => {
+                        if member.as_ref().is_some_and(|m| Some(m.cell()) != here) {
+                            // On auction ticks at once, before the barrier, so no auctioneer
+                            // lets go while bids are on their way to it (no set was published
+                            // this tick: T_a is at least two ticks, so an auction tick decides
+                            // nothing).
+                            if auction {
+                                member = None;
+                            } else {
+                                retired = member.take();
+                            }
+                        }
+                    }
+                    Action::Quarantined { pending } => {
+                        if let Some((cell, round)) = pending
+                            && let Some(m) = member.as_mut().filter(|m| m.cell() == cell && m.is_auctioneer())
+                        {
+                            m.round_set(round, Instant::now(), &mut wire_set)?;
+                        }
+                        retired = member.take();
+                    }
+                    Action::Join(cell) => {
+                        if member.as_ref().is_none_or(|m| m.cell() != cell) {
+                            member = Some(bus.join(link.node(), cell)?);
+                        }
+                        if let Some(m) = member.as_mut() {
+                            bus.claim(m)?;
+                        }
+                    }
+                    Action::Publish(bid) => {
+                        if let Some(m) = member.as_ref() {
+                            bid_sent_ns = now_ns();
+                            let reached = m.publish(&WireBid::new(&bid, bid_sent_ns))?;
+                            if reached != 1 {
+                                tracing::warn!(robot = r, tick = bid.tick, cell = bid.cell.0, reached, "a bid reached no auctioneer");
+                            }
+                        }
+                    }
+                    Action::PublishLate(bid) => {
+                        if let Some(m) = member.as_ref().filter(|m| m.cell() == bid.cell) {
+                            m.publish(&WireBid::new(&bid, now_ns()))?;
+                        }
+                    }
+                    Action::Delay(ms) => std::thread::sleep(Duration::from_millis(ms)),
+                    Action::Stopped => return Ok(End::Stopped),
+                }
+            }
+            match fetched {
+                Some(got) => event = Event::Set(got.then_some(&set[..])),
+                None => break,
+            }
+        }
+    }
+}

@@ -1,0 +1,412 @@
+//! The tick protocol, defined once: what the world and a robot say to each other each control
+//! tick, and the robot's side of it as one state machine that every transport drives.
+//!
+//! Per tick k the world answers every robot that asked with its `ToRobot::Sample` (or `Idle`
+//! when the world quarantined it). A robot that bid at the previous tick first gets that
+//! auction's bid set from its cell's bus. On an auction tick it then says `Ready` (it has let
+//! go of buses of cells it left) and waits for `Go`, which the world sends once every robot is
+//! ready: that barrier is what makes the cell bus exact (`ipc::cell`). Then it steps its
+//! controller, publishes its bid (auction ticks) and answers with its `Command`, which is also
+//! its request for tick k + 1. At the end the world answers `Stop`.
+//!
+//! Stale and duplicate messages: the world answers every request it holds at the next tick,
+//! so a robot that fell behind is back in step there; a robot that finds the world moved past
+//! a barrier skips to the newer tick. Message faults (`fault`) are applied here, in the robot's
+//! outgoing path, the same for every transport.
+//!
+//! `RobotSide` is the robot's half: a closed `Event` in, `Action`s out, no I/O. An agent
+//! process loops over it on iceoryx2 (`ipc::robot`); the in-process run steps N of them in one
+//! thread (`local::LocalSwarm`). `WorldTransport` is the world's half, which the one world
+//! driver runs over either.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use cellmap::{CellId, CellMap};
+
+use crate::fault::{BidFate, CommandFate, Held, MessageFaults};
+use crate::ids::RobotId;
+use crate::msg::{Bid, Command, Sample};
+use crate::schedule::Schedule;
+
+/// The protocol's version. A robot says it in its `Hello`; a world refuses another.
+pub const PROTOCOL_VERSION: u32 = 3;
+
+/// World -> robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ToRobot {
+    /// Your sample for its tick: step and answer with a command.
+    Sample(Sample),
+    /// You have no sample at `tick` (the world quarantined you): answer, do not step.
+    Idle { tick: u64 },
+    /// Every robot is ready at auction tick `tick`: bid now.
+    Go { tick: u64 },
+    /// The run is over: end cleanly.
+    Stop,
+}
+
+/// Robot -> world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ToWorld {
+    /// The robot is connected and waits for its first sample.
+    Hello { robot: RobotId, version: u32 },
+    /// The robot has let go of stale cell buses at auction tick `tick`.
+    Ready { robot: RobotId, tick: u64 },
+    /// The robot's command for its tick.
+    Command(Command),
+}
+
+impl ToWorld {
+    /// The tick a message is about (0 for a hello).
+    pub fn tick(&self) -> u64 {
+        match self {
+            ToWorld::Hello { .. } => 0,
+            ToWorld::Ready { tick, .. } => *tick,
+            ToWorld::Command(c) => c.tick,
+        }
+    }
+}
+
+/// What a controller decides in one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The control to hold until the next tick.
+    pub command: Command,
+    /// The bid to post to the robot's current cell, on auction ticks.
+    pub bid: Option<Bid>,
+}
+
+/// A robot's decision making, as the protocol drives it: its own sample and the bid set of
+/// the auction it took part in at the previous tick, in; a command and maybe a bid, out.
+pub trait Decide {
+    fn decide(&mut self, sample: &Sample, bids: &[Bid]) -> Decision;
+}
+
+/// What happens to a robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event<'a> {
+    /// The world said this.
+    World(ToRobot),
+    /// The bid set a `FetchSet` asked for; None when none came in time (the robot decides
+    /// alone).
+    Set(Option<&'a [Bid]>),
+}
+
+/// What a robot does, in order. The transport carries each out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// Send this to the world.
+    Send(ToWorld),
+    /// Hand back (`Event::Set`) round `round`'s bid set of `cell`, the auction this robot bid
+    /// in at the previous tick.
+    FetchSet { cell: CellId, round: u64 },
+    /// The robot is in `here` (None: outside the workspace): let go of another cell's bus, at
+    /// once on an auction tick (before the barrier), else at the next tick (its cell-mates may
+    /// not have read a set it published yet).
+    Locate { here: Option<CellId>, auction: bool },
+    /// The world quarantined the robot: if it holds the auctioneer role of `pending`'s cell,
+    /// publish that round's set (its bid still counts for its cell-mates), then let go of the
+    /// bus at the next tick.
+    Quarantined { pending: Option<(CellId, u64)> },
+    /// Join `cell`'s bus (claiming the auctioneer role if nobody holds it) to bid there.
+    Join(CellId),
+    /// Publish a bid on the bus joined.
+    Publish(Bid),
+    /// A bid a delay fault held back, now due: publish it if still a member of its cell.
+    PublishLate(Bid),
+    /// Hold the next message back this many milliseconds (a delay fault on commands).
+    Delay(u64),
+    /// The run is over.
+    Stopped,
+}
+
+/// A message the robot cannot take where it stands in the protocol.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("robot {robot}: the world sent {got} at tick {tick} where it should have sent {expected}")]
+pub struct ProtocolError {
+    pub robot: u32,
+    pub tick: u64,
+    pub got: &'static str,
+    pub expected: &'static str,
+}
+
+fn name(m: &ToRobot) -> &'static str {
+    match m {
+        ToRobot::Sample(_) => "a sample",
+        ToRobot::Idle { .. } => "idle",
+        ToRobot::Go { .. } => "go",
+        ToRobot::Stop => "stop",
+    }
+}
+
+fn tick_of(m: &ToRobot) -> u64 {
+    match m {
+        ToRobot::Sample(s) => s.tick,
+        ToRobot::Idle { tick } | ToRobot::Go { tick } => *tick,
+        ToRobot::Stop => 0,
+    }
+}
+
+/// Where a robot stands within a tick.
+#[derive(Debug, Clone)]
+enum Phase {
+    /// Waiting for the world's next message.
+    Waiting,
+    /// Has its sample; waits for the bid set it asked for.
+    Set { sample: Sample, here: Option<CellId> },
+    /// Ready at an auction tick; waits for `Go`.
+    Go { sample: Sample, here: Option<CellId> },
+    /// Quarantined, ready at an auction tick; waits for `Go`.
+    IdleGo { tick: u64 },
+    /// Told to stop.
+    Stopped,
+}
+
+/// A robot's side of the protocol around its controller `C`. It knows what a robot may know:
+/// its id, the cell map, the auction schedule and the message faults that hit it.
+#[derive(Debug)]
+pub struct RobotSide<C> {
+    robot: RobotId,
+    controller: C,
+    map: Arc<CellMap>,
+    schedule: Option<Schedule>,
+    faults: Arc<MessageFaults>,
+    phase: Phase,
+    /// The auction this robot bid in at the previous tick: (cell, round).
+    pending: Option<(CellId, u64)>,
+    /// The bids of the set in hand this tick.
+    bids: Vec<Bid>,
+    held: Held,
+    last_bid: Option<Bid>,
+    actions: Vec<Action>,
+}
+
+impl<C: Decide> RobotSide<C> {
+    pub fn new(robot: RobotId, controller: C, map: Arc<CellMap>, schedule: Option<Schedule>, faults: Arc<MessageFaults>) -> RobotSide<C> {
+        RobotSide {
+            robot,
+            controller,
+            map,
+            schedule,
+            faults,
+            phase: Phase::Waiting,
+            pending: None,
+            bids: Vec::new(),
+            held: Held::default(),
+            last_bid: None,
+            actions: Vec::new(),
+        }
+    }
+
+    pub fn robot(&self) -> RobotId {
+        self.robot
+    }
+
+    /// Whether the world told this robot to stop.
+    pub fn stopped(&self) -> bool {
+        matches!(self.phase, Phase::Stopped)
+    }
+
+    /// The first message: the robot's hello.
+    pub fn hello(&self) -> ToWorld {
+        ToWorld::Hello { robot: self.robot, version: PROTOCOL_VERSION }
+    }
+
+    /// Take `event`; the actions to carry out, in order.
+    pub fn handle(&mut self, event: Event<'_>) -> Result<&[Action], ProtocolError> {
+        self.actions.clear();
+        self.take(event)?;
+        Ok(&self.actions)
+    }
+
+    fn take(&mut self, event: Event<'_>) -> Result<(), ProtocolError> {
+        let robot = self.robot;
+        match (std::mem::replace(&mut self.phase, Phase::Waiting), event) {
+            (Phase::Stopped, _) => {
+                self.phase = Phase::Stopped;
+                Ok(())
+            }
+            (_, Event::World(ToRobot::Stop)) => {
+                self.phase = Phase::Stopped;
+                self.actions.push(Action::Stopped);
+                Ok(())
+            }
+            (Phase::Waiting, Event::World(ToRobot::Sample(sample))) => {
+                let here = self.map.locate(cellmap::Point::new(sample.pos[0], sample.pos[1]));
+                self.bids.clear();
+                match self.pending.take() {
+                    Some((cell, round)) => {
+                        self.phase = Phase::Set { sample, here };
+                        self.actions.push(Action::FetchSet { cell, round });
+                    }
+                    None => self.after_set(sample, here),
+                }
+                Ok(())
+            }
+            (Phase::Waiting, Event::World(ToRobot::Idle { tick })) => {
+                self.actions.push(Action::Quarantined { pending: self.pending.take() });
+                if self.is_auction(tick) {
+                    self.actions.push(Action::Send(ToWorld::Ready { robot, tick }));
+                    self.phase = Phase::IdleGo { tick };
+                } else {
+                    self.actions.push(Action::Send(ToWorld::Command(Command::quiet(robot, tick))));
+                }
+                Ok(())
+            }
+            (Phase::Set { sample, here }, Event::Set(set)) => {
+                if let Some(bids) = set {
+                    self.bids.extend_from_slice(bids);
+                }
+                self.after_set(sample, here);
+                Ok(())
+            }
+            (Phase::Go { sample, here }, Event::World(ToRobot::Go { .. })) => {
+                self.step(sample, here);
+                Ok(())
+            }
+            (Phase::IdleGo { tick }, Event::World(ToRobot::Go { .. })) => {
+                self.actions.push(Action::Send(ToWorld::Command(Command::quiet(robot, tick))));
+                Ok(())
+            }
+            // Too late for this tick's barrier: the world has moved on. Skip the tick (no step,
+            // no bid) and take the new one.
+            (Phase::Go { sample, .. }, Event::World(m @ (ToRobot::Sample(_) | ToRobot::Idle { .. }))) => {
+                tracing::warn!(robot = robot.0, tick = sample.tick, "missed the auction barrier; skipping to tick {}", tick_of(&m));
+                self.take(Event::World(m))
+            }
+            (Phase::IdleGo { .. }, Event::World(m @ (ToRobot::Sample(_) | ToRobot::Idle { .. }))) => self.take(Event::World(m)),
+            (phase, Event::World(m)) => {
+                let expected = match phase {
+                    Phase::Go { .. } | Phase::IdleGo { .. } => "go",
+                    _ => "a sample",
+                };
+                self.phase = phase;
+                Err(ProtocolError { robot: robot.0, tick: tick_of(&m), got: name(&m), expected })
+            }
+            (phase, Event::Set(_)) => {
+                // A set nobody asked for: nothing to do with it.
+                self.phase = phase;
+                Ok(())
+            }
+        }
+    }
+
+    fn is_auction(&self, tick: u64) -> bool {
+        self.schedule.is_some_and(|s| s.is_auction(tick))
+    }
+
+    /// The set is in hand: leave stale buses, then the barrier on auction ticks, else step.
+    fn after_set(&mut self, sample: Sample, here: Option<CellId>) {
+        let auction = self.is_auction(sample.tick);
+        self.actions.push(Action::Locate { here, auction });
+        if auction {
+            self.actions.push(Action::Send(ToWorld::Ready { robot: self.robot, tick: sample.tick }));
+            self.phase = Phase::Go { sample, here };
+        } else {
+            self.step(sample, here);
+        }
+    }
+
+    fn step(&mut self, sample: Sample, here: Option<CellId>) {
+        let tick = sample.tick;
+        let out = self.controller.decide(&sample, &self.bids);
+        for late in self.held.take_due(tick) {
+            self.actions.push(Action::PublishLate(late));
+        }
+        if let Some(bid) = out.bid
+            && !self.faults.partitioned(bid.cell.0, tick)
+        {
+            self.actions.push(Action::Join(bid.cell));
+            let fate = self.faults.bid(self.robot, bid.cell.0, tick);
+            let copies = match fate {
+                BidFate::Drop => 0,
+                BidFate::Delay(k) => {
+                    self.held.hold(bid, tick + k);
+                    0
+                }
+                BidFate::Duplicate => 2,
+                BidFate::Send | BidFate::Reorder => 1,
+            };
+            for _ in 0..copies {
+                self.actions.push(Action::Publish(bid));
+            }
+            if let (BidFate::Reorder, Some(previous)) = (fate, self.last_bid) {
+                self.actions.push(Action::Publish(previous));
+            }
+            self.last_bid = Some(bid);
+            self.pending = Some((bid.cell, bid.round));
+        }
+        let mut command = out.command;
+        match self.faults.command(self.robot, here.map(|c| c.0), tick) {
+            CommandFate::Send => {}
+            // It reaches the world unusable (a past tick): a miss, and the world answers at
+            // the next tick as after any late command.
+            CommandFate::Spoil => command.tick = tick.wrapping_sub(1),
+            CommandFate::Delay(ms) => self.actions.push(Action::Delay(ms)),
+        }
+        self.actions.push(Action::Send(ToWorld::Command(command)));
+    }
+}
+
+/// A robot the world found gone, and when.
+pub type Gone = (RobotId, Instant);
+
+/// The world's half of the protocol, as the world driver uses it: requests held per robot,
+/// answered all at once each phase.
+pub trait WorldTransport {
+    /// Answer held requests, then wake the robots: `answer(robot, request)` gives the answer,
+    /// or None to keep that request held for a later phase (the request is None where the
+    /// robot sent something that is no message of the protocol). `answered[i]` says who was
+    /// answered (and so will send again); returns how many.
+    fn answer_all(
+        &mut self,
+        answered: &mut [bool],
+        answer: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>,
+    ) -> Result<usize, TransportError>;
+
+    /// Wait until every robot with `waiting[i]` has sent a message `accept` takes, or until
+    /// `deadline`, or until `stop` is set (`TransportError::Stopped`). Every message is held,
+    /// accepted or not; a robot whose message was not accepted is no longer awaited. Robots
+    /// found gone stop being awaited. `waiting_still` is called at least every 50 ms while it
+    /// waits. Returns how many awaited robots gave no accepted message.
+    fn collect(
+        &mut self,
+        waiting: &mut [bool],
+        missing: usize,
+        deadline: Instant,
+        stop: &std::sync::atomic::AtomicBool,
+        waiting_still: &mut dyn FnMut(),
+        accept: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> bool,
+    ) -> Result<usize, TransportError>;
+
+    /// Whether robot `robot` has a message held.
+    fn holds(&self, robot: RobotId) -> bool;
+
+    /// Check a robot the world did not hear from this tick: if it is gone it is kept for
+    /// `take_gone`.
+    fn check_silent(&mut self, robot: RobotId);
+
+    /// How many robots were found gone and not yet taken.
+    fn gone_pending(&self) -> usize;
+
+    /// The robots found gone since the last call, in the order found.
+    fn take_gone(&mut self) -> Vec<Gone>;
+
+    /// This tick is over (every command is in): what was posted on the cell buses becomes what
+    /// is delivered at the next tick, where the transport does not do that itself.
+    fn end_tick(&mut self) {}
+
+    /// Add what the transport measured of the world's hops (the command hop) to `hops`.
+    fn measured(&mut self, _hops: &mut crate::latency::WorldHops) {}
+}
+
+/// Why the world's half of a transport failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// A signal asked the run to stop.
+    #[error("stopped by a signal")]
+    Stopped,
+    /// The transport itself failed.
+    #[error(transparent)]
+    Failed(Box<dyn std::error::Error + Send + Sync>),
+}
