@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use cellbus::ipc::robot::{self, Profile, RobotError, Waits};
+use cellbus::ipc::robot::{self, Cells, Profile, RobotError, Waits};
 use cellbus::ipc::{CellBus, ProcessWatch, RobotLink, RunNamespace};
 use cellbus::procstat::ProcStats;
 use cellbus::{CellId, RobotId, RobotSide};
@@ -43,7 +43,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
         .map_err(|source| AgentError::Controller { robot: r, source })?;
     let schedule = spec.controller.auction_schedule(spec.control_dt).map_err(|e| AgentError::Controller { robot: r, source: e.into() })?;
     let cells = map.len() as u32;
-    let mut side = RobotSide::new(robot, controller, map, schedule, Arc::new(spec.message_faults.clone()));
+    let mut side = RobotSide::new(robot, controller, Arc::clone(&map), schedule, Arc::new(spec.message_faults.clone()));
     let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells };
     let mut link = RobotLink::open(&ns, robot).map_err(|source| AgentError::Link { robot: r, source })?;
     let bus = CellBus::new(spec.robots);
@@ -53,7 +53,7 @@ pub fn run(spec_path: &Path, robot: RobotId, world_pid: Option<u32>, stop: &Atom
     let world = world_pid.map(ProcessWatch::new);
     let alive = || world.as_ref().is_none_or(ProcessWatch::running);
     let mut profile = spec.profile.then(Profile::default);
-    let end = robot::run(&mut side, &mut link, &bus, waits, stop, &alive, profile.as_mut())
+    let end = robot::run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &alive, profile.as_mut())
         .map_err(|source| AgentError::Run { robot: r, source })?;
     if end == End::Stopped
         && let Some(p) = profile

@@ -15,6 +15,8 @@ pub mod msg;
 pub mod procstat;
 pub mod protocol;
 pub mod schedule;
+#[doc(hidden)]
+pub mod testing;
 
 pub use cellmap::CellId;
 pub use ids::RobotId;

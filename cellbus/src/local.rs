@@ -67,6 +67,8 @@ pub struct LocalSwarm<'s, C> {
     /// What each robot sent and the world has not taken yet.
     sent: Vec<Option<ToWorld>>,
     bus: LocalBus,
+    /// The set handed to a robot: as an auctioneer publishes it.
+    set: Vec<Bid>,
     /// When each ended robot was ended; it is reported gone once.
     ended: Vec<Option<Instant>>,
     gone: Vec<Gone>,
@@ -85,6 +87,7 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
             held: vec![None; n],
             sent,
             bus: LocalBus::new(cells),
+            set: Vec::new(),
             ended: vec![None; n],
             gone: Vec::new(),
             stop,
@@ -123,15 +126,22 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
             for action in actions {
                 match *action {
                     Action::Send(m) => self.sent[i] = Some(m),
-                    Action::FetchSet { cell, .. } => fetch = Some(cell),
+                    Action::FetchSet { cell, round } => fetch = Some((cell, round)),
                     Action::Publish(bid) | Action::PublishLate(bid) => self.bus.post(bid),
                     // Membership and wall-clock delays are the process transport's.
                     Action::Locate { .. } | Action::Quarantined { .. } | Action::Join(_) | Action::Delay(_) | Action::Stopped => {}
                 }
             }
             match fetch {
-                // The set: the round's bids of the cell, posted at the previous tick.
-                Some(cell) => event = Event::Set(Some(self.bus.delivered(cell))),
+                // The set as the cell's auctioneer publishes it (`ipc::cell`): the round's
+                // bids of the cell, posted at the previous tick, one per robot (its first),
+                // sorted by robot id.
+                Some((cell, round)) => {
+                    self.set.clear();
+                    self.set.extend(self.bus.delivered(cell).iter().filter(|b| b.round == round && b.cell == cell));
+                    self.set.dedup_by_key(|b| b.robot);
+                    event = Event::Set(Some(&self.set));
+                }
                 None => return Ok(()),
             }
         }
@@ -139,10 +149,10 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
 }
 
 impl<C: Decide> WorldTransport for LocalSwarm<'_, C> {
-    fn answer_all(
+    fn answer_all<F: FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>>(
         &mut self,
         answered: &mut [bool],
-        answer: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>,
+        mut answer: F,
     ) -> Result<usize, TransportError> {
         let mut count = 0;
         for (i, was_answered) in answered.iter_mut().enumerate().take(self.held.len()) {
@@ -160,14 +170,14 @@ impl<C: Decide> WorldTransport for LocalSwarm<'_, C> {
         Ok(count)
     }
 
-    fn collect(
+    fn collect<F: FnMut(RobotId, Option<&ToWorld>) -> bool>(
         &mut self,
         waiting: &mut [bool],
         _missing: usize,
         _deadline: Instant,
         _stop: &AtomicBool,
         _waiting_still: &mut dyn FnMut(),
-        accept: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> bool,
+        mut accept: F,
     ) -> Result<usize, TransportError> {
         // Every robot has answered by now (each was stepped when it was answered): take what
         // they sent, then give up on awaited robots that are gone.
@@ -224,6 +234,17 @@ impl<C: Decide> WorldTransport for LocalSwarm<'_, C> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::{self, Log, ROBOTS};
+
+    #[test]
+    fn the_in_memory_transport_passes_the_conformance_suite() {
+        let log = Log::default();
+        let stop = AtomicBool::new(false);
+        let sides = (0..ROBOTS).map(|r| testing::side(r, &log)).collect();
+        let mut swarm = LocalSwarm::new(sides, 2, &stop);
+        testing::play(&mut swarm, &log, std::time::Duration::from_secs(10)).unwrap_or_else(|e| panic!("{e}"));
+        assert!(swarm.sides.iter().all(|s| s.as_ref().is_some_and(RobotSide::stopped)), "every robot ends at Stop");
+    }
 
     fn bid(robot: u32, cell: u32) -> Bid {
         Bid { tick: 0, robot: RobotId(robot), cell: CellId(cell), round: 0, distance: 1.0 }

@@ -100,10 +100,10 @@ pub enum Action {
     /// Hand back (`Event::Set`) round `round`'s bid set of `cell`, the auction this robot bid
     /// in at the previous tick.
     FetchSet { cell: CellId, round: u64 },
-    /// The robot is in `here` (None: outside the workspace): let go of another cell's bus, at
-    /// once on an auction tick (before the barrier), else at the next tick (its cell-mates may
-    /// not have read a set it published yet).
-    Locate { here: Option<CellId>, auction: bool },
+    /// The robot is at `pos`: let go of the bus of a cell it is no longer in, at once on an
+    /// auction tick (before the barrier), else at the next tick (its cell-mates may not have
+    /// read a set it published yet). A transport without memberships ignores it.
+    Locate { pos: [f64; 2], auction: bool },
     /// The world quarantined the robot: if it holds the auctioneer role of `pending`'s cell,
     /// publish that round's set (its bid still counts for its cell-mates), then let go of the
     /// bus at the next tick.
@@ -153,9 +153,9 @@ enum Phase {
     /// Waiting for the world's next message.
     Waiting,
     /// Has its sample; waits for the bid set it asked for.
-    Set { sample: Sample, here: Option<CellId> },
+    Set { sample: Sample },
     /// Ready at an auction tick; waits for `Go`.
-    Go { sample: Sample, here: Option<CellId> },
+    Go { sample: Sample },
     /// Quarantined, ready at an auction tick; waits for `Go`.
     IdleGo { tick: u64 },
     /// Told to stop.
@@ -232,14 +232,13 @@ impl<C: Decide> RobotSide<C> {
                 Ok(())
             }
             (Phase::Waiting, Event::World(ToRobot::Sample(sample))) => {
-                let here = self.map.locate(cellmap::Point::new(sample.pos[0], sample.pos[1]));
                 self.bids.clear();
                 match self.pending.take() {
                     Some((cell, round)) => {
-                        self.phase = Phase::Set { sample, here };
+                        self.phase = Phase::Set { sample };
                         self.actions.push(Action::FetchSet { cell, round });
                     }
-                    None => self.after_set(sample, here),
+                    None => self.after_set(sample),
                 }
                 Ok(())
             }
@@ -253,15 +252,15 @@ impl<C: Decide> RobotSide<C> {
                 }
                 Ok(())
             }
-            (Phase::Set { sample, here }, Event::Set(set)) => {
+            (Phase::Set { sample }, Event::Set(set)) => {
                 if let Some(bids) = set {
                     self.bids.extend_from_slice(bids);
                 }
-                self.after_set(sample, here);
+                self.after_set(sample);
                 Ok(())
             }
-            (Phase::Go { sample, here }, Event::World(ToRobot::Go { .. })) => {
-                self.step(sample, here);
+            (Phase::Go { sample }, Event::World(ToRobot::Go { .. })) => {
+                self.step(sample);
                 Ok(())
             }
             (Phase::IdleGo { tick }, Event::World(ToRobot::Go { .. })) => {
@@ -296,18 +295,18 @@ impl<C: Decide> RobotSide<C> {
     }
 
     /// The set is in hand: leave stale buses, then the barrier on auction ticks, else step.
-    fn after_set(&mut self, sample: Sample, here: Option<CellId>) {
+    fn after_set(&mut self, sample: Sample) {
         let auction = self.is_auction(sample.tick);
-        self.actions.push(Action::Locate { here, auction });
+        self.actions.push(Action::Locate { pos: sample.pos, auction });
         if auction {
             self.actions.push(Action::Send(ToWorld::Ready { robot: self.robot, tick: sample.tick }));
-            self.phase = Phase::Go { sample, here };
+            self.phase = Phase::Go { sample };
         } else {
-            self.step(sample, here);
+            self.step(sample);
         }
     }
 
-    fn step(&mut self, sample: Sample, here: Option<CellId>) {
+    fn step(&mut self, sample: Sample) {
         let tick = sample.tick;
         let out = self.controller.decide(&sample, &self.bids);
         for late in self.held.take_due(tick) {
@@ -337,6 +336,8 @@ impl<C: Decide> RobotSide<C> {
             self.pending = Some((bid.cell, bid.round));
         }
         let mut command = out.command;
+        // Where the command is sent from: only a fault on commands asks.
+        let here = if self.faults.is_empty() { None } else { self.map.locate(cellmap::Point::new(sample.pos[0], sample.pos[1])) };
         match self.faults.command(self.robot, here.map(|c| c.0), tick) {
             CommandFate::Send => {}
             // It reaches the world unusable (a past tick): a miss, and the world answers at
@@ -358,10 +359,10 @@ pub trait WorldTransport {
     /// or None to keep that request held for a later phase (the request is None where the
     /// robot sent something that is no message of the protocol). `answered[i]` says who was
     /// answered (and so will send again); returns how many.
-    fn answer_all(
+    fn answer_all<F: FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>>(
         &mut self,
         answered: &mut [bool],
-        answer: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>,
+        answer: F,
     ) -> Result<usize, TransportError>;
 
     /// Wait until every robot with `waiting[i]` has sent a message `accept` takes, or until
@@ -369,14 +370,14 @@ pub trait WorldTransport {
     /// accepted or not; a robot whose message was not accepted is no longer awaited. Robots
     /// found gone stop being awaited. `waiting_still` is called at least every 50 ms while it
     /// waits. Returns how many awaited robots gave no accepted message.
-    fn collect(
+    fn collect<F: FnMut(RobotId, Option<&ToWorld>) -> bool>(
         &mut self,
         waiting: &mut [bool],
         missing: usize,
         deadline: Instant,
         stop: &std::sync::atomic::AtomicBool,
         waiting_still: &mut dyn FnMut(),
-        accept: &mut dyn FnMut(RobotId, Option<&ToWorld>) -> bool,
+        accept: F,
     ) -> Result<usize, TransportError>;
 
     /// Whether robot `robot` has a message held.

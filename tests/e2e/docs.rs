@@ -1,5 +1,6 @@
-//! The docs stay true: ARCHITECTURE.md names only paths that exist, the README's test command
-//! is what CI runs, and the README's scenario reference covers every field.
+//! The docs stay true: ARCHITECTURE.md names only paths that exist, the crate graph is the
+//! layering it describes, the README's test command is what CI runs, and the README's
+//! scenario reference covers every field.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -61,22 +62,72 @@ fn the_scenario_reference_covers_every_field() {
     }
 }
 
-/// The `[dependencies]` names of a workspace member's manifest.
-fn dependencies(manifest: &str) -> Vec<String> {
-    let text = read(manifest);
-    let table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{manifest}: {e}"));
-    table.get("dependencies").and_then(|d| d.as_table()).map(|d| d.keys().cloned().collect()).unwrap_or_default()
+/// The workspace's crates and, for each, the workspace crates and the external ones it
+/// depends on directly (normal and build dependencies; dev-dependencies aside), from `cargo
+/// metadata`.
+fn crate_graph() -> std::collections::BTreeMap<String, Vec<String>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
+        .current_dir(root())
+        .output()
+        .expect("cargo metadata runs");
+    assert!(out.status.success(), "cargo metadata failed: {}", String::from_utf8_lossy(&out.stderr));
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON");
+    let mut graph = std::collections::BTreeMap::new();
+    for package in meta["packages"].as_array().expect("packages") {
+        let deps = package["dependencies"]
+            .as_array()
+            .expect("dependencies")
+            .iter()
+            .filter(|d| d["kind"].as_str() != Some("dev"))
+            .map(|d| d["name"].as_str().expect("name").to_string())
+            .collect();
+        graph.insert(package["name"].as_str().expect("name").to_string(), deps);
+    }
+    graph
 }
 
+/// The layers, bottom first: a crate may depend only on crates of lower layers.
+const LAYERS: &[&[&str]] = &[
+    &["cellmap"],
+    &["cellbus"],
+    &["world", "agent"],
+    &["flowdata"],
+    &["scenario"],
+    &["world-process"],
+    &["harness"],
+    &["gyreswarm-tests"],
+];
+
 #[test]
-fn robots_cannot_reach_the_flow_model_and_only_cellbus_uses_iceoryx2() {
-    // The agent links the protocol and the cell map, never `world` (the flow model); nor does
-    // anything the agent depends on.
-    for manifest in ["agent/Cargo.toml", "cellbus/Cargo.toml", "world/map/Cargo.toml"] {
-        assert!(!dependencies(manifest).iter().any(|d| d == "world"), "{manifest} depends on world");
+fn the_crates_are_layered_top_to_bottom_and_only_cellbus_uses_iceoryx2() {
+    let graph = crate_graph();
+    let layer = |name: &str| LAYERS.iter().position(|l| l.contains(&name));
+    for (name, deps) in &graph {
+        let own = layer(name).unwrap_or_else(|| panic!("crate `{name}` has no place in LAYERS (tests/e2e/docs.rs): give it one"));
+        for dep in deps.iter().filter(|d| graph.contains_key(*d)) {
+            let theirs = layer(dep).expect("every workspace crate has a layer");
+            assert!(theirs < own, "`{name}` depends on `{dep}`, which is not below it");
+        }
+        assert!(name == "cellbus" || !deps.iter().any(|d| d == "iceoryx2"), "`{name}` uses iceoryx2 directly; only cellbus may");
     }
-    for manifest in ["agent/Cargo.toml", "world/Cargo.toml", "world/map/Cargo.toml", "harness/Cargo.toml", "tests/Cargo.toml"] {
-        assert!(!dependencies(manifest).iter().any(|d| d == "iceoryx2"), "{manifest} uses iceoryx2 directly");
-    }
-    assert!(dependencies("cellbus/Cargo.toml").iter().any(|d| d == "iceoryx2"));
+    assert!(graph["cellbus"].iter().any(|d| d == "iceoryx2"));
+    // The robots never reach the flow model, and the world knows no robot code: nothing below
+    // either depends on the other, transitively.
+    let reaches = |from: &str, to: &str| {
+        let mut seen = vec![from.to_string()];
+        let mut i = 0;
+        while i < seen.len() {
+            for d in graph.get(&seen[i]).into_iter().flatten() {
+                if graph.contains_key(d) && !seen.contains(d) {
+                    seen.push(d.clone());
+                }
+            }
+            i += 1;
+        }
+        seen.iter().any(|s| s == to)
+    };
+    assert!(!reaches("agent", "world"), "agent reaches world");
+    assert!(!reaches("world", "agent"), "world reaches agent");
 }

@@ -362,24 +362,24 @@ fn failed(e: LinkError) -> TransportError {
 }
 
 impl WorldTransport for WorldLink {
-    fn answer_all(
+    fn answer_all<F: FnMut(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot>>(
         &mut self,
         answered: &mut [bool],
-        answer: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot>,
+        mut answer: F,
     ) -> Result<usize, TransportError> {
-        WorldLink::answer_all(self, answered, answer).map_err(failed)
+        WorldLink::answer_all(self, answered, &mut answer).map_err(failed)
     }
 
-    fn collect(
+    fn collect<F: FnMut(RobotId, Option<&protocol::ToWorld>) -> bool>(
         &mut self,
         waiting: &mut [bool],
         missing: usize,
         deadline: Instant,
         stop: &AtomicBool,
         waiting_still: &mut dyn FnMut(),
-        accept: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool,
+        mut accept: F,
     ) -> Result<usize, TransportError> {
-        WorldLink::collect(self, waiting, missing, deadline, stop, waiting_still, accept).map_err(failed)
+        WorldLink::collect(self, waiting, missing, deadline, stop, waiting_still, &mut accept).map_err(failed)
     }
 
     fn holds(&self, robot: RobotId) -> bool {

@@ -7,6 +7,8 @@
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
+use cellmap::CellMap;
+
 use super::cell::{CellBus, CellError, Membership};
 use super::link::{LinkError, RobotLink};
 use super::run::now_ns;
@@ -58,18 +60,26 @@ pub enum RobotError {
     Unknown { kind: u32, tick: u64 },
 }
 
-/// Run `side` over `link` and `bus` until the world stops it, the world vanishes (`alive`
+/// The cells a robot moves between: their map, and the bus of each.
+#[derive(Debug, Clone, Copy)]
+pub struct Cells<'a> {
+    pub map: &'a CellMap,
+    pub bus: &'a CellBus,
+}
+
+/// Run `side` over `link` and the buses of `cells` until the world stops it, the world vanishes (`alive`
 /// says no more), or `stop` is set. With `profile`, every hop is recorded into it.
 pub fn run<C: Decide>(
     side: &mut RobotSide<C>,
     link: &mut RobotLink,
-    bus: &CellBus,
+    cells: Cells<'_>,
     waits: Waits,
     stop: &AtomicBool,
     alive: &dyn Fn() -> bool,
     mut profile: Option<&mut Profile>,
 ) -> Result<End, RobotError> {
     let r = side.robot().0;
+    let Cells { map, bus } = cells;
     link.send(&side.hello(), waits.patience.max(Duration::from_secs(5)))?;
     let mut member: Option<Membership> = None;
     // A membership left at the previous tick. It is dropped only at the next tick: an
@@ -155,7 +165,8 @@ pub fn run<C: Decide>(
                         };
                         fetched = Some(got);
                     }
-                    Action::Locate { here, auction } => {
+                    Action::Locate { pos, auction } => {
+                        let here = map.locate(cellmap::Point::new(pos[0], pos[1]));
                         if member.as_ref().is_some_and(|m| Some(m.cell()) != here) {
                             // On auction ticks at once, before the barrier, so no auctioneer
                             // lets go while bids are on their way to it (no set was published
@@ -207,5 +218,58 @@ pub fn run<C: Decide>(
                 None => break,
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ids::RobotId;
+    use crate::ipc::{RunNamespace, WorldLink};
+    use crate::testing::{self, Log, ROBOTS};
+
+    /// Removes the namespace however the test ends.
+    struct Scratch(RunNamespace);
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let _ = self.0.remove();
+        }
+    }
+
+    #[test]
+    fn the_iceoryx2_transport_passes_the_conformance_suite() {
+        let ns = RunNamespace::new(&format!("conf{}", std::process::id()), ROBOTS, 2);
+        let _ = ns.remove();
+        ns.create_root().expect("root");
+        let scratch = Scratch(ns);
+        let ns = &scratch.0;
+        let mut world = WorldLink::create(ns).expect("the world's link");
+        let log = Log::default();
+        let stop = AtomicBool::new(false);
+        let (played, ends) = std::thread::scope(|scope| {
+            let robots: Vec<_> = (0..ROBOTS)
+                .map(|r| {
+                    let (log, stop) = (&log, &stop);
+                    scope.spawn(move || {
+                        let mut link = RobotLink::open(ns, RobotId(r))?;
+                        let bus = CellBus::new(ROBOTS);
+                        let mut side = testing::side(r, log);
+                        let waits = Waits { patience: Duration::from_millis(200), set_wait: Duration::from_secs(10) };
+                        let map = testing::map();
+                        run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &|| true, None)
+                    })
+                })
+                .collect();
+            let played = testing::play(&mut world, &log, Duration::from_secs(20));
+            // Watchdog: robots still waiting (the script failed) give up.
+            if played.is_err() {
+                stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            let ends: Vec<_> = robots.into_iter().map(|t| t.join().expect("robot thread").map_err(|e| e.to_string())).collect();
+            (played, ends)
+        });
+        played.unwrap_or_else(|e| panic!("{e}"));
+        assert!(ends.iter().all(|e| matches!(e, Ok(End::Stopped))), "every robot ends at Stop: {ends:?}");
     }
 }

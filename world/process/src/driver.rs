@@ -181,7 +181,9 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let mut status = Status::Completed;
     let mut last_report = Instant::now();
     let mut timeline = run.profile_dir.map(|dir| Timeline::create(&dir.join("timeline.csv"))).transpose()?;
-    let mut first_tick = ProcStats::own();
+    // The process's own costs from its first tick (process runs only: in-process there is no
+    // process of the world's own to account).
+    let mut first_tick = None;
 
     while world.tick() < ticks {
         if stop.load(Ordering::Relaxed) {
@@ -206,8 +208,8 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 None => rec.fault(fault, tick, &robots, false),
             }
         }
-        if tick == 0 {
-            first_tick = ProcStats::own();
+        if tick == 0 && run.profile_dir.is_some() {
+            first_tick = Some(ProcStats::own());
         }
         let tick_started = Instant::now();
         let live = n - lost.iter().filter(|l| **l).count();
@@ -302,7 +304,9 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let summary = rec.finish(&world, status)?;
     transport.measured(&mut stats.hops);
     if let Some(dir) = run.profile_dir {
-        let report = stats.hops.report(scenario.robots, world.tick(), stats.misses, ProcStats::own().since(&first_tick));
+        let now = ProcStats::own();
+        let own = first_tick.as_ref().map_or(now, |first| now.since(first));
+        let report = stats.hops.report(scenario.robots, world.tick(), stats.misses, own);
         let latency = serde_json::to_string_pretty(&report).map_err(std::io::Error::other)?;
         std::fs::write(dir.join("latency.json"), latency)?;
     }
@@ -360,7 +364,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     let tick = world.tick();
     // Every held request gets this tick's sample, also one left over from a tick the robot
     // missed: that brings it back into step.
-    let awaited = link.answer_all(waiting, &mut |robot, _| {
+    let awaited = link.answer_all(waiting, |robot, _: Option<&ToWorld>| {
         Some(match world.sample(robot) {
             Some(s) => ToRobot::Sample(s),
             None => ToRobot::Idle { tick },
@@ -477,10 +481,12 @@ fn stop_robots<T: WorldTransport>(link: &mut T, n: usize) {
     let missing = waiting.iter().filter(|w| **w).count();
     let quiet = AtomicBool::new(false);
     // Robots still computing (a stop mid-tick) get a moment to ask, so they can be answered.
-    if let Err(e) = link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, &mut || {}, &mut |_, _| true) {
+    if let Err(e) =
+        link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, &mut || {}, |_, _: Option<&ToWorld>| true)
+    {
         tracing::warn!(error = %e, "cannot collect the robots' last requests");
     }
-    if let Err(e) = link.answer_all(&mut waiting, &mut |_, _| Some(ToRobot::Stop)) {
+    if let Err(e) = link.answer_all(&mut waiting, |_, _: Option<&ToWorld>| Some(ToRobot::Stop)) {
         tracing::warn!(error = %e, "cannot tell the robots to stop");
     }
 }
