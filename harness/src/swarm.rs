@@ -24,7 +24,7 @@ use serde::Serialize;
 use crate::spawn;
 use scenario::Resolved;
 use scenario::record::Summary;
-use world_process::control::{Answer, Report};
+use world_process::control::{self, Answer, Ended, Report};
 
 /// How to run the swarm.
 #[derive(Debug, Clone)]
@@ -83,13 +83,23 @@ pub struct TickTimes {
     pub max_ms: f64,
 }
 
-impl TickTimes {
-    /// From the world's `done <status> <misses> <p50> <p99> <max>` line.
-    fn parse(done: &str) -> (u64, TickTimes) {
-        let f: Vec<&str> = done.split_whitespace().collect();
-        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-        let misses = f.get(2).and_then(|v| v.parse().ok()).unwrap_or(0);
-        (misses, TickTimes { p50_ms: num(3), p99_ms: num(4), max_ms: num(5) })
+/// The world's `Done`: how the run ended, its missed robot-ticks and its tick times.
+#[derive(Debug, Clone, Copy)]
+struct Done {
+    ended: Ended,
+    misses: u64,
+    ticks: TickTimes,
+}
+
+impl Done {
+    /// The `Done` in `report`, if it is one.
+    fn of(report: &Report) -> Option<Done> {
+        match *report {
+            Report::Done { ended, misses, tick_p50_ms, tick_p99_ms, tick_max_ms } => {
+                Some(Done { ended, misses, ticks: TickTimes { p50_ms: tick_p50_ms, p99_ms: tick_p99_ms, max_ms: tick_max_ms } })
+            }
+            _ => None,
+        }
     }
 }
 
@@ -454,9 +464,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     swarm.write_pids();
 
     // The world's services must exist before robots open them.
-    let mut follow = Follow { lines, progress: Progress::new(opts.progress, s.ticks()) };
-    match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l == "ready")? {
-        Waited::Line => {}
+    let mut follow = Follow::new(lines, Progress::new(opts.progress, s.ticks()));
+    match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Ready))? {
+        Waited::Report => {}
         Waited::Stopped => return interrupted_before_start(swarm),
         Waited::Timeout => {
             let msg = format!("the world process (pid {world_pid}) did not get ready within {} s", connect.as_secs());
@@ -475,8 +485,8 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     }
     swarm.launcher = Some(launcher);
     swarm.write_pids();
-    let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |l| l.starts_with("connected"))? {
-        Waited::Line => started.elapsed(),
+    let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Connected { .. }))? {
+        Waited::Report => started.elapsed(),
         Waited::Stopped => return interrupted_before_start(swarm),
         Waited::Timeout => {
             let msg = format!("the robots did not all connect within {} s", connect.as_secs());
@@ -489,11 +499,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
 
     // The run itself: follow progress until the world says done (or stops).
     let (mut world_rss_kib, mut agent_rss_kib) = (None, None);
-    // The world reports every 200 ms or after every tick, whichever is later; a tick waits at
-    // most one deadline in each of its (at most three) phases. Silence beyond that, with
-    // room to spare, means the world is stuck.
-    let silence = opts.deadline * 3 + Duration::from_secs(10);
-    let mut last_heard = Instant::now();
+    follow.heard_now();
     let mut stop_sent_at: Option<Instant> = None;
     let done = loop {
         start_due_restarts(&mut swarm);
@@ -501,37 +507,35 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             stop_sent_at = Some(Instant::now());
             spawn::signal(world_pid, Signal::TERM);
         }
-        let stuck = if last_heard.elapsed() > silence {
-            Some(format!("the world process (pid {world_pid}) has reported nothing for {} s: it is stuck", silence.as_secs()))
-        } else if stop_sent_at.is_some_and(|t| t.elapsed() > Duration::from_secs(30)) {
-            Some(format!("the world process (pid {world_pid}) did not end within 30 s of SIGTERM"))
-        } else {
-            None
-        };
-        if let Some(failure) = stuck {
-            follow.progress.finish();
-            swarm.end_all(Duration::from_secs(2));
-            write_processes(&mut swarm, &failure, Some(startup), 0, None);
-            mark_failed(&opts.out, &failure);
-            bail!("{failure}; every process was ended");
+        if stop_sent_at.is_some_and(|t| t.elapsed() > Duration::from_secs(30)) {
+            let failure = format!("the world process (pid {world_pid}) did not end within 30 s of SIGTERM");
+            return Err(give_up(&mut swarm, &mut follow, opts, startup, failure));
         }
-        match follow.next(Duration::from_millis(100)) {
-            Some(line) if line.starts_with("done") => break line,
-            Some(line) if line.starts_with("fault ") => {
-                last_heard = Instant::now();
-                match inject(&mut swarm, &line) {
-                    Ok((index, hit)) => {
+        let heard = follow.next(Duration::from_millis(100));
+        if let Some(done) = heard.as_ref().and_then(Done::of) {
+            break done;
+        }
+        match heard {
+            Some(Report::Fault { index, kind, tick, seconds, robots }) => {
+                match inject(&mut swarm, index, &kind, tick, seconds, &robots) {
+                    Ok(hit) => {
                         let answer = Answer::Go { index, hit: hit.iter().map(|&r| r as u32).collect() };
                         if let Some(stdin) = world_stdin.as_mut() {
                             // If the world is gone, its end is noticed below.
                             let _ = writeln!(stdin, "{}", answer.encode()).and_then(|()| stdin.flush());
                         }
+                        // The time the harness took to carry it out is not the world's silence.
+                        follow.heard_now();
                     }
-                    Err(e) => tracing::warn!(line = %line, "cannot carry out the fault: {e:#}"),
+                    Err(e) => {
+                        tracing::warn!(fault = index, kind, "cannot carry out the fault: {e:#}");
+                        // Unanswered, the world waits for the answer in vain, silently, and
+                        // then goes on with the fault not injected.
+                        follow.expect_silence(UNANSWERED_FAULT);
+                    }
                 }
             }
-            Some(_) => {
-                last_heard = Instant::now();
+            Some(Report::Tick { .. }) => {
                 if world_rss_kib.is_none() && follow.progress.tick >= s.ticks() / 2 {
                     world_rss_kib = swarm.world.as_ref().and_then(|w| rss_kib(w.pid()));
                     let mut agents: Vec<u64> = swarm.agents.iter().filter_map(|a| rss_kib(a.pid())).collect();
@@ -539,6 +543,8 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
                     agent_rss_kib = agents.last().map(|&max| (agents[agents.len() / 2], max));
                 }
             }
+            Some(Report::Lost { robot, tick }) => tracing::debug!(robot, tick, "the world found the robot's process gone"),
+            Some(Report::Heartbeat | Report::Ready | Report::Connected { .. } | Report::Done { .. }) => {}
             None => {
                 // A robot process that ends is the world's to handle (its vehicle drifts on);
                 // the harness only says so. Only the world ending early ends the run.
@@ -567,18 +573,31 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
                     mark_failed(&opts.out, &failure);
                     bail!("{failure}");
                 }
+                // A connected world speaks at least every `control::HEARTBEAT_EVERY`, also
+                // while it waits for the robots, so silence means it is stuck (stopped, hung),
+                // whatever the deadlines.
+                if let Some(silent) = follow.stuck() {
+                    // Nothing of it is worth waiting for: its results so far are on disk.
+                    if let Some(w) = swarm.world.as_ref() {
+                        spawn::signal(w.pid(), Signal::KILL);
+                    }
+                    let failure =
+                        format!("the world process (pid {world_pid}) has reported nothing for {} s: it is stuck", silent.as_secs_f64());
+                    return Err(give_up(&mut swarm, &mut follow, opts, startup, failure));
+                }
             }
         }
     };
+    let Done { ended, misses, ticks } = done;
     follow.progress.finish();
-    let (misses, ticks) = TickTimes::parse(&done);
     // The world has written its results; it and the robots now exit on their own.
     let until = Instant::now() + Duration::from_secs(10);
     while Instant::now() < until && swarm.world.iter_mut().chain(swarm.agents.iter_mut()).any(|p| !p.poll()) {
         std::thread::sleep(Duration::from_millis(10));
     }
     swarm.end_all(Duration::from_secs(2));
-    let ended = if done.contains("interrupted") { "interrupted by a signal" } else { "completed" };
+    let interrupted = ended == Ended::Interrupted;
+    let ended = if interrupted { "interrupted by a signal" } else { "completed" };
     write_processes(&mut swarm, ended, Some(startup), misses, Some(ticks));
     if opts.profile
         && let Err(e) = merge_latency(&swarm.ns.root().join("latency"), &opts.out.join("latency.json"))
@@ -596,7 +615,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .take(5)
         .map(|p| format!("robot {} {}", p.robot.unwrap_or(0), describe(p.exit)))
         .collect();
-    if !unclean.is_empty() && !done.contains("interrupted") {
+    if !unclean.is_empty() && !interrupted {
         bail!("the run completed and its results are in `{}`, but robots did not exit cleanly: {}", opts.out.display(), unclean.join(", "));
     }
     drop(swarm);
@@ -608,6 +627,21 @@ fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {
     write_processes(&mut swarm, "interrupted by a signal before every robot was connected", None, 0, None);
     bail!(Interrupted)
 }
+
+/// End a run that cannot go on because of `failure`: every process ended, `processes.json`
+/// and the summary say why; the error to return.
+fn give_up(swarm: &mut Swarm, follow: &mut Follow, opts: &Options, startup: Duration, failure: String) -> anyhow::Error {
+    follow.progress.finish();
+    swarm.end_all(Duration::from_secs(2));
+    write_processes(swarm, &failure, Some(startup), 0, None);
+    mark_failed(&opts.out, &failure);
+    anyhow::anyhow!("{failure}; every process was ended")
+}
+
+/// How long the world waits in silence for the answer to a fault before it goes on without
+/// it (30 s, in the world binary), with room to spare: the silence allowed after a fault the
+/// harness could not carry out.
+const UNANSWERED_FAULT: Duration = Duration::from_secs(35);
 
 /// The run was stopped by a signal before it produced results.
 #[derive(Debug, thiserror::Error)]
@@ -640,13 +674,11 @@ fn start_due_restarts(swarm: &mut Swarm) {
     swarm.write_pids();
 }
 
-/// Carry out a fault the world announced: `fault <index> <kind> <tick> <seconds> <robots>`
-/// (robots comma-separated). Returns the index to confirm and the robots hit: those whose
-/// process was running (a robot killed earlier, or between a restart's kill and its new
-/// process, is skipped).
-fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> {
-    let Report::Fault { index, kind, tick, seconds, robots } = Report::decode(line)? else { bail!("not a fault line: `{line}`") };
-    let robots: Vec<usize> = robots.into_iter().map(|r| r as usize).collect();
+/// Carry out fault `index` the world announced (`Report::Fault`: its kind, its duration in
+/// seconds, its robots). Returns the robots hit: those whose process was running (a robot
+/// killed earlier, or between a restart's kill and its new process, is skipped).
+fn inject(swarm: &mut Swarm, index: usize, kind: &str, tick: u64, seconds: f64, robots: &[u32]) -> anyhow::Result<Vec<usize>> {
+    let robots: Vec<usize> = robots.iter().map(|&r| r as usize).collect();
     let mut pids = Vec::new();
     let mut hit = Vec::new();
     for &r in &robots {
@@ -659,7 +691,7 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> 
         }
     }
     tracing::info!(fault = index, kind, tick, robots = robots.len(), "injecting a fault");
-    match kind.as_str() {
+    match kind {
         "kill" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL)),
         "exit" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::USR1)),
         "restart" => {
@@ -688,7 +720,7 @@ fn inject(swarm: &mut Swarm, line: &str) -> anyhow::Result<(usize, Vec<usize>)> 
         "sigterm" => spawn::signal(std::process::id(), Signal::TERM),
         other => bail!("unknown fault kind `{other}`"),
     }
-    Ok((index, hit))
+    Ok(hit)
 }
 
 /// Add the robots' hops (each robot's stored buckets in `dir`, merged) to the world's
@@ -808,43 +840,76 @@ fn read_summary(out: &Path) -> anyhow::Result<Summary> {
 }
 
 enum Waited {
-    Line,
+    Report,
     Stopped,
     Timeout,
 }
 
-/// The world's stdout, read line by line on a thread, and the progress display it drives.
+/// The world's stdout, read line by line on a thread and decoded, the progress display it
+/// drives, and when the world last said anything (the stuck rule).
 struct Follow {
     lines: mpsc::Receiver<String>,
     progress: Progress,
+    last_heard: Instant,
+    /// How long the world may be silent now: `control::STUCK_AFTER`, or longer while it
+    /// waits for an answer the harness did not give.
+    silence: Duration,
 }
 
 impl Follow {
-    fn next(&mut self, wait: Duration) -> Option<String> {
-        let line = self.lines.recv_timeout(wait).ok()?;
-        if let Some(rest) = line.strip_prefix("progress ") {
-            let v: Vec<f64> = rest.split_whitespace().filter_map(|x| x.parse().ok()).collect();
-            if let [tick, _ticks, t, rmse] = v[..] {
-                self.progress.update(tick as u64, t, rmse);
-            }
-        }
-        Some(line)
+    fn new(lines: mpsc::Receiver<String>, progress: Progress) -> Follow {
+        Follow { lines, progress, last_heard: Instant::now(), silence: control::STUCK_AFTER }
     }
 
-    /// The world's `done` line if it comes within `grace` (other lines are consumed).
-    fn wait_for_done(&mut self, grace: Duration) -> Option<String> {
+    /// The next report within `wait`. A line that does not decode is warned about and
+    /// skipped; it still shows the world is alive.
+    fn next(&mut self, wait: Duration) -> Option<Report> {
+        let until = Instant::now() + wait;
+        loop {
+            let line = self.lines.recv_timeout(until.saturating_duration_since(Instant::now())).ok()?;
+            self.heard_now();
+            match Report::decode(&line) {
+                Ok(report) => {
+                    if let Report::Tick { tick, t, rmse, .. } = report {
+                        self.progress.update(tick, t, rmse);
+                    }
+                    return Some(report);
+                }
+                Err(e) => tracing::warn!("the world said something the harness does not understand; ignored: {e}"),
+            }
+        }
+    }
+
+    /// Count silence from now (after the harness itself was busy on the world's behalf).
+    fn heard_now(&mut self) {
+        self.last_heard = Instant::now();
+        self.silence = control::STUCK_AFTER;
+    }
+
+    /// Allow `silence` from now until the world next speaks.
+    fn expect_silence(&mut self, silence: Duration) {
+        self.last_heard = Instant::now();
+        self.silence = silence;
+    }
+
+    /// The silence allowed, if the world has now been silent longer.
+    fn stuck(&self) -> Option<Duration> {
+        (self.last_heard.elapsed() > self.silence).then_some(self.silence)
+    }
+
+    /// The world's `Done` if it comes within `grace` (other reports are consumed).
+    fn wait_for_done(&mut self, grace: Duration) -> Option<Done> {
         let until = Instant::now() + grace;
         while Instant::now() < until {
-            match self.next(Duration::from_millis(50)) {
-                Some(line) if line.starts_with("done") => return Some(line),
-                _ => {}
+            if let Some(done) = self.next(Duration::from_millis(50)).as_ref().and_then(Done::of) {
+                return Some(done);
             }
         }
         None
     }
 
-    /// Wait for a line matching `want`, watching the processes.
-    fn until(&mut self, swarm: &mut Swarm, deadline: Instant, stop: &AtomicBool, want: impl Fn(&str) -> bool) -> anyhow::Result<Waited> {
+    /// Wait for a report matching `want`, watching the processes.
+    fn until(&mut self, swarm: &mut Swarm, deadline: Instant, stop: &AtomicBool, want: impl Fn(&Report) -> bool) -> anyhow::Result<Waited> {
         loop {
             if stop.load(Ordering::Relaxed) {
                 return Ok(Waited::Stopped);
@@ -853,7 +918,7 @@ impl Follow {
                 return Ok(Waited::Timeout);
             }
             match self.next(Duration::from_millis(50)) {
-                Some(line) if want(&line) => return Ok(Waited::Line),
+                Some(report) if want(&report) => return Ok(Waited::Report),
                 Some(_) => {}
                 None => {
                     if let Some(failure) = check_processes(swarm) {

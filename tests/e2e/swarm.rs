@@ -216,13 +216,25 @@ fn a_world_that_dies_ends_the_run_with_an_error_and_nothing_is_left() {
 }
 
 #[test]
-fn a_world_that_hangs_is_found_out_and_the_run_ends_with_nothing_left() {
+fn a_stopped_world_is_declared_stuck_and_the_run_fails_naming_it_with_nothing_left() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
-    let harness = start_run(&sb, &ns, 8, "t_end=100000", "300");
-    signal(ns.recorded_pids()[0], "-STOP");
-    // Silence beyond 3 deadlines + 10 s means stuck.
-    assert_fails_cleanly(&sb, &ns, harness, &["stuck"]);
+    // The default deadline: a connected world that says nothing (not even its heartbeat) is
+    // stuck, however long the protocol's waits may be. How soon is a speed, not asserted here.
+    let harness = start_run(&sb, &ns, 8, "t_end=100000", "5000");
+    let world = ns.recorded_pids()[0];
+    signal(world, "-STOP");
+    let named = format!("the world process (pid {world})");
+    assert_fails_cleanly(&sb, &ns, harness, &[&named, "it is stuck", "every process was ended"]);
+    // The results so far are on disk, and the files say why the run ended.
+    let summary = sb.json("r/summary.json");
+    assert_eq!(summary["status"], "failed");
+    assert!(summary["ended"].as_str().is_some_and(|e| e.contains(&named) && e.contains("stuck")), "{}", summary["ended"]);
+    let processes = sb.json("r/processes.json");
+    assert!(processes["ended"].as_str().is_some_and(|e| e.contains("stuck")), "{processes}");
+    for p in processes["processes"].as_array().expect("array") {
+        assert!(p["exit"].is_object(), "a process was not reaped: {p}");
+    }
 }
 
 #[test]
