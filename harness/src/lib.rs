@@ -8,10 +8,10 @@ pub mod cli;
 pub mod command;
 pub mod fanout;
 pub mod inproc;
+pub mod launch;
 pub mod plot;
 pub mod reproduce;
 pub mod spawn;
-pub mod swarm;
 pub mod sweep;
 
 use std::process::ExitCode;

@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use anyhow::Context;
 
 use crate::cli::ScenarioArgs;
-use crate::{bench, fanout, swarm};
+use crate::{bench, fanout, launch};
 use scenario::Overrides;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -69,16 +69,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         overrides.set.push(format!("t_end={}", f64::from(args.ticks) * control_dt));
         let r = scenario::resolve(args.scenario.scenario.as_deref(), &overrides)?;
         let dir = tempfile::Builder::new().prefix("gyreswarm-bench-").tempdir().context("temporary directory")?;
-        let opts = swarm::Options {
+        let opts = launch::Options {
             out: dir.path().join("run"),
-            bin_dir: swarm::default_bin_dir(),
+            bin_dir: launch::default_bin_dir(),
             shm: std::path::PathBuf::from("/dev/shm"),
             deadline: std::time::Duration::from_secs(30),
-            progress: swarm::ProgressMode::Quiet,
+            progress: launch::ProgressMode::Quiet,
             namespace: None,
             profile: false,
         };
-        let o = swarm::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
+        let o = launch::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != scenario::record::Status::Completed {
             return Ok(ExitCode::from(crate::exit::INTERRUPTED));
         }

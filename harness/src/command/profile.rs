@@ -14,7 +14,7 @@ use cellbus::latency::{LatencyReport, Percentiles};
 use cellbus::procstat::Resources;
 use serde::Serialize;
 
-use crate::{fanout, swarm};
+use crate::{fanout, launch};
 use scenario::record;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -148,16 +148,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         overrides.set.push("snapshot_every_s=0".into());
         let resolved = scenario::resolve(args.scenario.as_deref(), &overrides)?;
         let dir = out.join(format!("n{n}"));
-        let opts = swarm::Options {
+        let opts = launch::Options {
             out: dir.clone(),
-            bin_dir: swarm::default_bin_dir(),
+            bin_dir: launch::default_bin_dir(),
             shm: PathBuf::from("/dev/shm"),
             deadline: std::time::Duration::from_secs(30),
-            progress: swarm::ProgressMode::Quiet,
+            progress: launch::ProgressMode::Quiet,
             namespace: None,
             profile: true,
         };
-        let o = swarm::run(&resolved, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
+        let o = launch::run(&resolved, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {
             return Ok(ExitCode::from(crate::exit::INTERRUPTED));
         }

@@ -14,7 +14,7 @@ use crate::cli::ScenarioArgs;
 use std::io::IsTerminal;
 
 use crate::inproc;
-use crate::{exit, swarm};
+use crate::{exit, launch};
 use scenario::record::{self, RunDir, Status, Summary};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -65,24 +65,24 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         (summary, "in-process".to_string())
     } else {
         let progress = if args.quiet {
-            swarm::ProgressMode::Quiet
+            launch::ProgressMode::Quiet
         } else if std::io::stderr().is_terminal() {
-            swarm::ProgressMode::Bar
+            launch::ProgressMode::Bar
         } else {
-            swarm::ProgressMode::Lines
+            launch::ProgressMode::Lines
         };
-        let opts = swarm::Options {
+        let opts = launch::Options {
             out: dir.clone(),
-            bin_dir: swarm::default_bin_dir(),
+            bin_dir: launch::default_bin_dir(),
             shm: std::path::PathBuf::from("/dev/shm"),
             deadline: std::time::Duration::from_millis(args.deadline_ms),
             progress,
             namespace: args.namespace.clone(),
             profile: args.profile,
         };
-        let outcome = match swarm::run(&resolved, &opts, &stop) {
+        let outcome = match launch::run(&resolved, &opts, &stop) {
             Ok(o) => o,
-            Err(e) if e.is::<swarm::Interrupted>() => {
+            Err(e) if e.is::<launch::Interrupted>() => {
                 eprintln!("harness: interrupted before the run started; nothing was computed");
                 return Ok(ExitCode::from(exit::INTERRUPTED));
             }

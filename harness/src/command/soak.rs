@@ -19,7 +19,7 @@ use scenario::fault::{Fault, FaultKind};
 use serde::Serialize;
 
 use crate::cli::ScenarioArgs;
-use crate::swarm;
+use crate::launch;
 use scenario::record;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -120,18 +120,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
-    let opts = swarm::Options {
+    let opts = launch::Options {
         out: dir.clone(),
-        bin_dir: swarm::default_bin_dir(),
+        bin_dir: launch::default_bin_dir(),
         shm: PathBuf::from("/dev/shm"),
         deadline: Duration::from_millis(2000),
-        progress: if std::io::stderr().is_terminal() { swarm::ProgressMode::Bar } else { swarm::ProgressMode::Lines },
+        progress: if std::io::stderr().is_terminal() { launch::ProgressMode::Bar } else { launch::ProgressMode::Lines },
         namespace: Some(namespace.clone()),
         profile: false,
     };
     println!("soak: {} robots to t = {}, {} faults (kill, restart, stall) into {}", s.robots, s.t_end, s.faults.len(), dir.display());
     let started = std::time::Instant::now();
-    let result = swarm::run(&resolved, &opts, &stop);
+    let result = launch::run(&resolved, &opts, &stop);
     let wall_s = started.elapsed().as_secs_f64();
     if let Err(e) = &result {
         eprintln!("harness: the soak run failed: {e:#}");

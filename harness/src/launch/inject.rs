@@ -1,0 +1,66 @@
+//! The faults of the schedule that the harness carries out itself: those done to processes
+//! (kill, exit, restart, stall, kill-world) and the signals to the harness (sigint,
+//! sigterm). The world announces each one (`Report::Fault`) before its tick and waits for the
+//! answer; carrying it out is signalling the robots' pids and, for a restart, leaving the
+//! `Swarm` a time to start the robot again.
+//!
+//! It does not decide when a fault is due or whom it hits (the world does, from
+//! `scenario::fault`), does not answer the world (the follower does), and never touches
+//! message faults, which the robots' transports carry out themselves.
+
+use std::time::{Duration, Instant};
+
+use anyhow::bail;
+use rustix::process::Signal;
+
+use super::procs::Swarm;
+use crate::spawn;
+
+/// Carry out fault `index` the world announced (`Report::Fault`: its kind, its duration in
+/// seconds, its robots). Returns the robots hit: those whose process was running (a robot
+/// killed earlier, or between a restart's kill and its new process, is skipped).
+pub(super) fn inject(swarm: &mut Swarm, index: usize, kind: &str, tick: u64, seconds: f64, robots: &[u32]) -> anyhow::Result<Vec<usize>> {
+    let robots: Vec<usize> = robots.iter().map(|&r| r as usize).collect();
+    let mut pids = Vec::new();
+    let mut hit = Vec::new();
+    for &r in &robots {
+        if let Some(a) = swarm.agents.get_mut(r)
+            && !a.poll()
+        {
+            a.faulted = true;
+            pids.push(a.pid());
+            hit.push(r);
+        }
+    }
+    tracing::info!(fault = index, kind, tick, robots = robots.len(), "injecting a fault");
+    match kind {
+        "kill" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL)),
+        "exit" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::USR1)),
+        "restart" => {
+            pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL));
+            let due = Instant::now() + Duration::from_secs_f64(seconds.clamp(0.0, 3600.0));
+            swarm.restarts.extend(robots.iter().map(|&r| (due, r)));
+        }
+        "stall" => {
+            pids.iter().for_each(|&pid| spawn::signal(pid, Signal::STOP));
+            // Resumed on a timer of its own; a process that ends meanwhile is simply gone
+            // (and every process is ended by pid at the end of the run in any case).
+            let pids = pids.clone();
+            let wall = Duration::from_secs_f64(seconds.clamp(0.0, 3600.0));
+            std::thread::spawn(move || {
+                std::thread::sleep(wall);
+                pids.iter().for_each(|&pid| spawn::signal(pid, Signal::CONT));
+            });
+        }
+        "kill-world" => {
+            if let Some(w) = swarm.world.as_ref() {
+                spawn::signal(w.pid(), Signal::KILL);
+            }
+        }
+        // The harness's own handler takes it, as it would a Ctrl-C.
+        "sigint" => spawn::signal(std::process::id(), Signal::INT),
+        "sigterm" => spawn::signal(std::process::id(), Signal::TERM),
+        other => bail!("unknown fault kind `{other}`"),
+    }
+    Ok(hit)
+}

@@ -1,0 +1,321 @@
+//! The multi-process run: one `world` process and N `agent` processes over iceoryx2, as one
+//! sequence (`run`): check the machine's limits, make the run's private iceoryx2 namespace,
+//! write the resolved scenario and the agents' spec into it, start the world, wait until its
+//! services exist, start the agents, wait until all are connected, follow the world to its
+//! `Done`, and end every process it started, by PID, and remove the namespace, however the
+//! run ends (completion, a failing process, SIGINT or SIGTERM).
+//!
+//! This file is the order of things and what each ending writes; each step is a module of
+//! its own: `limits` (what the machine allows), `procs` (the processes and the namespace,
+//! whose `Drop` ends and removes both, so no early return can leave a process or a
+//! shared-memory file behind), `follow` (the world's reports, the progress display and the
+//! stuck rule), `inject` (the faults the harness carries out) and `files` (`processes.json`,
+//! the latency merge, the failure in `summary.json`). It holds no physics and no protocol: the
+//! world process runs the run, and `world_process::control` is the channel to it.
+
+mod files;
+mod follow;
+mod inject;
+mod limits;
+mod procs;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{ChildStdin, Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use agent::spec::AgentSpec;
+use anyhow::{Context, bail};
+use cellbus::ipc::RunNamespace;
+use rustix::process::Signal;
+use world_process::control::{Ended, Report};
+
+use crate::spawn;
+use files::Ending;
+pub use files::TickTimes;
+pub use follow::ProgressMode;
+use follow::{Broken, Follow, Followed, Progress, Waited};
+pub use limits::check_limits;
+use procs::{Launcher, Proc, Swarm, describe};
+use scenario::Resolved;
+use scenario::record::Summary;
+
+/// How to run the swarm.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// The run directory (created by the world; must be empty or absent).
+    pub out: PathBuf,
+    /// Where the `world` and `agent` binaries are.
+    pub bin_dir: PathBuf,
+    /// The tmpfs directory for the run's namespace.
+    pub shm: PathBuf,
+    /// How long a robot's command may take in a tick before it counts as missed.
+    pub deadline: Duration,
+    /// Progress reports: a bar on a terminal, plain lines otherwise, or none.
+    pub progress: ProgressMode,
+    /// The run's namespace id (default: made from the harness's pid). Tests name it, so they
+    /// can clean up after a harness they had to kill.
+    pub namespace: Option<String>,
+    /// Have every robot record its latency hops for `latency.json`.
+    pub profile: bool,
+}
+
+/// What a finished (or stopped) multi-process run reports.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub summary: Summary,
+    /// Wall time from the first spawn until every robot was connected.
+    pub startup: Duration,
+    /// Robot-ticks in which a command missed the deadline.
+    pub misses: u64,
+    /// Wall time of a control tick's exchange (first sample out to last command in).
+    pub ticks: TickTimes,
+    /// Resident memory halfway through the run: the world's, and the median and largest of
+    /// the robots', in KiB (None where /proc could not be read).
+    pub world_rss_kib: Option<u64>,
+    pub agent_rss_kib: Option<(u64, u64)>,
+}
+
+/// The run was stopped by a signal before it produced results.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted before the run started")]
+pub struct Interrupted;
+
+/// The directory of the running executable, where `cargo build` puts the sibling binaries.
+pub fn default_bin_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("GYRESWARM_BIN_DIR") {
+        return PathBuf::from(dir);
+    }
+    std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)).unwrap_or_else(|| PathBuf::from("."))
+}
+
+fn binary(dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
+    let path = dir.join(name);
+    if !path.is_file() {
+        bail!(
+            "cannot find the `{name}` binary in `{}`: build every binary with `cargo build --release --workspace --bins` \
+             (or set GYRESWARM_BIN_DIR), or use --in-process",
+            dir.display()
+        );
+    }
+    Ok(path)
+}
+
+/// A namespace id unique on this machine: the harness's pid and a per-process counter.
+fn namespace_id() -> String {
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    format!("gs{}x{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed))
+}
+
+/// The run's namespace: the one asked for (checked) or a new id; refused if in use.
+fn namespace(opts: &Options, robots: u32, cells: u32) -> anyhow::Result<RunNamespace> {
+    let id = match &opts.namespace {
+        Some(id) => {
+            if id.is_empty() || id.len() > 40 || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
+                bail!("namespace `{id}` must be 1 to 40 ASCII letters, digits or dashes");
+            }
+            id.clone()
+        }
+        None => namespace_id(),
+    };
+    let ns = RunNamespace { id, shm: opts.shm.clone(), robots, cells };
+    if !ns.files().is_empty() {
+        bail!("namespace `{}` is in use: `{}` or files prefixed `{}` exist in /dev/shm", ns.id, ns.root().display(), ns.prefix());
+    }
+    Ok(ns)
+}
+
+/// Write `agent.json`, what every robot process knows before the run, to `path`.
+fn write_spec(path: &Path, s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts: &Options) -> anyhow::Result<()> {
+    // The baseline's plan needs the initial positions: the same initial World the world
+    // process builds.
+    let targets: Vec<u32> = scenario::plan::targets(s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
+    let spec = AgentSpec {
+        targets,
+        message_faults: scenario::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
+        profile: opts.profile,
+        robots: s.robots,
+        control_dt: s.physics.control_dt(),
+        controller: s.controller.clone(),
+        cols: s.flow.cols,
+        rows: s.flow.rows,
+        bounds: s.flow.bounds(),
+        cells: s.flow.cells.clone(),
+        desired: setup.desired.to_vec(),
+        namespace: ns.id.clone(),
+        shm: ns.shm.clone(),
+        // Well inside the command deadline: a member that waits in vain for its cell's set
+        // still answers in time.
+        set_wait_ms: (opts.deadline / 2).as_millis() as u64,
+        patience_ms: 500,
+    };
+    spec.write(path).with_context(|| format!("cannot write `{}`", path.display()))
+}
+
+/// The world process, with its stdin (where the harness confirms the faults it carried out)
+/// and its stdout's lines, read on a thread of their own.
+fn start_world(cmd: &mut Command) -> anyhow::Result<(Proc, Option<ChildStdin>, mpsc::Receiver<String>)> {
+    let mut child = spawn::spawn(cmd).with_context(|| format!("cannot start `{}`", Path::new(cmd.get_program()).display()))?;
+    let stdin = child.stdin.take();
+    let (tx, lines) = mpsc::channel::<String>();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+    }
+    Ok((Proc::new("world", None, child), stdin, lines))
+}
+
+/// Run `resolved` as a multi-process swarm. `stop` (set by SIGINT/SIGTERM) ends it early,
+/// keeping the results so far.
+pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Result<Outcome> {
+    let s = &resolved.scenario;
+    if opts.out.exists() && std::fs::read_dir(&opts.out).map(|mut d| d.next().is_some()).unwrap_or(false) {
+        bail!("output directory `{}` is not empty (it may hold an earlier run); choose another --out or remove it", opts.out.display());
+    }
+    let world_bin = binary(&opts.bin_dir, "world")?;
+    let agent_bin = binary(&opts.bin_dir, "agent")?;
+    check_limits(s.robots)?;
+    if !opts.shm.is_dir() {
+        bail!("`{}` does not exist: the multi-process run needs a tmpfs there (or use --in-process)", opts.shm.display());
+    }
+    let setup = s.setup()?;
+    let ns = namespace(opts, s.robots, setup.map.len() as u32)?;
+    let root = ns.create_root()?;
+    // Who owns the namespace, so `harness clean` never touches a live run.
+    crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
+    let mut swarm = Swarm::new(ns.clone(), opts.out.clone());
+
+    let scenario_path = root.join("scenario.toml");
+    std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
+    let spec_path = root.join("agent.json");
+    write_spec(&spec_path, s, &setup, &ns, opts)?;
+
+    let connect = Duration::from_secs(20) + Duration::from_millis(20 * u64::from(s.robots));
+    let started = Instant::now();
+    let mut world_cmd = Command::new(&world_bin);
+    world_cmd
+        .arg("--scenario")
+        .arg(&scenario_path)
+        .arg("--source")
+        .arg(&resolved.source)
+        .arg("--out")
+        .arg(&opts.out)
+        .arg("--namespace")
+        .arg(&ns.id)
+        .arg("--shm")
+        .arg(&ns.shm)
+        .arg("--connect-ms")
+        .arg(connect.as_millis().to_string())
+        .arg("--deadline-ms")
+        .arg(opts.deadline.as_millis().to_string())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    let (world, world_stdin, lines) = start_world(&mut world_cmd)?;
+    let world_pid = world.pid();
+    swarm.world = Some(world);
+    swarm.write_pids();
+
+    // The world's services must exist before robots open them.
+    let mut follow = Follow::new(lines, Progress::new(opts.progress, s.ticks()));
+    match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Ready))? {
+        Waited::Report => {}
+        Waited::Stopped => return interrupted_before_start(swarm),
+        Waited::Timeout => {
+            let msg = format!("the world process (pid {world_pid}) did not get ready within {} s", connect.as_secs());
+            swarm.ended = Some(msg.clone());
+            bail!(msg)
+        }
+    }
+    let launcher = Launcher { bin: agent_bin.clone(), spec: spec_path.clone(), world_pid };
+    for r in 0..s.robots {
+        if stop.load(Ordering::Relaxed) {
+            swarm.write_pids();
+            return interrupted_before_start(swarm);
+        }
+        let proc = launcher.start(r)?;
+        swarm.agents.push(proc);
+    }
+    swarm.launcher = Some(launcher);
+    swarm.write_pids();
+    let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Connected { .. }))? {
+        Waited::Report => started.elapsed(),
+        Waited::Stopped => return interrupted_before_start(swarm),
+        Waited::Timeout => {
+            let msg = format!("the robots did not all connect within {} s", connect.as_secs());
+            swarm.ended = Some(msg.clone());
+            bail!(msg)
+        }
+    };
+    tracing::info!(startup_ms = startup.as_millis() as u64, robots = s.robots, "all robots connected");
+    follow.progress.start();
+
+    // The run itself: follow the world until it says done (or stops).
+    let followed = follow.until_done(&mut swarm, world_pid, world_stdin, stop, s.ticks());
+    follow.progress.finish();
+    let Followed { done, world_rss_kib, agent_rss_kib } = match followed {
+        Ok(followed) => followed,
+        Err(Broken::WorldEnded(failure)) => {
+            swarm.write_processes(Ending { ended: &failure, startup: Some(startup), misses: 0, ticks: None });
+            files::mark_failed(&opts.out, &failure);
+            bail!("{failure}");
+        }
+        Err(Broken::Stuck(failure)) => {
+            // Nothing of a stuck world is worth waiting for (a stopped process cannot even
+            // take SIGTERM): its results so far are on disk.
+            spawn::signal(world_pid, Signal::KILL);
+            swarm.end_all(Duration::from_secs(2));
+            swarm.write_processes(Ending { ended: &failure, startup: Some(startup), misses: 0, ticks: None });
+            files::mark_failed(&opts.out, &failure);
+            bail!("{failure}; every process was ended");
+        }
+    };
+    // The world has written its results; it and the robots now exit on their own.
+    let until = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < until && swarm.world.iter_mut().chain(swarm.agents.iter_mut()).any(|p| !p.poll()) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    swarm.end_all(Duration::from_secs(2));
+    let interrupted = done.ended == Ended::Interrupted;
+    let ended = if interrupted { "interrupted by a signal" } else { "completed" };
+    swarm.write_processes(Ending { ended, startup: Some(startup), misses: done.misses, ticks: Some(done.ticks) });
+    if opts.profile
+        && let Err(e) = files::merge_latency(&swarm.ns.root().join("latency"), &opts.out.join("latency.json"))
+    {
+        tracing::warn!(error = %e, "cannot add the robots' hops to latency.json");
+    }
+    let summary = files::read_summary(&opts.out)?;
+    // Robots that did not end cleanly: the world found those that died during the run
+    // (`summary.lost`); one that failed only at the end is reported here.
+    let unclean: Vec<String> = swarm
+        .agents
+        .iter()
+        .filter(|p| !p.exited_cleanly())
+        .filter(|p| !summary.lost.iter().any(|l| Some(l.robot) == p.robot))
+        .take(5)
+        .map(|p| format!("robot {} {}", p.robot.unwrap_or(0), describe(p.exit)))
+        .collect();
+    if !unclean.is_empty() && !interrupted {
+        bail!("the run completed and its results are in `{}`, but robots did not exit cleanly: {}", opts.out.display(), unclean.join(", "));
+    }
+    drop(swarm);
+    Ok(Outcome { summary, startup, misses: done.misses, ticks: done.ticks, world_rss_kib, agent_rss_kib })
+}
+
+fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {
+    swarm.end_all(Duration::from_secs(2));
+    swarm.write_processes(Ending {
+        ended: "interrupted by a signal before every robot was connected",
+        startup: None,
+        misses: 0,
+        ticks: None,
+    });
+    bail!(Interrupted)
+}
