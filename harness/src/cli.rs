@@ -1,10 +1,10 @@
-//! The command line (clap derive). Each subcommand's arguments live with its module under
-//! `command/`; what several share is here.
+//! The command line (clap derive): `Cli` assembles the subcommands, whose arguments live with
+//! each one's module under `command/` (what several share in `command/mod.rs`). The
+//! dependency runs one way: this file names the commands' `Args`, they never name it.
 
 use clap::{Parser, Subcommand};
 
 use crate::command;
-use scenario::Overrides;
 
 /// Launch and study swarms of mobile sensors holding a distribution in a gyre flow.
 #[derive(Debug, Parser)]
@@ -51,32 +51,4 @@ pub enum Command {
     /// A child of the bench's bare fan-out (started by `harness bench`, not by hand).
     #[command(hide = true)]
     FanoutChild,
-}
-
-/// Which scenario, and what the command line changes in it.
-#[derive(Debug, Clone, clap::Args)]
-pub struct ScenarioArgs {
-    /// A built-in scenario (ring, block, l-shape, passive, baseline, tank) or a TOML file. Default: ring.
-    pub scenario: Option<String>,
-    /// Override the scenario's seed.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Override the number of robots N (built-in patterns are rescaled to it).
-    #[arg(long)]
-    pub robots: Option<u32>,
-    /// Set any scenario field, dotted for nested tables: --set t_end=60 --set controller.T_c=5.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
-    /// Inject a fault (repeatable): KIND:at=TIME plus robots=3,7 | fraction=0.2 | cell=5, and
-    /// for=SECONDS for a stall or restart. Kinds: kill, stall, exit, restart, kill-world,
-    /// sigint, sigterm and the message faults (README, "Faults").
-    /// Example: --fault kill:at=20:fraction=0.2.
-    #[arg(long = "fault", value_name = "FAULT")]
-    pub faults: Vec<String>,
-}
-
-impl ScenarioArgs {
-    pub fn overrides(&self) -> Overrides {
-        Overrides { seed: self.seed, robots: self.robots, set: self.set.clone(), faults: self.faults.clone() }
-    }
 }

@@ -7,6 +7,7 @@ pub mod clean;
 pub mod cli;
 pub mod command;
 pub mod fanout;
+pub mod ftle;
 pub mod inproc;
 pub mod launch;
 pub mod plot;

@@ -3,8 +3,12 @@
 //! spread over the cores, each deterministic by its scenario and seed. A sweep is resumable:
 //! a run whose `summary.json` says `completed` is not run again, and a run cut short is run
 //! again from scratch. `sweep.csv` (a row per run), `aggregate.csv` (a row per point) and
-//! `sweep.json` (the grid and its run directories, for `harness plot`) are written from the
-//! run directories at the end, so they always cover everything done.
+//! `sweep.json` (`SweepIndex`: the grid and its run directories, which `plot` reads back)
+//! are written from the run directories at the end, so they always cover everything done.
+//! `execute` is the whole of it as `harness sweep` and `harness reproduce` run it: the runs,
+//! with a progress display, then the tables.
+//!
+//! It draws nothing: charts of a sweep are `plot`'s, made from these files.
 //!
 //! The sweep file:
 //!
@@ -19,12 +23,13 @@
 //! desired = ["ring", "block"]
 //! ```
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::{Context, bail};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::inproc;
 use scenario::record::{RunDir, Status, Summary};
@@ -213,6 +218,41 @@ fn run_one(job: &Job, stop: &AtomicBool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `sweep.json`: what a sweep ran, written by `harness sweep` beside its tables.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepIndex {
+    pub name: String,
+    /// The grid keys, in order.
+    pub keys: Vec<String>,
+    pub points: Vec<SweepPoint>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepPoint {
+    /// The values of the keys (TOML text).
+    pub values: Vec<String>,
+    /// Run directories (relative to the sweep directory) and their seeds.
+    pub runs: Vec<(u64, String)>,
+}
+
+impl SweepPoint {
+    /// `key = value` for every key, shortened to the last part of each key.
+    pub fn label(&self, keys: &[String]) -> String {
+        keys.iter()
+            .zip(&self.values)
+            .map(|(k, v)| format!("{} = {}", k.rsplit('.').next().unwrap_or(k), v.trim_matches('"')))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// Read a sweep's `sweep.json`.
+pub fn read_index(dir: &Path) -> anyhow::Result<SweepIndex> {
+    let path = dir.join("sweep.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read `{}`", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("`{}` is not a sweep index", path.display()))
+}
+
 /// Write `sweep.csv` and `aggregate.csv` into `out` from the completed runs of `plan`.
 pub fn write_tables(plan: &Plan, out: &Path) -> anyhow::Result<()> {
     let header_keys = plan.keys.join(",");
@@ -254,14 +294,14 @@ pub fn write_tables(plan: &Plan, out: &Path) -> anyhow::Result<()> {
             show(effort)
         ));
     }
-    let index = crate::plot::SweepIndex {
+    let index = SweepIndex {
         name: plan.name.clone(),
         keys: plan.keys.clone(),
         points: plan
             .points
             .iter()
             .enumerate()
-            .map(|(i, values)| crate::plot::SweepPoint {
+            .map(|(i, values)| SweepPoint {
                 values: values.clone(),
                 runs: plan
                     .jobs
@@ -277,6 +317,34 @@ pub fn write_tables(plan: &Plan, out: &Path) -> anyhow::Result<()> {
     std::fs::write(out.join("sweep.csv"), runs).with_context(|| format!("cannot write `{}`", out.join("sweep.csv").display()))?;
     std::fs::write(out.join("aggregate.csv"), agg).with_context(|| format!("cannot write `{}`", out.join("aggregate.csv").display()))?;
     Ok(())
+}
+
+/// Run what `plan` still has to do into `out` on `workers` threads, with a progress bar on a
+/// terminal (plain lines otherwise, nothing if `quiet`), then write the sweep's tables.
+pub fn execute(plan: &Plan, out: &Path, workers: usize, quiet: bool, stop: &AtomicBool) -> anyhow::Result<Done> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
+    let todo = plan.jobs.iter().filter(|j| completed(&j.dir).is_none()).count() as u64;
+    let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
+        let bar = indicatif::ProgressBar::new(todo);
+        let style = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs, ETA {eta}  {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+        bar.set_style(style.progress_chars("=> "));
+        bar
+    });
+    let progress = |done: usize, failed: usize| {
+        if let Some(bar) = &bar {
+            bar.set_position(done as u64);
+            bar.set_message(format!("{failed} failed"));
+        } else if !quiet && (done as u64 == todo || done.is_multiple_of(10)) {
+            eprintln!("harness: sweep `{}` {done}/{todo} runs, {failed} failed", plan.name);
+        }
+    };
+    let done = run(plan, workers, stop, &progress)?;
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    write_tables(plan, out)?;
+    Ok(done)
 }
 
 /// Values as CSV fields: quoted when they hold a comma or a quote.

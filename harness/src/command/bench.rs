@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 
-use crate::cli::ScenarioArgs;
+use super::ScenarioArgs;
 use crate::{bench, fanout, launch};
 use scenario::Overrides;
 

@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 
-use crate::cli::ScenarioArgs;
+use super::ScenarioArgs;
 use std::io::IsTerminal;
 
 use crate::inproc;

@@ -2,7 +2,7 @@
 
 use std::process::ExitCode;
 
-use crate::cli::ScenarioArgs;
+use super::ScenarioArgs;
 use scenario;
 
 #[derive(Debug, Clone, clap::Args)]

@@ -18,7 +18,7 @@ use rand::{RngExt, SeedableRng};
 use scenario::fault::{Fault, FaultKind};
 use serde::Serialize;
 
-use crate::cli::ScenarioArgs;
+use super::ScenarioArgs;
 use crate::launch;
 use scenario::record;
 

@@ -1,8 +1,7 @@
-//! `harness sweep FILE`: run a sweep (`crate::sweep`), resuming what an earlier invocation
-//! left, with a progress bar; `--dry-run` prints the plan.
+//! `harness sweep FILE`: run a sweep (`crate::sweep::execute`), resuming what an earlier
+//! invocation left, with a progress bar; `--dry-run` prints the plan.
 
-use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -64,7 +63,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
     let workers = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let done = execute(&plan, &out, workers, args.quiet, &stop)?;
+    let done = sweep::execute(&plan, &out, workers, args.quiet, &stop)?;
     println!(
         "sweep `{}`: {} run, {} already done, {} failed; tables in {}",
         plan.name,
@@ -84,32 +83,4 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
-}
-
-/// Run what `plan` still has to do into `out` on `workers` threads, with a progress bar on a
-/// terminal (plain lines otherwise, nothing if `quiet`), then write the sweep's tables.
-pub fn execute(plan: &sweep::Plan, out: &Path, workers: usize, quiet: bool, stop: &AtomicBool) -> anyhow::Result<sweep::Done> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
-    let todo = plan.jobs.iter().filter(|j| sweep::completed(&j.dir).is_none()).count() as u64;
-    let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
-        let bar = indicatif::ProgressBar::new(todo);
-        let style = indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs, ETA {eta}  {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
-        bar.set_style(style.progress_chars("=> "));
-        bar
-    });
-    let progress = |done: usize, failed: usize| {
-        if let Some(bar) = &bar {
-            bar.set_position(done as u64);
-            bar.set_message(format!("{failed} failed"));
-        } else if !quiet && (done as u64 == todo || done.is_multiple_of(10)) {
-            eprintln!("harness: sweep `{}` {done}/{todo} runs, {failed} failed", plan.name);
-        }
-    };
-    let done = sweep::run(plan, workers, stop, &progress)?;
-    if let Some(bar) = &bar {
-        bar.finish_and_clear();
-    }
-    sweep::write_tables(plan, out)?;
-    Ok(done)
 }

@@ -7,19 +7,23 @@
 //!   the final RMSE over the grid (`final_rmse`): against the parameter for a one-key grid, or
 //!   as a map over (omega, eps) for an `flow.omega` x `flow.eps` grid;
 //! - a profile (`harness profile`): the hops' latency percentiles, the tick against the swarm
-//!   size and each run's per-tick timeline, in `profile`.
+//!   size and each run's per-tick timeline, in `profile`;
+//! - an FTLE field (`harness ftle`, the report's Case III): a heat map under the cell
+//!   boundaries, in `ftle`.
 //!
-//! Everything is read back from the files a run writes, so a run directory from either mode,
-//! a sweep's or one copied from another machine plots the same.
+//! Everything is read back from the files a run writes (a sweep's index is `crate::sweep`'s
+//! `SweepIndex`), so a run directory from either mode, a sweep's or one copied from another
+//! machine plots the same. Nothing here runs anything or writes results.
 
 pub mod figure;
+pub mod ftle;
 pub mod profile;
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use serde::{Deserialize, Serialize};
 
+use crate::sweep::{self, SweepIndex};
 use figure::{CellValues, GridValues, Lines, MODES, Series, Swarm};
 use scenario::record::Summary;
 use scenario::{self, Overrides, Scenario};
@@ -254,34 +258,6 @@ pub fn controller_label(scenario: &Scenario) -> String {
     }
 }
 
-/// `sweep.json`: what a sweep ran, written by `harness sweep` beside its tables.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SweepIndex {
-    pub name: String,
-    /// The grid keys, in order.
-    pub keys: Vec<String>,
-    pub points: Vec<SweepPoint>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SweepPoint {
-    /// The values of the keys (TOML text).
-    pub values: Vec<String>,
-    /// Run directories (relative to the sweep directory) and their seeds.
-    pub runs: Vec<(u64, String)>,
-}
-
-impl SweepPoint {
-    /// `key = value` for every key, shortened to the last part of each key.
-    pub fn label(&self, keys: &[String]) -> String {
-        keys.iter()
-            .zip(&self.values)
-            .map(|(k, v)| format!("{} = {}", k.rsplit('.').next().unwrap_or(k), v.trim_matches('"')))
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-}
-
 /// The mean over runs of RMSE and effort against time, and the final RMSEs. Runs that did not
 /// complete are left out; the curves cover the times all the completed runs share.
 #[derive(Debug, Clone, Default)]
@@ -298,7 +274,7 @@ impl Mean {
     pub fn of(dirs: &[PathBuf]) -> anyhow::Result<Mean> {
         let mut mean = Mean::default();
         for dir in dirs {
-            let Some(summary) = crate::sweep::completed(dir) else { continue };
+            let Some(summary) = sweep::completed(dir) else { continue };
             let rec = read_record(&dir.join("population.csv"))?;
             if mean.runs == 0 {
                 (mean.t, mean.rmse, mean.effort) = (rec.t.clone(), rec.rmse.clone(), rec.effort.clone());
@@ -343,13 +319,6 @@ pub fn mean_sd(v: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-/// Read a sweep's `sweep.json`.
-pub fn read_sweep(dir: &Path) -> anyhow::Result<SweepIndex> {
-    let path = dir.join("sweep.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read `{}`", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("`{}` is not a sweep index", path.display()))
-}
-
 /// Each point's mean over its completed runs, in the index's order.
 pub fn sweep_means(dir: &Path, index: &SweepIndex) -> anyhow::Result<Vec<Mean>> {
     index.points.iter().map(|p| Mean::of(&p.runs.iter().map(|(_, d)| dir.join(d)).collect::<Vec<_>>())).collect()
@@ -357,7 +326,7 @@ pub fn sweep_means(dir: &Path, index: &SweepIndex) -> anyhow::Result<Vec<Mean>> 
 
 /// Plot a sweep into `<dir>/plots/`.
 pub fn plot_sweep(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let index = read_sweep(dir)?;
+    let index = sweep::read_index(dir)?;
     let means = sweep_means(dir, &index)?;
     draw_sweep(dir, &index, &means)
 }

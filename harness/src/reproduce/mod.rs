@@ -19,8 +19,8 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 
-use crate::plot::{self, Mean, OverTime, SweepIndex, figure};
-use crate::sweep;
+use crate::plot::{self, Mean, OverTime, figure};
+use crate::sweep::{self, SweepIndex};
 
 mod tank;
 
@@ -181,7 +181,7 @@ struct Results {
 
 impl Results {
     fn read(dir: &Path) -> anyhow::Result<Results> {
-        let index = plot::read_sweep(dir)?;
+        let index = sweep::read_index(dir)?;
         let means = plot::sweep_means(dir, &index)?;
         Ok(Results { dir: dir.to_path_buf(), index, means })
     }
@@ -228,7 +228,7 @@ pub fn run(study: &Study, out: &Path, workers: usize, quiet: bool, stop: &Atomic
         if !quiet {
             eprintln!("harness: reproduce: `{name}`, {} runs", plan.jobs.len());
         }
-        let done = crate::command::sweep::execute(&plan, &dir, workers, quiet, stop)?;
+        let done = sweep::execute(&plan, &dir, workers, quiet, stop)?;
         if done.interrupted {
             return Ok(None);
         }
@@ -500,7 +500,7 @@ fn rel(base: &Path, path: &Path) -> String {
 /// The grid point nearest (omega, eps).
 fn centre_point(res: &Results, (omega, eps): (f64, f64)) -> Option<usize> {
     let (ko, ke) = (res.index.keys.iter().position(|k| k == "flow.omega")?, res.index.keys.iter().position(|k| k == "flow.eps")?);
-    let distance = |p: &plot::SweepPoint| {
+    let distance = |p: &sweep::SweepPoint| {
         let o: f64 = p.values[ko].parse().unwrap_or(f64::INFINITY);
         let e: f64 = p.values[ke].parse().unwrap_or(f64::INFINITY);
         ((o - omega) / omega).abs() + ((e - eps) / eps).abs()

@@ -181,7 +181,6 @@ fn mean_ftle(figures: &Path) -> anyhow::Result<Option<std::path::PathBuf>> {
     let params = world::FtleParams::new(121, 121, 0.0, 20.0);
     let field = world::ftle(flow.as_ref(), &params).context("cannot compute the tank's FTLE")?;
     let map = cellmap::CellMap::grid(tank.flow.cols, tank.flow.rows, tank.flow.bounds())?;
-    let drawn =
-        crate::command::ftle::draw(&field, map, "Case III (synthetic tank), temporal mean", ("m", "s"), &figures.join("case3-ftle"))?;
+    let drawn = plot::ftle::draw(&field, map, "Case III (synthetic tank), temporal mean", ("m", "s"), &figures.join("case3-ftle"))?;
     Ok(drawn.into_iter().find(|p| p.extension().is_some_and(|e| e == "png")))
 }
