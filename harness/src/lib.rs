@@ -2,6 +2,7 @@
 //! one module per subcommand under `command/`. `main.rs` only parses arguments, sets up
 //! logging and calls `run`, which tests can call too.
 
+pub mod analysis;
 pub mod bench;
 pub mod clean;
 pub mod cli;
@@ -11,7 +12,9 @@ pub mod ftle;
 pub mod inproc;
 pub mod launch;
 pub mod plot;
+pub mod profile;
 pub mod reproduce;
+pub mod soak;
 pub mod spawn;
 pub mod sweep;
 

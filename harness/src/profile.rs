@@ -1,0 +1,272 @@
+//! The latency profile of the multi-process run: at each swarm size one profiled run (every
+//! hop's histogram, `latency.json`) beside the machine's bare wake-up limit for that size
+//! (`fanout`), gathered into a `Profile` with the machine it ran on; its files
+//! (`profile.json`, and `profile.csv`, a row per size and hop with the machine in its header)
+//! and its table.
+//!
+//! It draws nothing (`plot::profile` draws from the files) and prints nothing: `harness
+//! profile` chooses what to show.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::Context;
+use cellbus::latency::{LatencyReport, Percentiles};
+use cellbus::procstat::Resources;
+use serde::Serialize;
+
+use crate::{fanout, launch};
+use scenario::{Overrides, record};
+
+/// The machine the figures come from.
+#[derive(Debug, Serialize)]
+pub struct Machine {
+    pub cpu: String,
+    pub cores: usize,
+    pub kernel: String,
+}
+
+impl Machine {
+    pub fn here() -> Machine {
+        let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        let cpu = cpuinfo
+            .lines()
+            .find_map(|l| l.strip_prefix("model name"))
+            .map_or("unknown", |v| v.trim_start_matches([' ', '\t', ':']))
+            .to_string();
+        let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").map_or_else(|_| "unknown".to_string(), |k| k.trim().to_string());
+        Machine { cpu, cores: std::thread::available_parallelism().map_or(1, |n| n.get()), kernel }
+    }
+}
+
+/// One swarm size's figures.
+#[derive(Debug, Serialize)]
+pub struct Row {
+    pub robots: u32,
+    pub ticks: u64,
+    pub ticks_per_s: f64,
+    pub startup_s: f64,
+    /// The robots' peak RSS (median), from their own readings; else the harness's sample.
+    pub agent_rss_mib: Option<f64>,
+    /// The world's peak RSS.
+    pub world_rss_mib: Option<f64>,
+    /// Robot-ticks that missed the command deadline.
+    pub misses: u64,
+    /// World and robots' CPU (user + system) per tick, from their first tick, in ms.
+    pub cpu_per_tick_ms: Option<f64>,
+    /// What every process cost (`latency.json`'s `resources`).
+    pub resources: Option<Resources>,
+    /// The bare wake-up limit's tick, in microseconds.
+    pub bare: Percentiles,
+    /// The swarm's tick p50 over the bare limit's.
+    pub ratio_p50: f64,
+    pub hops: std::collections::BTreeMap<String, Percentiles>,
+}
+
+/// `profile.json`.
+#[derive(Debug, Serialize)]
+pub struct Profile {
+    pub scenario: String,
+    pub machine: Machine,
+    pub rows: Vec<Row>,
+}
+
+/// A hop's percentiles from the bare fan-out's tick times (microseconds).
+fn bare_percentiles(tick_us: &[u32]) -> Percentiles {
+    let mut hop = cellbus::latency::Hop::default();
+    for &us in tick_us {
+        hop.record(u64::from(us) * 1000);
+    }
+    hop.percentiles()
+}
+
+/// Profile `scenario` (with `overrides`) at each of `sizes` robots, `ticks` control ticks
+/// per run and per bare fan-out, the runs' directories under `out` (created). None if `stop`
+/// was set (SIGINT, SIGTERM) before every size was done.
+pub fn measure(
+    scenario: Option<&str>,
+    overrides: &Overrides,
+    sizes: &[u32],
+    ticks: u32,
+    out: &Path,
+    stop: &AtomicBool,
+) -> anyhow::Result<Option<Profile>> {
+    let base = scenario::resolve(scenario, overrides)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
+    let mut rows = Vec::new();
+    for &n in sizes {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        let mut overrides = overrides.clone();
+        overrides.robots = Some(n);
+        overrides.set.push(format!("t_end={}", f64::from(ticks) * base.scenario.physics.control_dt()));
+        overrides.set.push("snapshot_every_s=0".into());
+        let resolved = scenario::resolve(scenario, &overrides)?;
+        let dir = out.join(format!("n{n}"));
+        let opts = launch::Options {
+            out: dir.clone(),
+            bin_dir: launch::default_bin_dir(),
+            shm: PathBuf::from("/dev/shm"),
+            deadline: std::time::Duration::from_secs(30),
+            progress: launch::ProgressMode::Quiet,
+            namespace: None,
+            profile: true,
+        };
+        let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
+        if o.summary.status != record::Status::Completed {
+            return Ok(None);
+        }
+        let latency: LatencyReport = read_json(&dir.join("latency.json"))?;
+        let bare = fanout::measure(n, ticks).with_context(|| format!("the bare fan-out at N = {n} failed"))?;
+        let bare = bare_percentiles(&bare.tick_us);
+        let tick_p50 = latency.hops.get("tick").map_or(f64::NAN, |t| t.p50_us);
+        let mib = |k: Option<u64>| k.map(|k| k as f64 / 1024.0);
+        let resources = latency.resources.clone().filter(|r| r.agents > 0);
+        rows.push(Row {
+            robots: n,
+            ticks: o.summary.ticks,
+            ticks_per_s: o.summary.ticks as f64 / o.summary.wall_s.max(1e-9),
+            startup_s: o.startup.as_secs_f64(),
+            agent_rss_mib: mib(resources.as_ref().map(|r| r.agent_peak_rss_kib_p50).or(o.agent_rss_kib.map(|(median, _)| median))),
+            world_rss_mib: mib(resources.as_ref().map(|r| r.world.peak_rss_kib).or(o.world_rss_kib)),
+            misses: latency.misses,
+            cpu_per_tick_ms: resources.as_ref().map(|r| r.cpu_per_tick_ms),
+            resources,
+            ratio_p50: tick_p50 / bare.p50_us.max(1e-9),
+            bare,
+            hops: latency.hops,
+        });
+    }
+    Ok(Some(Profile { scenario: base.source.clone(), machine: Machine::here(), rows }))
+}
+
+/// Write `profile.json` and `profile.csv` into `out`; their texts.
+pub fn write_files(profile: &Profile, out: &Path) -> anyhow::Result<(String, String)> {
+    let json = serde_json::to_string_pretty(profile)?;
+    let csv = to_csv(profile);
+    write(&out.join("profile.json"), &json)?;
+    write(&out.join("profile.csv"), &csv)?;
+    Ok((json, csv))
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read `{}`", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("`{}` is not what a profiled run writes", path.display()))
+}
+
+fn write(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("cannot write `{}`", path.display()))
+}
+
+/// One row per size and hop (the bare limit as hop `bare`); the machine in `#` lines first.
+pub fn to_csv(p: &Profile) -> String {
+    let mut csv =
+        format!("# scenario: {}\n# cpu: {}\n# cores: {}\n# kernel: {}\n", p.scenario, p.machine.cpu, p.machine.cores, p.machine.kernel);
+    csv.push_str("robots,hop,count,mean_us,p50_us,p90_us,p99_us,p999_us,max_us,ticks_per_s,ratio_p50,misses,cpu_per_tick_ms\n");
+    for r in &p.rows {
+        for (name, h) in r.hops.iter().map(|(n, h)| (n.as_str(), h)).chain(std::iter::once(("bare", &r.bare))) {
+            let _ = writeln!(
+                csv,
+                "{},{name},{},{},{},{},{},{},{},{},{},{},{}",
+                r.robots,
+                h.count,
+                h.mean_us,
+                h.p50_us,
+                h.p90_us,
+                h.p99_us,
+                h.p999_us,
+                h.max_us,
+                r.ticks_per_s,
+                r.ratio_p50,
+                r.misses,
+                r.cpu_per_tick_ms.map_or(String::new(), |c| c.to_string())
+            );
+        }
+    }
+    csv
+}
+
+/// The human table: per size the tick's percentiles, the bare limit, the ratio, and each
+/// hop's p50 and p99 (or only `hop`'s).
+pub fn table(p: &Profile, hop: Option<&str>) -> String {
+    let mut t = format!("profile of `{}` on {} ({} cores, kernel {})\n", p.scenario, p.machine.cpu, p.machine.cores, p.machine.kernel);
+    let _ = writeln!(
+        t,
+        "{:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7} {:>8} {:>9} {:>9} {:>9} {:>7}",
+        "N",
+        "ticks/s",
+        "tick p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "bare p50",
+        "ratio",
+        "start-up",
+        "CPU/tick",
+        "agent RSS",
+        "world RSS",
+        "misses"
+    );
+    let ms = |us: f64| if us < 1000.0 { format!("{us:.1} us") } else { format!("{:.2} ms", us / 1000.0) };
+    let mib = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1} MiB"));
+    for r in &p.rows {
+        let Some(tick) = r.hops.get("tick") else { continue };
+        let _ = writeln!(
+            t,
+            "{:>6} {:>8.0} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6.2}x {:>6.2} s {:>9} {:>9} {:>9} {:>7}",
+            r.robots,
+            r.ticks_per_s,
+            ms(tick.p50_us),
+            ms(tick.p90_us),
+            ms(tick.p99_us),
+            ms(tick.p999_us),
+            ms(tick.max_us),
+            ms(r.bare.p50_us),
+            r.ratio_p50,
+            r.startup_s,
+            r.cpu_per_tick_ms.map_or("-".to_string(), |c| ms(c * 1000.0)),
+            mib(r.agent_rss_mib),
+            mib(r.world_rss_mib),
+            r.misses
+        );
+    }
+    let _ = writeln!(t, "per process (peak RSS; open fds and memory maps at the end; CPU from the first tick):");
+    let _ = writeln!(
+        t,
+        "{:>6} {:>10} {:>9} {:>10} {:>14} {:>12} {:>11} {:>16} {:>16}",
+        "N", "world RSS", "world fds", "world maps", "world CPU u/s", "agent RSS", "agent fds", "agent maps", "agents CPU u/s"
+    );
+    for r in &p.rows {
+        let Some(res) = &r.resources else { continue };
+        let w = &res.world;
+        let _ = writeln!(
+            t,
+            "{:>6} {:>10} {:>9} {:>10} {:>14} {:>12} {:>11} {:>16} {:>16}",
+            r.robots,
+            mib(Some(w.peak_rss_kib as f64 / 1024.0)),
+            w.fds,
+            w.maps,
+            format!("{:.2}/{:.2} s", w.user_s, w.system_s),
+            format!("{:.1}/{:.1} MiB", res.agent_peak_rss_kib_p50 as f64 / 1024.0, res.agent_peak_rss_kib_max as f64 / 1024.0),
+            format!("{}/{}", res.agent_fds_p50, res.agent_fds_max),
+            format!("{}/{}", res.agent_maps_p50, res.agent_maps_max),
+            format!("{:.2}/{:.2} s", res.agents_user_s, res.agents_system_s)
+        );
+    }
+    let _ = writeln!(t, "(agent columns: median/largest over the robots)");
+    let _ = writeln!(t, "per hop, p50 / p99:");
+    let names: Vec<&String> =
+        p.rows.first().map(|r| r.hops.keys().filter(|k| hop.is_none_or(|h| h == k.as_str())).collect()).unwrap_or_default();
+    let _ = writeln!(t, "{:>6} {}", "N", names.iter().map(|n| format!("{n:>22}")).collect::<String>());
+    for r in &p.rows {
+        let cells: String = names
+            .iter()
+            .map(|n| r.hops.get(*n).map_or(format!("{:>22}", "-"), |h| format!("{:>22}", format!("{} / {}", ms(h.p50_us), ms(h.p99_us)))))
+            .collect();
+        let _ = writeln!(t, "{:>6} {cells}", r.robots);
+    }
+    t
+}
