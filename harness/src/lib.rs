@@ -1,6 +1,15 @@
-//! The `harness` binary's library: scenario resolution, the in-process run, output files and
-//! one module per subcommand under `command/`. `main.rs` only parses arguments, sets up
-//! logging and calls `run`, which tests can call too.
+//! The `harness` binary's library: pieces that the subcommands call, and the subcommands.
+//!
+//! The pieces: `launch` (the multi-process run, from spawn to cleanup), `inproc` (the
+//! in-process reference run), `sweep` (plans, resumable parallel runs, their tables),
+//! `reproduce` (the paper's cases and `REPORT.md`), `plot` (charts, read back from the files),
+//! `analysis`, `profile`, `soak`, `ftle` (the FTLE field's files), `bench` and `fanout` (speed),
+//! `clean` (what dead runs left) and `spawn` (how a child is started and signalled). They
+//! never call back into `command/`.
+//!
+//! `command/` has one module per subcommand: its arguments, and a `run` that parses what clap
+//! left as text, calls the pieces and prints; `cli` assembles them. `main.rs` only parses
+//! arguments, sets up logging and calls `run`, which tests can call too.
 
 pub mod analysis;
 pub mod bench;

@@ -157,6 +157,7 @@ fn write_spec(path: &Path, s: &scenario::Scenario, setup: &scenario::Setup, ns: 
 /// The world process, with its stdin (where the harness confirms the faults it carried out)
 /// and its stdout's lines, read on a thread of their own.
 fn start_world(cmd: &mut Command) -> anyhow::Result<(Proc, Option<ChildStdin>, mpsc::Receiver<String>)> {
+    cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
     let mut child = spawn::spawn(cmd).with_context(|| format!("cannot start `{}`", Path::new(cmd.get_program()).display()))?;
     let stdin = child.stdin.take();
     let (tx, lines) = mpsc::channel::<String>();
@@ -197,6 +198,8 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let spec_path = root.join("agent.json");
     write_spec(&spec_path, s, &setup, &ns, opts)?;
 
+    // Connecting has its own limit, longer than the stuck rule's: starting N processes takes
+    // a while on a loaded machine.
     let connect = Duration::from_secs(20) + Duration::from_millis(20 * u64::from(s.robots));
     let started = Instant::now();
     let mut world_cmd = Command::new(&world_bin);
@@ -214,10 +217,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .arg("--connect-ms")
         .arg(connect.as_millis().to_string())
         .arg("--deadline-ms")
-        .arg(opts.deadline.as_millis().to_string())
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
+        .arg(opts.deadline.as_millis().to_string());
     let (world, world_stdin, lines) = start_world(&mut world_cmd)?;
     let world_pid = world.pid();
     swarm.world = Some(world);
@@ -260,7 +260,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     // The run itself: follow the world until it says done (or stops).
     let followed = follow.until_done(&mut swarm, world_pid, world_stdin, stop, s.ticks());
     follow.progress.finish();
-    let Followed { done, world_rss_kib, agent_rss_kib } = match followed {
+    let followed = match followed {
         Ok(followed) => followed,
         Err(Broken::WorldEnded(failure)) => {
             swarm.write_processes(Ending { ended: &failure, startup: Some(startup), misses: 0, ticks: None });
@@ -277,6 +277,14 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             bail!("{failure}; every process was ended");
         }
     };
+    finish(swarm, opts, startup, followed)
+}
+
+/// After the world's `Done`: let every process exit on its own (bounded), end the rest, write
+/// `processes.json` and the robots' hops, and read the results back; a robot that did not
+/// exit cleanly at the end of a completed run is an error.
+fn finish(mut swarm: Swarm, opts: &Options, startup: Duration, followed: Followed) -> anyhow::Result<Outcome> {
+    let Followed { done, world_rss_kib, agent_rss_kib } = followed;
     // The world has written its results; it and the robots now exit on their own.
     let until = Instant::now() + Duration::from_secs(10);
     while Instant::now() < until && swarm.world.iter_mut().chain(swarm.agents.iter_mut()).any(|p| !p.poll()) {
