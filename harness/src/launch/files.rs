@@ -174,3 +174,46 @@ pub(super) fn read_summary(out: &Path) -> anyhow::Result<Summary> {
     let text = std::fs::read_to_string(&path).with_context(|| format!("the world wrote no `{}`", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("cannot read `{}`", path.display()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failure_is_recorded_in_the_summary_and_everything_else_is_kept() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        std::fs::write(dir.path().join("summary.json"), r#"{"status": "running", "ticks": 42}"#).expect("write");
+        mark_failed(dir.path(), "the world process (pid 7) ended early");
+        let text = std::fs::read_to_string(dir.path().join("summary.json")).expect("read");
+        let summary: serde_json::Value = serde_json::from_str(&text).expect("json");
+        assert_eq!(summary["status"], "failed");
+        assert_eq!(summary["ended"], "the world process (pid 7) ended early");
+        assert_eq!(summary["ticks"], 42);
+        assert!(!dir.path().join(".summary.json.tmp").exists());
+    }
+
+    #[test]
+    fn processes_json_lists_every_process_and_how_it_ended() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let processes = vec![
+            ProcessRecord { role: "world", robot: None, pid: 10, exit: Some(ExitRecord::Signal(9)) },
+            ProcessRecord { role: "agent", robot: Some(0), pid: 11, exit: Some(ExitRecord::Code(0)) },
+            ProcessRecord { role: "agent", robot: Some(1), pid: 12, exit: None },
+        ];
+        let ending = Ending { ended: "completed", startup: Some(Duration::from_millis(1500)), misses: 3, ticks: None };
+        write_processes(dir.path(), "gs1x0", ending, processes);
+        let text = std::fs::read_to_string(dir.path().join("processes.json")).expect("read");
+        let file: serde_json::Value = serde_json::from_str(&text).expect("json");
+        assert_eq!(file["namespace"], "gs1x0");
+        assert_eq!(file["startup_ms"], 1500);
+        assert!(file.get("ticks").is_none());
+        let list = file["processes"].as_array().expect("array");
+        assert_eq!(list[0]["exit"]["signal"], 9);
+        assert!(list[0].get("robot").is_none());
+        assert_eq!(list[1]["exit"]["code"], 0);
+        assert!(list[2]["exit"].is_null());
+        // No run directory, no file.
+        write_processes(&dir.path().join("absent"), "gs1x0", ending, Vec::new());
+        assert!(!dir.path().join("absent").exists());
+    }
+}

@@ -332,3 +332,46 @@ impl Progress {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn follow() -> (mpsc::Sender<String>, Follow) {
+        let (tx, rx) = mpsc::channel();
+        (tx, Follow::new(rx, Progress::new(ProgressMode::Quiet, 100)))
+    }
+
+    #[test]
+    fn a_line_that_does_not_decode_is_skipped_and_the_next_report_comes_through() {
+        let (tx, mut f) = follow();
+        for line in ["iceoryx2 says hello", "progress 1 2", "progress 7 100 0.7 3.5"] {
+            tx.send(line.into()).expect("open");
+        }
+        assert_eq!(f.next(Duration::from_secs(60)), Some(Report::Tick { tick: 7, ticks: 100, t: 0.7, rmse: 3.5 }));
+        assert_eq!(f.progress.tick, 7);
+        assert_eq!(f.next(Duration::ZERO), None);
+    }
+
+    #[test]
+    fn silence_beyond_what_is_allowed_is_stuck_and_any_line_allows_stuck_after_again() {
+        let (tx, mut f) = follow();
+        assert_eq!(f.silence, control::STUCK_AFTER);
+        f.expect_silence(Duration::ZERO);
+        std::thread::sleep(Duration::from_millis(2));
+        assert_eq!(f.stuck(), Some(Duration::ZERO));
+        // Even a line the harness does not understand shows the world is alive.
+        tx.send("???".into()).expect("open");
+        assert_eq!(f.next(Duration::ZERO), None);
+        assert_eq!(f.silence, control::STUCK_AFTER);
+    }
+
+    #[test]
+    fn done_carries_the_worlds_figures() {
+        let report = Report::Done { ended: Ended::Interrupted, misses: 4, tick_p50_ms: 1.5, tick_p99_ms: 2.5, tick_max_ms: 9.0 };
+        let done = Done::of(&report).expect("a done");
+        assert_eq!((done.ended, done.misses), (Ended::Interrupted, 4));
+        assert_eq!(done.ticks, TickTimes { p50_ms: 1.5, p99_ms: 2.5, max_ms: 9.0 });
+        assert!(Done::of(&Report::Heartbeat).is_none());
+    }
+}
