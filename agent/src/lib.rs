@@ -6,6 +6,7 @@
 //! `process` is the robot process around it (the `agent` binary): it drives the controller
 //! over `cellbus::ipc`, reading its configuration from an `AgentSpec` (`spec`).
 
+pub mod cli;
 pub mod config;
 pub mod controller;
 pub mod process;

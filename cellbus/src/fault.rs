@@ -27,6 +27,32 @@ pub enum MessageFaultKind {
     Partition,
 }
 
+impl MessageFaultKind {
+    /// Every kind, in the order the README lists them.
+    pub const ALL: [MessageFaultKind; 7] = [
+        MessageFaultKind::DropBids,
+        MessageFaultKind::DelayBids,
+        MessageFaultKind::DuplicateBids,
+        MessageFaultKind::ReorderBids,
+        MessageFaultKind::DropCommands,
+        MessageFaultKind::DelayCommands,
+        MessageFaultKind::Partition,
+    ];
+
+    /// Its name in a scenario and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            MessageFaultKind::DropBids => "drop-bids",
+            MessageFaultKind::DelayBids => "delay-bids",
+            MessageFaultKind::DuplicateBids => "duplicate-bids",
+            MessageFaultKind::ReorderBids => "reorder-bids",
+            MessageFaultKind::DropCommands => "drop-commands",
+            MessageFaultKind::DelayCommands => "delay-commands",
+            MessageFaultKind::Partition => "partition",
+        }
+    }
+}
+
 /// One message fault, resolved for the robots: active over ticks `[from, until)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MessageFault {

@@ -55,6 +55,7 @@ use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 
 use super::names;
+use super::run::Cause;
 use super::wire::WireBid as Bid;
 
 type Srv = ipc::Service;
@@ -62,16 +63,20 @@ type BidsFactory = iceoryx2::service::port_factory::publish_subscribe::PortFacto
 type SetFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, [Bid], ()>;
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Srv>;
 
-/// A cell-bus failure, naming the service.
+/// A cell-bus failure: the service, what could not be done, and iceoryx2's error.
 #[derive(Debug, thiserror::Error)]
-#[error("cell bus `{service}`: {message}")]
+#[error("cell bus `{service}`: {action}")]
 pub struct CellError {
     pub service: String,
-    pub message: String,
+    pub action: String,
+    #[source]
+    pub source: Option<Cause>,
 }
 
-fn err(service: String) -> impl Fn(String) -> CellError {
-    move |message| CellError { service: service.clone(), message }
+/// The error for `action` on `service`, from the cause it gets.
+fn fail<E: std::error::Error + Send + Sync + 'static>(service: &str, action: impl Into<String>) -> impl FnOnce(E) -> CellError {
+    let (service, action) = (service.to_string(), action.into());
+    move |e| CellError { service, action, source: Some(Box::new(e)) }
 }
 
 /// Samples in the auctioneer's set pool. iceoryx2 would reserve the worst case, two per
@@ -92,7 +97,7 @@ fn set_publisher(set: &SetFactory, cell: CellId, robots: usize) -> Result<Publis
         .override_sample_preallocation(|_| SET_SAMPLES)
         .max_loaned_samples(1)
         .create()
-        .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the publisher: {x:?}") })
+        .map_err(fail(&names::cell_set(cell), "cannot create the publisher"))
 }
 
 /// How to reach a cell's bus; sized for a swarm of `robots`, since every robot may crowd into
@@ -152,18 +157,21 @@ impl CellBus {
         cell: CellId,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, Bid, ()>, CellError> {
         let name = names::cell_bids(cell);
-        let e = err(name.clone());
-        node.service_builder(&names::service(&name).map_err(&e)?)
-            .publish_subscribe::<Bid>()
-            .max_publishers(self.robots)
-            .max_subscribers(1)
-            .max_nodes(self.robots + 1)
-            .subscriber_max_buffer_size(2)
-            .subscriber_max_borrowed_samples(1)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|x| e(format!("{x:?}")))
+        node.service_builder(&names::service(&name).map_err(|e| CellError {
+            service: name.clone(),
+            action: e.to_string(),
+            source: None,
+        })?)
+        .publish_subscribe::<Bid>()
+        .max_publishers(self.robots)
+        .max_subscribers(1)
+        .max_nodes(self.robots + 1)
+        .subscriber_max_buffer_size(2)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(fail(&name, "cannot open or create the service"))
     }
 
     fn set(
@@ -172,31 +180,37 @@ impl CellBus {
         cell: CellId,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, [Bid], ()>, CellError> {
         let name = names::cell_set(cell);
-        let e = err(name.clone());
-        node.service_builder(&names::service(&name).map_err(&e)?)
-            .publish_subscribe::<[Bid]>()
-            .max_publishers(1)
-            .max_subscribers(self.robots)
-            .max_nodes(self.robots + 1)
-            .subscriber_max_buffer_size(1)
-            .subscriber_max_borrowed_samples(1)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|x| e(format!("{x:?}")))
+        node.service_builder(&names::service(&name).map_err(|e| CellError {
+            service: name.clone(),
+            action: e.to_string(),
+            source: None,
+        })?)
+        .publish_subscribe::<[Bid]>()
+        .max_publishers(1)
+        .max_subscribers(self.robots)
+        .max_nodes(self.robots + 1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(fail(&name, "cannot open or create the service"))
     }
 
     fn set_ready(&self, node: &Node<Srv>, cell: CellId) -> Result<EventFactory, CellError> {
         let name = names::cell_set_ready(cell);
-        let e = err(name.clone());
-        node.service_builder(&names::service(&name).map_err(&e)?)
-            .event()
-            .max_listeners(self.robots)
-            .max_notifiers(2)
-            .max_nodes(self.robots + 1)
-            .event_id_max_value(1)
-            .open_or_create()
-            .map_err(|x| e(format!("{x:?}")))
+        node.service_builder(&names::service(&name).map_err(|e| CellError {
+            service: name.clone(),
+            action: e.to_string(),
+            source: None,
+        })?)
+        .event()
+        .max_listeners(self.robots)
+        .max_notifiers(2)
+        .max_nodes(self.robots + 1)
+        .event_id_max_value(1)
+        .open_or_create()
+        .map_err(fail(&name, "cannot open or create the service"))
     }
 
     /// Create every cell's services (the world does, once, before any robot starts, so
@@ -217,14 +231,8 @@ impl CellBus {
         let bids = self.bids(node, cell)?;
         let set = self.set(node, cell)?;
         let ready = self.set_ready(node, cell)?;
-        let set_in = set
-            .subscriber_builder()
-            .create()
-            .map_err(|x| CellError { service: names::cell_set(cell), message: format!("cannot create the subscriber: {x:?}") })?;
-        let set_ready = ready
-            .listener_builder()
-            .create()
-            .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the listener: {x:?}") })?;
+        let set_in = set.subscriber_builder().create().map_err(fail(&names::cell_set(cell), "cannot create the subscriber"))?;
+        let set_ready = ready.listener_builder().create().map_err(fail(&names::cell_set_ready(cell), "cannot create the listener"))?;
         Ok(Membership { cell, bids, set, ready, bids_out: std::cell::OnceCell::new(), set_in, set_ready, auctioneer: None })
     }
 
@@ -251,14 +259,11 @@ impl CellBus {
         let bids_in = match member.bids.subscriber_builder().create() {
             Ok(s) => s,
             Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers) => return Ok(false),
-            Err(x) => return Err(CellError { service: names::cell_bids(cell), message: format!("cannot create the subscriber: {x:?}") }),
+            Err(x) => return Err(fail(&names::cell_bids(cell), "cannot create the subscriber")(x)),
         };
         let set_out = set_publisher(&member.set, cell, self.robots)?;
-        let set_ready = member
-            .ready
-            .notifier_builder()
-            .create()
-            .map_err(|x| CellError { service: names::cell_set_ready(cell), message: format!("cannot create the notifier: {x:?}") })?;
+        let set_ready =
+            member.ready.notifier_builder().create().map_err(fail(&names::cell_set_ready(cell), "cannot create the notifier"))?;
         member.auctioneer = Some(Auctioneer { bids_in, set_out, set_ready, set_len: self.robots });
         Ok(true)
     }
@@ -283,7 +288,7 @@ impl Membership {
             .publisher_builder()
             .max_loaned_samples(1)
             .create()
-            .map_err(|x| CellError { service: names::cell_bids(self.cell), message: format!("cannot create the publisher: {x:?}") })?;
+            .map_err(fail(&names::cell_bids(self.cell), "cannot create the publisher"))?;
         Ok(self.bids_out.get_or_init(|| p))
     }
 
@@ -300,9 +305,7 @@ impl Membership {
 
     /// Publish this robot's bid; returns how many auctioneers it reached (1 when all is well).
     pub fn publish(&self, bid: &Bid) -> Result<usize, CellError> {
-        self.bids_out()?
-            .send_copy(*bid)
-            .map_err(|x| CellError { service: names::cell_bids(self.cell), message: format!("cannot send: {x:?}") })
+        self.bids_out()?.send_copy(*bid).map_err(fail(&names::cell_bids(self.cell), "cannot send"))
     }
 
     /// Round `round`'s bid set of this cell, into `out` (cleared first), sorted by robot id.
@@ -312,8 +315,7 @@ impl Membership {
         out.clear();
         let cell = self.cell;
         if let Some(a) = self.auctioneer.as_mut() {
-            let e = err(names::cell_bids(cell));
-            while let Some(sample) = a.bids_in.receive().map_err(|x| e(format!("cannot receive: {x:?}")))? {
+            while let Some(sample) = a.bids_in.receive().map_err(fail(&names::cell_bids(cell), "cannot receive"))? {
                 let bid = *sample.payload();
                 // A robot id beyond the swarm (only a rogue sends one) would not fit the set.
                 if bid.round == round && bid.cell == cell.0 && (bid.robot as usize) < a.set_len {
@@ -322,7 +324,7 @@ impl Membership {
             }
             out.sort_by_key(|b| b.robot);
             out.dedup_by_key(|b| b.robot);
-            let e = err(names::cell_set(cell));
+            let svc = names::cell_set(cell);
             let sample = match a.set_out.loan_slice_uninit(out.len()) {
                 Ok(sample) => sample,
                 // Members still hold every set of the pool (see `SET_SAMPLES`). A new publisher
@@ -331,20 +333,25 @@ impl Membership {
                 Err(LoanError::OutOfMemory) => {
                     tracing::warn!(cell = cell.0, round, "members hold every set of the pool; renewing the set publisher");
                     self.renew_set_publisher()?;
-                    let a = self.auctioneer.as_ref().ok_or_else(|| e("the role was lost while renewing the set publisher".into()))?;
-                    a.set_out.loan_slice_uninit(out.len()).map_err(|x| e(format!("cannot loan {} bids: {x:?}", out.len())))?
+                    let lost = || CellError {
+                        service: svc.clone(),
+                        action: "the role was lost while renewing the set publisher".into(),
+                        source: None,
+                    };
+                    let a = self.auctioneer.as_ref().ok_or_else(lost)?;
+                    a.set_out.loan_slice_uninit(out.len()).map_err(fail(&svc, format!("cannot loan {} bids", out.len())))?
                 }
-                Err(x) => return Err(e(format!("cannot loan {} bids: {x:?}", out.len()))),
+                Err(x) => return Err(fail(&svc, format!("cannot loan {} bids", out.len()))(x)),
             };
-            sample.write_from_slice(out).send().map_err(|x| e(format!("cannot send: {x:?}")))?;
+            sample.write_from_slice(out).send().map_err(fail(&svc, "cannot send"))?;
             if let Some(a) = &self.auctioneer {
-                a.set_ready.notify().map_err(|x| err(names::cell_set_ready(cell))(format!("cannot notify: {x:?}")))?;
+                a.set_ready.notify().map_err(fail(&names::cell_set_ready(cell), "cannot notify"))?;
             }
             return Ok(true);
         }
-        let e = err(names::cell_set(cell));
+        let svc = names::cell_set(cell);
         loop {
-            while let Some(sample) = self.set_in.receive().map_err(|x| e(format!("cannot receive: {x:?}")))? {
+            while let Some(sample) = self.set_in.receive().map_err(fail(&svc, "cannot receive"))? {
                 let bids = sample.payload();
                 if bids.first().is_some_and(|b| b.round == round && b.cell == cell.0) {
                     out.extend_from_slice(bids);
@@ -357,7 +364,7 @@ impl Membership {
             }
             match self.set_ready.timed_wait(|_| {}, (deadline - now).min(Duration::from_millis(50))) {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(x) => return Err(err(names::cell_set_ready(cell))(format!("cannot wait: {x:?}"))),
+                Err(x) => return Err(fail(&names::cell_set_ready(cell), "cannot wait")(x)),
             }
         }
     }

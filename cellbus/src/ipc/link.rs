@@ -24,8 +24,8 @@ use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 use super::clock::{TickClock, Waited};
 use super::names;
 use super::run::RunNamespace;
-use super::run::now_ns;
 use super::run::process_running;
+use super::run::{Cause, now_ns};
 use super::wire::{ToRobotWire as ToRobot, ToWorldKind, ToWorldWire as ToWorld};
 use crate::ids::RobotId;
 use crate::latency::{Hop, WorldHops};
@@ -41,14 +41,33 @@ type Pending = PendingResponse<Srv, ToWorld, (), ToRobot, ()>;
 /// What went wrong on the link; each names the robot or service it concerns.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
-    #[error("iceoryx2 setup: {0}")]
-    Setup(String),
-    #[error("cannot create or open `{service}`: {message}")]
-    Service { service: String, message: String },
-    #[error("cannot send on `{service}`: {message}")]
-    Send { service: String, message: String },
-    #[error("cannot receive on `{service}`: {message}")]
-    Receive { service: String, message: String },
+    /// The run's iceoryx2 configuration, a node or the tick clock cannot be made.
+    #[error("iceoryx2 setup: {what}")]
+    Setup {
+        what: String,
+        #[source]
+        source: Cause,
+    },
+    #[error("cannot create or open `{service}`")]
+    Service {
+        service: String,
+        #[source]
+        source: Cause,
+    },
+    #[error("cannot send on `{service}`")]
+    Send {
+        service: String,
+        #[source]
+        source: Cause,
+    },
+    #[error("cannot receive on `{service}`")]
+    Receive {
+        service: String,
+        #[source]
+        source: Cause,
+    },
+    #[error(transparent)]
+    Cell(#[from] super::cell::CellError),
     #[error("the world did not answer robot {robot} for {waited_ms} ms and its process is gone")]
     WorldGone { robot: u32, waited_ms: u64 },
     #[error("the world's server did not take robot {robot}'s request within {waited_ms} ms")]
@@ -58,19 +77,20 @@ pub enum LinkError {
 }
 
 pub(crate) fn node(ns: &RunNamespace, name: &str) -> Result<Node<Srv>, LinkError> {
-    let config = ns.config().map_err(LinkError::Setup)?;
+    let setup = |what: String| move |e: names::NameError| LinkError::Setup { what, source: Box::new(e) };
+    let config = ns.config().map_err(setup("the run's configuration".into()))?;
     NodeBuilder::new()
-        .name(&names::node(name).map_err(LinkError::Setup)?)
+        .name(&names::node(name).map_err(setup(format!("node `{name}`")))?)
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Srv>()
-        .map_err(|e| LinkError::Setup(format!("cannot create node `{name}`: {e:?}")))
+        .map_err(|e| LinkError::Setup { what: format!("cannot create node `{name}`"), source: Box::new(e) })
 }
 
 /// The one definition of a robot link's settings, used to create (world) and open (robot).
 fn link_service(node: &Node<Srv>, robot: RobotId, create: bool) -> Result<LinkFactory, LinkError> {
     let name = names::robot_link(robot);
-    let service = names::service(&name).map_err(LinkError::Setup)?;
+    let service = names::service(&name).map_err(|e| LinkError::Setup { what: format!("service `{name}`"), source: Box::new(e) })?;
     let builder = node
         .service_builder(&service)
         .request_response::<ToWorld, ToRobot>()
@@ -86,8 +106,9 @@ fn link_service(node: &Node<Srv>, robot: RobotId, create: bool) -> Result<LinkFa
         .max_loaned_requests(1)
         .max_borrowed_responses_per_pending_response(1)
         .enable_fire_and_forget_requests(false);
-    let made = if create { builder.create().map_err(|e| format!("{e:?}")) } else { builder.open().map_err(|e| format!("{e:?}")) };
-    made.map_err(|message| LinkError::Service { service: name, message })
+    let made: Result<LinkFactory, Cause> =
+        if create { builder.create().map_err(|e| Box::new(e) as Cause) } else { builder.open().map_err(|e| Box::new(e) as Cause) };
+    made.map_err(|source| LinkError::Service { service: name, source })
 }
 
 /// The world's end: a server per robot, the cell services, and the tick clock.
@@ -140,19 +161,18 @@ impl WorldLink {
         let mut servers = Vec::with_capacity(ns.robots as usize);
         for r in 0..ns.robots {
             let service = link_service(&node, RobotId(r), true)?;
-            let server = service.server_builder().max_loaned_responses_per_request(1).create().map_err(|e| LinkError::Service {
-                service: names::robot_link(RobotId(r)),
-                message: format!("cannot create the server: {e:?}"),
-            })?;
+            let server = service
+                .server_builder()
+                .max_loaned_responses_per_request(1)
+                .create()
+                .map_err(|e| LinkError::Service { service: names::robot_link(RobotId(r)), source: Box::new(e) })?;
             servers.push(server);
         }
         let held = (0..ns.robots).map(|_| None).collect();
-        let cells = super::cell::CellBus::new(ns.robots)
-            .create_services(&node, ns.cells)
-            .map_err(|e| LinkError::Service { service: e.service, message: e.message })?;
+        let cells = super::cell::CellBus::new(ns.robots).create_services(&node, ns.cells)?;
         let path = clock_path(ns);
-        let clock =
-            TickClock::create(&path).map_err(|e| LinkError::Setup(format!("cannot create the tick clock `{}`: {e}", path.display())))?;
+        let clock = TickClock::create(&path)
+            .map_err(|e| LinkError::Setup { what: format!("cannot create the tick clock `{}`", path.display()), source: Box::new(e) })?;
         clock.expect(ns.robots);
         let pids = vec![0; ns.robots as usize];
         Ok(WorldLink {
@@ -295,9 +315,8 @@ impl WorldLink {
             if self.held[id].is_some() {
                 continue;
             }
-            let request = server
-                .receive()
-                .map_err(|e| LinkError::Receive { service: names::robot_link(RobotId(id as u32)), message: format!("{e:?}") })?;
+            let request =
+                server.receive().map_err(|e| LinkError::Receive { service: names::robot_link(RobotId(id as u32)), source: Box::new(e) })?;
             let Some(request) = request else { continue };
             let message = *request.payload();
             if message.pid != 0 {
@@ -346,7 +365,7 @@ impl WorldLink {
             let Some(message) = self.answers[i] else { continue };
             let Some(request) = slot.take() else { continue };
             let robot = RobotId(i as u32);
-            request.send_copy(message).map_err(|e| LinkError::Send { service: names::robot_link(robot), message: format!("{e:?}") })?;
+            request.send_copy(message).map_err(|e| LinkError::Send { service: names::robot_link(robot), source: Box::new(e) })?;
             answered[i] = true;
         }
         self.clock.wake_all();
@@ -434,10 +453,10 @@ impl RobotLink {
         let client = link_service(&node, robot, false)?
             .client_builder()
             .create()
-            .map_err(|e| LinkError::Service { service: names::robot_link(robot), message: format!("cannot create the client: {e:?}") })?;
+            .map_err(|e| LinkError::Service { service: names::robot_link(robot), source: Box::new(e) })?;
         let path = clock_path(ns);
-        let clock =
-            TickClock::open(&path).map_err(|e| LinkError::Setup(format!("cannot open the tick clock `{}`: {e}", path.display())))?;
+        let clock = TickClock::open(&path)
+            .map_err(|e| LinkError::Setup { what: format!("cannot open the tick clock `{}`", path.display()), source: Box::new(e) })?;
         let seen = clock.now();
         Ok(RobotLink { robot, node, client, pending: None, clock, seen })
     }
@@ -457,11 +476,11 @@ impl RobotLink {
     /// Send a wire message as it is, also one that breaks the protocol (the world's tests
     /// play a rogue robot with it).
     pub fn send_wire(&mut self, wire: ToWorld, connect: Duration) -> Result<(), LinkError> {
-        let send_err = |e: String| LinkError::Send { service: names::robot_link(self.robot), message: e };
+        let send_err = |source: Cause| LinkError::Send { service: names::robot_link(self.robot), source };
         self.pending = None;
         let started = Instant::now();
         let pending = loop {
-            let pending = self.client.send_copy(wire).map_err(|e| send_err(format!("{e:?}")))?;
+            let pending = self.client.send_copy(wire).map_err(|e| send_err(Box::new(e)))?;
             if pending.number_of_server_connections() > 0 {
                 break pending;
             }
@@ -486,9 +505,8 @@ impl RobotLink {
             let waited = self.clock.wait_generation(self.seen, patience.min(WORLD_CHECK));
             let generation = self.clock.now();
             if let Some(pending) = &self.pending
-                && let Some(response) = pending
-                    .receive()
-                    .map_err(|e| LinkError::Receive { service: names::robot_link(self.robot), message: format!("{e:?}") })?
+                && let Some(response) =
+                    pending.receive().map_err(|e| LinkError::Receive { service: names::robot_link(self.robot), source: Box::new(e) })?
             {
                 self.seen = generation;
                 return Ok(*response);

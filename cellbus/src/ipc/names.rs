@@ -40,11 +40,20 @@ pub fn robot_node(robot: RobotId) -> String {
     format!("robot-{}", robot.0)
 }
 
-/// A service name as iceoryx2 takes it. Our names are short ASCII, always valid.
-pub(crate) fn service(name: &str) -> Result<ServiceName, String> {
-    ServiceName::new(name).map_err(|e| format!("bad service name `{name}`: {e:?}"))
+/// A name iceoryx2 does not take (ours are short ASCII, so this means a bug or a bad run id).
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2 does not take the name `{name}`")]
+pub struct NameError {
+    pub name: String,
+    #[source]
+    pub source: super::run::Cause,
 }
 
-pub(crate) fn node(name: &str) -> Result<NodeName, String> {
-    NodeName::new(name).map_err(|e| format!("bad node name `{name}`: {e:?}"))
+/// A service name as iceoryx2 takes it. Our names are short ASCII, always valid.
+pub(crate) fn service(name: &str) -> Result<ServiceName, NameError> {
+    ServiceName::new(name).map_err(|e| NameError { name: name.to_string(), source: Box::new(e) })
+}
+
+pub(crate) fn node(name: &str) -> Result<NodeName, NameError> {
+    NodeName::new(name).map_err(|e| NameError { name: name.to_string(), source: Box::new(e) })
 }

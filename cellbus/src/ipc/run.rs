@@ -12,6 +12,9 @@ use std::path::PathBuf;
 
 use iceoryx2::prelude::*;
 
+/// What an iceoryx2 call failed with, kept as the source of our errors.
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
 /// Where a run's iceoryx2 files live, and the sizes its services are made for.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunNamespace {
@@ -42,13 +45,14 @@ impl RunNamespace {
     }
 
     /// The iceoryx2 configuration every process of the run uses.
-    pub fn config(&self) -> Result<Config, String> {
+    pub fn config(&self) -> Result<Config, super::names::NameError> {
         let mut config = Config::default();
+        let bad = |name: String| move |e| super::names::NameError { name, source: Box::new(e) as Cause };
         let root = format!("{}/", self.root().display());
-        let root = iceoryx2::prelude::Path::new(root.as_bytes()).map_err(|e| format!("bad iceoryx2 root `{root}`: {e:?}"))?;
+        let root = iceoryx2::prelude::Path::new(root.as_bytes()).map_err(bad(root.clone()))?;
         config.global.set_root_path(&root);
         let prefix = self.prefix();
-        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| format!("bad iceoryx2 prefix `{prefix}`: {e:?}"))?;
+        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(bad(prefix.clone()))?;
         config.global.node.cleanup_dead_nodes_on_creation = false;
         config.global.node.cleanup_dead_nodes_on_destruction = false;
         config.global.service.cleanup_dead_nodes_on_open = false;

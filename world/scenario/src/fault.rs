@@ -23,9 +23,9 @@ use serde::{Deserialize, Serialize};
 
 use world::rng::{Purpose, stream};
 
-/// What a fault does to its robots' processes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+/// What a fault does: to its robots' processes, to the run as a whole, or to their messages
+/// (a `cellbus::fault::MessageFaultKind`, declared there once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FaultKind {
     /// SIGKILL: the process is gone; its vehicle drifts with u = 0 from then on.
     Kill,
@@ -43,15 +43,27 @@ pub enum FaultKind {
     /// SIGINT or SIGTERM to the harness itself: the run stops as on Ctrl-C (exit 130).
     Sigint,
     Sigterm,
-    /// Message faults, from `at` until `until` (`cellbus::fault` says what each does).
-    DropBids,
-    DelayBids,
-    DuplicateBids,
-    ReorderBids,
-    DropCommands,
-    DelayCommands,
-    Partition,
+    /// A message fault, from `at` until `until` (`cellbus::fault` says what each does).
+    Message(MessageFaultKind),
 }
+
+/// Every kind's name, as a scenario spells it.
+const KIND_NAMES: [&str; 14] = [
+    "kill",
+    "stall",
+    "exit",
+    "restart",
+    "kill-world",
+    "sigint",
+    "sigterm",
+    "drop-bids",
+    "delay-bids",
+    "duplicate-bids",
+    "reorder-bids",
+    "drop-commands",
+    "delay-commands",
+    "partition",
+];
 
 impl FaultKind {
     pub fn name(self) -> &'static str {
@@ -63,29 +75,31 @@ impl FaultKind {
             FaultKind::KillWorld => "kill-world",
             FaultKind::Sigint => "sigint",
             FaultKind::Sigterm => "sigterm",
-            FaultKind::DropBids => "drop-bids",
-            FaultKind::DelayBids => "delay-bids",
-            FaultKind::DuplicateBids => "duplicate-bids",
-            FaultKind::ReorderBids => "reorder-bids",
-            FaultKind::DropCommands => "drop-commands",
-            FaultKind::DelayCommands => "delay-commands",
-            FaultKind::Partition => "partition",
+            FaultKind::Message(m) => m.name(),
         }
+    }
+
+    /// The kind a name stands for.
+    pub fn from_name(name: &str) -> Option<FaultKind> {
+        let process = [
+            FaultKind::Kill,
+            FaultKind::Stall,
+            FaultKind::Exit,
+            FaultKind::Restart,
+            FaultKind::KillWorld,
+            FaultKind::Sigint,
+            FaultKind::Sigterm,
+        ];
+        process.into_iter().chain(MessageFaultKind::ALL.map(FaultKind::Message)).find(|k| k.name() == name)
     }
 
     /// The message fault it is, if it is one (carried out by the robots' transports, not by
     /// the harness).
     pub fn message(self) -> Option<MessageFaultKind> {
-        Some(match self {
-            FaultKind::DropBids => MessageFaultKind::DropBids,
-            FaultKind::DelayBids => MessageFaultKind::DelayBids,
-            FaultKind::DuplicateBids => MessageFaultKind::DuplicateBids,
-            FaultKind::ReorderBids => MessageFaultKind::ReorderBids,
-            FaultKind::DropCommands => MessageFaultKind::DropCommands,
-            FaultKind::DelayCommands => MessageFaultKind::DelayCommands,
-            FaultKind::Partition => MessageFaultKind::Partition,
-            _ => return None,
-        })
+        match self {
+            FaultKind::Message(m) => Some(m),
+            _ => None,
+        }
     }
 
     /// Whether it ends the robots' processes (for good, but for a restart).
@@ -101,6 +115,19 @@ impl FaultKind {
     /// Whether it takes a duration (`for`).
     pub fn timed(self) -> bool {
         matches!(self, FaultKind::Stall | FaultKind::Restart)
+    }
+}
+
+impl Serialize for FaultKind {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for FaultKind {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<FaultKind, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        FaultKind::from_name(&name).ok_or_else(|| serde::de::Error::unknown_variant(&name, &KIND_NAMES))
     }
 }
 
@@ -182,7 +209,7 @@ impl Fault {
                 bad("robots/fraction/cell", format!("{given} given"), &format!("a {} hits the whole run: give only at", self.kind.name()))
             };
         }
-        if self.kind == FaultKind::Partition && (self.cell.is_none() || given != 1) {
+        if self.kind == FaultKind::Message(MessageFaultKind::Partition) && (self.cell.is_none() || given != 1) {
             return bad("cell", format!("{:?}", self.cell), "a partition cuts off one cell: give cell = id, and no robots or fraction");
         }
         if given != 1 {
