@@ -375,23 +375,7 @@ mod tests {
     use std::sync::{Arc, Condvar, Mutex};
 
     use super::*;
-    use crate::ipc::RunNamespace;
-
-    /// A namespace of this test's own, removed on drop (also when the test fails).
-    struct Scratch(RunNamespace);
-
-    impl Drop for Scratch {
-        fn drop(&mut self) {
-            let _ = self.0.remove();
-        }
-    }
-
-    fn scratch(tag: &str, robots: u32) -> Scratch {
-        let ns = RunNamespace::new(&format!("cbt{}{tag}", std::process::id()), robots, 1);
-        let _ = ns.remove();
-        ns.create_root().expect("root");
-        Scratch(ns)
-    }
+    use crate::ipc::testutil::scratch;
 
     /// A barrier that gives up (panics) after 10 s, so a failing thread cannot hang the test.
     struct Gate {
@@ -426,7 +410,7 @@ mod tests {
     #[test]
     fn racing_members_elect_one_auctioneer_and_all_receive_the_same_sorted_round_set() {
         const P: usize = 8;
-        let ns = scratch("race", 16);
+        let ns = scratch("race", 16, 1);
         let barrier = Arc::new(Gate::new(P));
         let threads: Vec<_> = (0..P)
             .map(|i| {
@@ -467,7 +451,7 @@ mod tests {
     fn the_auctioneer_keeps_publishing_while_members_hold_on_to_old_sets() {
         // Members each holding a set of a different round, more sets than the pool has:
         // the auctioneer still publishes every round, and every set stays readable.
-        let ns = scratch("hold", 16);
+        let ns = scratch("hold", 16, 1);
         let node = crate::ipc::link::node(&ns.0, "n").expect("node");
         let bus = CellBus::new(16);
         let mut auctioneer = bus.join(&node, CellId(0)).expect("join");
@@ -495,7 +479,7 @@ mod tests {
 
     #[test]
     fn the_role_is_free_again_once_its_holder_leaves() {
-        let ns = scratch("free", 4);
+        let ns = scratch("free", 4, 1);
         let node = crate::ipc::link::node(&ns.0, "n").expect("node");
         let bus = CellBus::new(4);
         let mut a = bus.join(&node, CellId(0)).expect("join");

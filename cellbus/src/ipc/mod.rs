@@ -29,3 +29,25 @@ pub use cell::{CellBus, CellError, Membership};
 pub use link::{LinkError, RobotLink, WorldLink};
 pub use run::{Limits, ProcessWatch, RunNamespace, init_logging, now_ns, process_alive, process_running};
 pub use wire::{ToRobotKind, ToRobotWire, ToWorldKind, ToWorldWire};
+
+#[cfg(test)]
+pub(crate) mod testutil {
+    use super::RunNamespace;
+
+    /// A namespace of a test's own, removed on drop (also when the test fails).
+    pub(crate) struct Scratch(pub RunNamespace);
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let _ = self.0.remove();
+        }
+    }
+
+    /// A fresh namespace for `robots` robots in `cells` cells, named by the test's `tag`.
+    pub(crate) fn scratch(tag: &str, robots: u32, cells: u32) -> Scratch {
+        let ns = RunNamespace::new(&format!("cbt{}{tag}", std::process::id()), robots, cells);
+        let _ = ns.remove();
+        ns.create_root().expect("root");
+        Scratch(ns)
+    }
+}

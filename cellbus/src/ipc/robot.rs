@@ -225,24 +225,13 @@ pub fn run<C: Decide>(
 mod tests {
     use super::*;
     use crate::ids::RobotId;
-    use crate::ipc::{RunNamespace, WorldLink};
+    use crate::ipc::WorldLink;
+    use crate::ipc::testutil::scratch;
     use crate::testing::{self, Log, ROBOTS};
-
-    /// Removes the namespace however the test ends.
-    struct Scratch(RunNamespace);
-
-    impl Drop for Scratch {
-        fn drop(&mut self) {
-            let _ = self.0.remove();
-        }
-    }
 
     #[test]
     fn the_iceoryx2_transport_passes_the_conformance_suite() {
-        let ns = RunNamespace::new(&format!("conf{}", std::process::id()), ROBOTS, 2);
-        let _ = ns.remove();
-        ns.create_root().expect("root");
-        let scratch = Scratch(ns);
+        let scratch = scratch("conf", ROBOTS, 2);
         let ns = &scratch.0;
         let mut world = WorldLink::create(ns).expect("the world's link");
         let log = Log::default();
