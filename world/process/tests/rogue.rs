@@ -139,3 +139,38 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
     assert_eq!(summary.quarantined.iter().map(|q| q.robot.0).collect::<Vec<_>>(), [1]);
     assert!(stats.misses >= 10, "only {} misses", stats.misses);
 }
+
+#[test]
+fn a_robot_of_another_protocol_version_is_refused_naming_both_versions() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let resolved =
+        resolve(Some("ring"), &Overrides { robots: Some(1), set: vec!["t_end=1".into()], ..Overrides::default() }).expect("scenario");
+    let ns = RunNamespace::new(&format!("version{}", std::process::id()), 1, 16);
+    let _ = ns.remove();
+    ns.create_root().expect("root");
+    let cleanup = Cleanup(ns.clone());
+    let stop = AtomicBool::new(false);
+    let result = std::thread::scope(|scope| {
+        let world = scope.spawn(|| {
+            // The connect deadline is a watchdog: the old robot says hello at once.
+            let deadlines = Deadlines { connect: Duration::from_secs(60), command: Duration::from_millis(100) };
+            run_world(&resolved.scenario, "ring", &dir.path().join("r"), &ns, deadlines, &stop, &mut Quiet)
+        });
+        std::thread::sleep(Duration::from_millis(300));
+        let mut link = RobotLink::open(&ns, RobotId(0)).expect("link");
+        let hello = WireCommand { tick: 0, sent_ns: 0, robot: 0, mode: 0, u: [0.0; 2] };
+        let old = ToWorldWire {
+            kind: ToWorldKind::Hello as u32,
+            pid: std::process::id(),
+            version: PROTOCOL_VERSION - 1,
+            _pad: 0,
+            command: hello,
+        };
+        link.send_wire(old, Duration::from_secs(10)).expect("hello");
+        world.join()
+    });
+    drop(cleanup);
+    let error = result.expect("the world panicked").expect_err("the world must refuse the robot");
+    let text = error.to_string();
+    assert!(text.contains(&format!("version {}", PROTOCOL_VERSION - 1)) && text.contains(&format!("speaks {PROTOCOL_VERSION}")), "{text}");
+}
