@@ -1,8 +1,8 @@
 //! Faults as data: a scenario's `[[fault]]` tables (or the command line's `--fault`), each a
 //! kind, a simulation time and the robots it hits. The world resolves a fault's robots and
 //! the tick it happens at; the harness, which owns the processes, carries it out (see
-//! `world::swarm` for the exchange), and the in-process run plays the same schedule on its
-//! controllers. What happened is reported in `summary.json`'s `faults`.
+//! `world_process::driver`'s `Host` for the exchange), and the in-process run plays the same
+//! schedule on its robot sides. What happened is reported in `summary.json`'s `faults`.
 //!
 //! ```toml
 //! [[fault]]

@@ -44,7 +44,7 @@ pub struct Scenario {
     pub noise: NoiseConfig,
     pub physics: PhysicsConfig,
     pub controller: ControllerConfig,
-    /// Faults to inject, in `[[fault]]` tables (see `world::fault`). Default none.
+    /// Faults to inject, in `[[fault]]` tables (see `scenario::fault`). Default none.
     #[serde(rename = "fault", skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<crate::fault::Fault>,
 }
