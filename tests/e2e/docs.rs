@@ -91,6 +91,7 @@ fn crate_graph() -> std::collections::BTreeMap<String, Vec<String>> {
 /// The layers, bottom first: a crate may depend only on crates of lower layers.
 const LAYERS: &[&[&str]] = &[
     &["cellmap"],
+    &["protocol"],
     &["cellbus"],
     &["world", "agent"],
     &["flowdata"],
@@ -130,4 +131,8 @@ fn the_crates_are_layered_top_to_bottom_and_only_cellbus_uses_iceoryx2() {
     };
     assert!(!reaches("agent", "world"), "agent reaches world");
     assert!(!reaches("world", "agent"), "world reaches agent");
+    // The pure core and the readers of records compile no iceoryx2 at all.
+    for pure in ["world", "flowdata", "protocol"] {
+        assert!(!reaches(pure, "cellbus"), "`{pure}` reaches cellbus, and with it iceoryx2");
+    }
 }

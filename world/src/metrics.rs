@@ -5,8 +5,8 @@
 
 use std::collections::BTreeMap;
 
-use cellbus::CellId;
-use cellbus::Schedule;
+use protocol::CellId;
+use protocol::Schedule;
 use serde::{Deserialize, Serialize};
 
 use crate::world::{RobotStatus, World};

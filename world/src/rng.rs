@@ -2,7 +2,7 @@
 //! noise does not depend on how many robots there are or in which order they are processed:
 //! the same seed gives bit-identical runs in every mode.
 
-use cellbus::RobotId;
+use protocol::RobotId;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 

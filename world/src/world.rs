@@ -9,8 +9,8 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use cellbus::{CellId, RobotId, Sample};
 use cellmap::{CellMap, Point};
+use protocol::{CellId, RobotId, Sample};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};

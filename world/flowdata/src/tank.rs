@@ -171,7 +171,7 @@ impl TankParams {
         let sd = self.noise * self.peak_speed;
         for k in 0..self.frames() {
             let t = k as f64 / self.rate_hz;
-            let mut rng = stream(self.seed, cellbus::RobotId(k as u32), Purpose::TankNoise);
+            let mut rng = stream(self.seed, protocol::RobotId(k as u32), Purpose::TankNoise);
             let mut u = Vec::with_capacity(n * n);
             let mut v = Vec::with_capacity(n * n);
             let mut flag = Vec::with_capacity(n * n);

@@ -7,7 +7,7 @@
 //! ```toml
 //! [[fault]]
 //! kind = "kill"      # kill, stall, exit, restart; kill-world, sigint, sigterm (the run as a
-//!                    # whole: no robots); or a message fault (see `cellbus::fault`)
+//!                    # whole: no robots); or a message fault (see `protocol::fault`)
 //! at = 20.0          # simulation time; the fault happens before the first tick at or after it
 //! fraction = 0.2     # or robots = [3, 7], or cell = 5 (the robots in that cell at `at`)
 //! # for = 5.0        # stall: seconds of wall time stopped; restart: seconds until the new process
@@ -16,15 +16,15 @@
 //! On the command line the same fault is `--fault kill:at=20:fraction=0.2`, and
 //! `--fault stall:at=30:robots=3,7:for=5`.
 
-use cellbus::fault::{MessageFault, MessageFaultKind, MessageFaults};
-use cellbus::{CellId, RobotId};
+use protocol::fault::{MessageFault, MessageFaultKind, MessageFaults};
+use protocol::{CellId, RobotId};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use world::rng::{Purpose, stream};
 
 /// What a fault does: to its robots' processes, to the run as a whole, or to their messages
-/// (a `cellbus::fault::MessageFaultKind`, declared there once).
+/// (a `protocol::fault::MessageFaultKind`, declared there once).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FaultKind {
     /// SIGKILL: the process is gone; its vehicle drifts with u = 0 from then on.
@@ -43,7 +43,7 @@ pub enum FaultKind {
     /// SIGINT or SIGTERM to the harness itself: the run stops as on Ctrl-C (exit 130).
     Sigint,
     Sigterm,
-    /// A message fault, from `at` until `until` (`cellbus::fault` says what each does).
+    /// A message fault, from `at` until `until` (`protocol::fault` says what each does).
     Message(MessageFaultKind),
 }
 

@@ -14,8 +14,8 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use cellbus::Schedule;
-use cellbus::{Mode, RobotId};
+use protocol::Schedule;
+use protocol::{Mode, RobotId};
 use serde::{Deserialize, Serialize};
 
 use crate::scenario::Scenario;

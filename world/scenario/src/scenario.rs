@@ -10,8 +10,8 @@ use std::sync::Arc;
 
 use crate::FlowConfig;
 use agent::ControllerConfig;
-use cellbus::Schedule;
 use cellmap::{CellMap, Pattern};
+use protocol::Schedule;
 use serde::{Deserialize, Serialize};
 use world::{Initial, NoiseConfig, PhysicsConfig};
 
@@ -569,10 +569,10 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
     non_negative("controller.baseline.kd", c.baseline.kd)?;
     if let Err(e) = Schedule::new(c.t_a, c.t_c, control_dt) {
         return Err(match e {
-            cellbus::ScheduleError::AuctionPeriod { .. } => {
+            protocol::ScheduleError::AuctionPeriod { .. } => {
                 bad("controller.T_a", &c.t_a, &format!("must be a whole number of at least two control periods ({control_dt})"))
             }
-            cellbus::ScheduleError::ActuationWindow { .. } => {
+            protocol::ScheduleError::ActuationWindow { .. } => {
                 bad("controller.T_c", &c.t_c, &format!("must lie in [0, controller.T_a = {}]", c.t_a))
             }
         });

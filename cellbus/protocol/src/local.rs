@@ -16,7 +16,7 @@ use cellmap::CellId;
 
 use crate::ids::RobotId;
 use crate::msg::Bid;
-use crate::protocol::{Action, Decide, Event, Gone, RobotSide, ToRobot, ToWorld, TransportError, WorldTransport};
+use crate::tick::{Action, Decide, Event, Gone, RobotSide, ToRobot, ToWorld, TransportError, WorldTransport};
 
 /// Bids posted during one tick, grouped by cell, handed out at the next tick.
 #[derive(Debug, Clone)]

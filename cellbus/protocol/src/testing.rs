@@ -25,8 +25,8 @@ use cellmap::{CellId, CellMap, Rect};
 use crate::fault::{MessageFault, MessageFaultKind, MessageFaults};
 use crate::ids::RobotId;
 use crate::msg::{Bid, Command, Mode, Sample};
-use crate::protocol::{Decide, Decision, PROTOCOL_VERSION, RobotSide, ToRobot, ToWorld, WorldTransport};
 use crate::schedule::Schedule;
+use crate::tick::{Decide, Decision, PROTOCOL_VERSION, RobotSide, ToRobot, ToWorld, WorldTransport};
 
 pub const ROBOTS: u32 = 6;
 pub const TICKS: u64 = 7;
@@ -122,7 +122,7 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
         }
         _ => false,
     };
-    let fail = |e: crate::protocol::TransportError| e.to_string();
+    let fail = |e: crate::tick::TransportError| e.to_string();
     let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, hello).map_err(fail)?;
     versions.sort_unstable();
     if missing > 0 || versions != (0..ROBOTS).map(|r| (r, PROTOCOL_VERSION)).collect::<Vec<_>>() {
