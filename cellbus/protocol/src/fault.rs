@@ -40,7 +40,7 @@ impl MessageFaultKind {
     ];
 
     /// Its name in a scenario and on the command line.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             MessageFaultKind::DropBids => "drop-bids",
             MessageFaultKind::DelayBids => "delay-bids",

@@ -47,26 +47,36 @@ pub enum FaultKind {
     Message(MessageFaultKind),
 }
 
-/// Every kind's name, as a scenario spells it.
-const KIND_NAMES: [&str; 14] = [
-    "kill",
-    "stall",
-    "exit",
-    "restart",
-    "kill-world",
-    "sigint",
-    "sigterm",
-    "drop-bids",
-    "delay-bids",
-    "duplicate-bids",
-    "reorder-bids",
-    "drop-commands",
-    "delay-commands",
-    "partition",
-];
+/// Every kind, the process and run faults first.
+const KINDS: [FaultKind; 14] = {
+    let mut kinds = [FaultKind::Kill; 14];
+    let process = [FaultKind::Stall, FaultKind::Exit, FaultKind::Restart, FaultKind::KillWorld, FaultKind::Sigint, FaultKind::Sigterm];
+    let mut i = 0;
+    while i < process.len() {
+        kinds[i + 1] = process[i];
+        i += 1;
+    }
+    let mut m = 0;
+    while m < MessageFaultKind::ALL.len() {
+        kinds[1 + process.len() + m] = FaultKind::Message(MessageFaultKind::ALL[m]);
+        m += 1;
+    }
+    kinds
+};
+
+/// Every kind's name, as a scenario spells it (for serde's "expected one of" message).
+const KIND_NAMES: [&str; 14] = {
+    let mut names = [""; 14];
+    let mut i = 0;
+    while i < KINDS.len() {
+        names[i] = KINDS[i].name();
+        i += 1;
+    }
+    names
+};
 
 impl FaultKind {
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             FaultKind::Kill => "kill",
             FaultKind::Stall => "stall",
@@ -81,16 +91,7 @@ impl FaultKind {
 
     /// The kind a name stands for.
     pub fn from_name(name: &str) -> Option<FaultKind> {
-        let process = [
-            FaultKind::Kill,
-            FaultKind::Stall,
-            FaultKind::Exit,
-            FaultKind::Restart,
-            FaultKind::KillWorld,
-            FaultKind::Sigint,
-            FaultKind::Sigterm,
-        ];
-        process.into_iter().chain(MessageFaultKind::ALL.map(FaultKind::Message)).find(|k| k.name() == name)
+        KINDS.into_iter().find(|k| k.name() == name)
     }
 
     /// The message fault it is, if it is one (carried out by the robots' transports, not by
