@@ -1,5 +1,7 @@
-//! `cargo bench -p harness`: the default Case I Ring run (N=500, t=450) in-process,
-//! single-threaded, timed over a few runs. Target: under 1 s per run on a 2-core machine.
+//! `cargo bench -p harness`: the default Case I Ring run (N=500, t=450) in-process on every
+//! core, timed over a few runs, beside the arithmetic limit on the same cores (every
+//! robot-substep's eq. (2) and noise, nothing else) and the velocity code's cost per call.
+//! Target: the run within 1.5x of the limit.
 
 fn main() {
     let resolved = match scenario::resolve(None, &scenario::Overrides::default()) {
@@ -9,8 +11,14 @@ fn main() {
             std::process::exit(1);
         }
     };
-    match harness::bench::time_runs(&resolved, 5) {
-        Ok(t) => print!("{}", harness::bench::report(&resolved, &t)),
+    let threads = harness::inproc::all_cores();
+    let measured = harness::bench::time_runs(&resolved, 5, threads).and_then(|runs| {
+        let bare = harness::bench::bare_limit(&resolved, 5, threads)?;
+        let velocity = harness::bench::velocity_ns(&resolved, 3)?;
+        Ok(harness::bench::report_with_limit(&resolved, &runs, &bare, velocity, threads))
+    });
+    match measured {
+        Ok(report) => print!("{report}"),
         Err(e) => {
             eprintln!("bench: {:#}", anyhow::Error::from(e));
             std::process::exit(1);

@@ -1,8 +1,14 @@
 //! The in-process speed benchmark, shared by `harness bench` and `cargo bench -p harness`:
-//! times whole runs of a scenario with no output and reports robot-substeps per second.
+//! times whole runs of a scenario with no output and reports robot-substeps per second,
+//! beside the arithmetic limit (`bare_limit`): the same robot-substeps doing nothing but
+//! eq. (2) and the noise.
 
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
+
+use cellmap::Point;
+use rand_distr::{Distribution, StandardNormal};
+use world::rng::{self, Purpose};
 
 use crate::inproc::{self, RunError};
 use scenario::Resolved;
@@ -22,14 +28,14 @@ impl Timing {
     }
 }
 
-/// Run `resolved` `repeat` times, single-threaded, and time each run.
-pub fn time_runs(resolved: &Resolved, repeat: u32) -> Result<Vec<Timing>, RunError> {
+/// Run `resolved` `repeat` times on `threads` threads, and time each run.
+pub fn time_runs(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec<Timing>, RunError> {
     let s = &resolved.scenario;
     let stop = AtomicBool::new(false);
     (0..repeat.max(1))
         .map(|_| {
             let start = Instant::now();
-            let summary = inproc::run_in_process(s, &resolved.source, &mut NullSink, &stop)?;
+            let summary = inproc::run_in_process(s, &resolved.source, threads, &mut NullSink, &stop)?;
             let wall_s = start.elapsed().as_secs_f64();
             let robot_substeps = u64::from(s.robots) * summary.ticks * u64::from(s.physics.substeps);
             Ok(Timing { wall_s, robot_substeps, rmse_final: summary.rmse_final })
@@ -37,15 +43,115 @@ pub fn time_runs(resolved: &Resolved, repeat: u32) -> Result<Vec<Timing>, RunErr
         .collect()
 }
 
+/// The arithmetic limit of a run: every robot-substep of `resolved` evaluates the run's own
+/// flow (`Flow::velocity`, eq. (2) for the multi-gyre) and draws the noise of the run's own
+/// streams, integrated with one Euler step, on `threads` threads (robots split evenly, no
+/// other work, no synchronisation), `repeat` times. A run cannot be faster than this.
+pub fn bare_limit(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec<Timing>, RunError> {
+    let s = &resolved.scenario;
+    let setup = s.setup()?;
+    let flow = s.build_flow()?;
+    let start: Vec<[f64; 2]> = setup.world.state().vehicles.iter().map(|v| v.pos).collect();
+    let ticks = s.ticks();
+    let (dt, substeps) = (s.physics.dt_s, s.physics.substeps);
+    let control_dt = s.physics.control_dt();
+    let k = s.noise.step_scale(dt);
+    let threads = threads.max(1);
+    let per = start.len().div_ceil(threads).max(1);
+    Ok((0..repeat.max(1))
+        .map(|_| {
+            let began = Instant::now();
+            let sum: f64 = std::thread::scope(|scope| {
+                let handles: Vec<_> = start
+                    .chunks(per)
+                    .enumerate()
+                    .map(|(c, chunk)| {
+                        let flow = &*flow;
+                        scope.spawn(move || {
+                            let mut sum = 0.0;
+                            for (j, &pos) in chunk.iter().enumerate() {
+                                let id = cellbus::RobotId((c * per + j) as u32);
+                                let mut noise = rng::stream(s.seed, id, Purpose::FlowNoise);
+                                let mut p = Point::new(pos[0], pos[1]);
+                                for tick in 0..ticks {
+                                    let t0 = tick as f64 * control_dt;
+                                    for step in 0..substeps {
+                                        let f = flow.velocity(p, t0 + f64::from(step) * dt);
+                                        let nx: f64 = StandardNormal.sample(&mut noise);
+                                        let ny: f64 = StandardNormal.sample(&mut noise);
+                                        p += f * dt + Point::new(nx, ny) * k;
+                                    }
+                                }
+                                sum += p.x + p.y;
+                            }
+                            sum
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap_or(f64::NAN)).sum()
+            });
+            let wall_s = began.elapsed().as_secs_f64();
+            let robot_substeps = start.len() as u64 * ticks * u64::from(substeps);
+            // The positions' sum keeps the loop from being optimised away.
+            Timing { wall_s, robot_substeps, rmse_final: sum }
+        })
+        .collect())
+}
+
+/// The cost of the run's velocity code alone: nanoseconds per `Flow::velocity` call, on one
+/// thread, over the run's initial positions at the first `ticks` control times (best of
+/// `repeat`).
+pub fn velocity_ns(resolved: &Resolved, repeat: u32) -> Result<f64, RunError> {
+    let s = &resolved.scenario;
+    let setup = s.setup()?;
+    let flow = s.build_flow()?;
+    let points: Vec<Point> = setup.world.state().vehicles.iter().map(|v| Point::new(v.pos[0], v.pos[1])).collect();
+    let control_dt = s.physics.control_dt();
+    let calls = 4_000_000usize;
+    let rounds = calls.div_ceil(points.len().max(1));
+    let mut best = f64::INFINITY;
+    for _ in 0..repeat.max(1) {
+        let began = Instant::now();
+        let mut sum = Point::new(0.0, 0.0);
+        for round in 0..rounds {
+            let t = round as f64 * control_dt;
+            for p in &points {
+                sum += flow.velocity(*p, t);
+            }
+        }
+        let ns = began.elapsed().as_secs_f64() * 1e9 / (rounds * points.len()).max(1) as f64;
+        // The sum keeps the loop from being optimised away.
+        best = best.min(if sum.x.is_nan() { f64::INFINITY } else { ns });
+    }
+    Ok(best)
+}
+
+/// The report of the in-process runs beside the arithmetic limit on the same threads.
+pub fn report_with_limit(resolved: &Resolved, runs: &[Timing], bare: &[Timing], velocity_ns: f64, threads: usize) -> String {
+    let median = |t: &[Timing]| {
+        let mut w: Vec<f64> = t.iter().map(|t| t.wall_s).collect();
+        w.sort_by(f64::total_cmp);
+        w[w.len() / 2]
+    };
+    let (run, limit) = (median(runs), median(bare));
+    let rate = |t: &[Timing], wall: f64| t[0].robot_substeps as f64 / wall / 1e6;
+    format!(
+        "{}bare limit (eq. (2) + noise only, {threads} threads): wall median {limit:.3} s, {:.1} M robot-substeps/s; the run takes {:.2}x the limit\nvelocity code alone: {velocity_ns:.1} ns per call (one thread)\n",
+        report(resolved, runs, threads),
+        rate(bare, limit),
+        run / limit,
+    )
+}
+
 /// The report lines for a set of timings.
-pub fn report(resolved: &Resolved, timings: &[Timing]) -> String {
+pub fn report(resolved: &Resolved, timings: &[Timing], threads: usize) -> String {
     let s = &resolved.scenario;
     let mut walls: Vec<f64> = timings.iter().map(|t| t.wall_s).collect();
     walls.sort_by(f64::total_cmp);
     let best = timings.iter().map(Timing::per_second).fold(0.0, f64::max);
     let median = walls[walls.len() / 2];
     format!(
-        "{} in-process: N = {}, t_end = {}, {} runs: wall median {:.3} s (min {:.3}, max {:.3}), {:.1} M robot-substeps/s best, final RMSE {:.2}\n",
+        "{} in-process ({threads} threads): N = {}, t_end = {}, {} runs: wall median {:.3} s (min {:.3}, max {:.3}), {:.1} M robot-substeps/s best, final RMSE {:.2}\n",
         resolved.source,
         s.robots,
         s.t_end,

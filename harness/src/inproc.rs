@@ -36,6 +36,13 @@ pub enum RunError {
     /// The baseline's plan cannot be made.
     #[error("cannot plan the baseline's allocation")]
     Plan(#[from] cellmap::AssignError),
+    /// The worker threads cannot be started.
+    #[error("cannot start {threads} worker threads")]
+    Threads {
+        threads: usize,
+        #[source]
+        source: rayon::ThreadPoolBuildError,
+    },
     /// The run itself failed; what was written before stays.
     #[error(transparent)]
     Run(#[from] SwarmError),
@@ -113,24 +120,57 @@ impl<'s> Host<LocalSwarm<'s, Controller>> for InProcess<'_> {
     }
 }
 
-/// Run `scenario` in one process, reporting to `sink`; stops early, keeping what it has,
+/// Run `scenario` in one process on `threads` threads (1: on the caller's alone; the results
+/// are the same bits for any number), reporting to `sink`; stops early, keeping what it has,
 /// when `stop` becomes true (checked every 1024 robots, so even a huge tick ends promptly).
 /// `source` names the scenario's origin.
-pub fn run_in_process(scenario: &Scenario, source: &str, sink: &mut dyn Sink, stop: &AtomicBool) -> Result<Summary, RunError> {
-    let scenario::Setup { map, desired, world } = scenario.setup()?;
+pub fn run_in_process(
+    scenario: &Scenario,
+    source: &str,
+    threads: usize,
+    sink: &mut (dyn Sink + Send),
+    stop: &AtomicBool,
+) -> Result<Summary, RunError> {
+    let scenario::Setup { map, desired, mut world } = scenario.setup()?;
+    let pool = pool(threads)?;
+    world.set_pool(pool.clone());
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
     let targets = scenario::plan::targets(scenario.controller.policy, &world, &desired)?;
     let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
     let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults) };
     let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
-    let mut swarm = LocalSwarm::new(sides, map.len(), stop);
+    let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_pool(pool.clone());
     let mut host = InProcess { robots, signalled: false };
     // No deadline binds: every robot answers the moment it is asked.
     let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO };
     let run = Run { scenario, source, deadlines, profile_dir: None };
-    let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
+    // The driver runs on one of the pool's threads, so the parallel steps inside it start
+    // there and the others join in, without handing every step to another thread.
+    let drive = || driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host);
+    let (summary, _) = match &pool {
+        Some(pool) => pool.install(drive)?,
+        None => drive()?,
+    };
     Ok(summary)
+}
+
+/// The threads of one run (None for one: then the caller's thread does everything).
+fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, RunError> {
+    if threads <= 1 {
+        return Ok(None);
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("inproc-{i}"))
+        .build()
+        .map_err(|source| RunError::Threads { threads, source })?;
+    Ok(Some(Arc::new(pool)))
+}
+
+/// Every core of this machine: the default for a single in-process run.
+pub fn all_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
 }
 
 #[cfg(test)]
@@ -163,11 +203,45 @@ mod tests {
     }
 
     fn run(name: &str, robots: u32, set: &[&str]) -> (Summary, Memory) {
-        let overrides = Overrides { robots: Some(robots), set: set.iter().map(|s| (*s).to_string()).collect(), ..Overrides::default() };
+        run_on(name, robots, set, &[], 1)
+    }
+
+    fn run_on(name: &str, robots: u32, set: &[&str], faults: &[&str], threads: usize) -> (Summary, Memory) {
+        let overrides = Overrides {
+            robots: Some(robots),
+            set: set.iter().map(|s| (*s).to_string()).collect(),
+            faults: faults.iter().map(|f| (*f).to_string()).collect(),
+            ..Overrides::default()
+        };
         let r = resolve(Some(name), &overrides).expect("valid scenario");
         let mut sink = Memory::default();
-        let summary = run_in_process(&r.scenario, &r.source, &mut sink, &AtomicBool::new(false)).expect("run");
+        let summary = run_in_process(&r.scenario, &r.source, threads, &mut sink, &AtomicBool::new(false)).expect("run");
         (summary, sink)
+    }
+
+    /// `summary` without its wall-clock figures.
+    fn timeless(summary: &Summary) -> Summary {
+        let mut s = Summary { wall_s: 0.0, ..summary.clone() };
+        s.lost.iter_mut().for_each(|l| l.detected_ms = 0.0);
+        s.faults.iter_mut().for_each(|f| f.detection_ms.iter_mut().for_each(|d| *d = d.map(|_| 0.0)));
+        s
+    }
+
+    #[test]
+    fn any_number_of_threads_gives_the_same_bits() {
+        // Large enough that the world and the robots split into several chunks per thread,
+        // with what reads random streams or the bus out of step: measurement noise, a
+        // time-periodic flow, killed robots and dropped bids.
+        let set = ["t_end=20", "noise.measurement_std=0.2", "flow.eps=3", "flow.omega=0.4"];
+        let faults = ["kill:at=5:fraction=0.1", "drop-bids:at=8:until=12:fraction=0.3:p=0.5"];
+        let (one, rows_one) = run_on("ring", 300, &set, &faults, 1);
+        for threads in [2, 3] {
+            let (many, rows_many) = run_on("ring", 300, &set, &faults, threads);
+            assert_eq!(rows_one.rows, rows_many.rows, "{threads} threads");
+            assert_eq!(timeless(&one), timeless(&many), "{threads} threads");
+        }
+        assert!(!one.lost.is_empty(), "the kill must have hit");
+        assert!(one.faults.iter().all(|f| f.injected), "{:?}", one.faults);
     }
 
     #[test]
@@ -305,7 +379,7 @@ mod tests {
     fn a_stop_request_ends_the_run_early_and_keeps_the_summary() {
         let r = resolve(Some("ring"), &Overrides { robots: Some(10), ..Overrides::default() }).expect("valid");
         let mut sink = Memory::default();
-        let summary = run_in_process(&r.scenario, &r.source, &mut sink, &AtomicBool::new(true)).expect("run");
+        let summary = run_in_process(&r.scenario, &r.source, 1, &mut sink, &AtomicBool::new(true)).expect("run");
         assert_eq!(summary.status, Status::Interrupted);
         assert_eq!(summary.ticks, 0);
         assert_eq!(sink.rows.len(), 1);

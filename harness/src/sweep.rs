@@ -214,7 +214,8 @@ fn run_one(job: &Job, stop: &AtomicBool) -> anyhow::Result<()> {
     }
     let s = &job.resolved.scenario;
     let mut sink = RunDir::create(&job.dir, s, s.cell_map()?.len())?;
-    inproc::run_in_process(s, &job.resolved.source, &mut sink, stop)?;
+    // One thread per run: a sweep's parallelism is across its runs.
+    inproc::run_in_process(s, &job.resolved.source, 1, &mut sink, stop)?;
     Ok(())
 }
 

@@ -119,6 +119,12 @@ pub struct World {
     noise: NoiseConfig,
     physics: PhysicsConfig,
     state: WorldState,
+    /// Each vehicle's flow at the start of the tick, left by `advance` (not state: rebuilt
+    /// from it on demand).
+    flow_at: Vec<FlowAt>,
+    /// Each vehicle's cell after the last period, before transitions are counted.
+    located: Vec<Option<CellId>>,
+    pool: Option<Arc<rayon::ThreadPool>>,
 }
 
 impl World {
@@ -169,7 +175,8 @@ impl World {
             })
             .collect();
         let state = WorldState { seed, tick: 0, vehicles, transitions: BTreeMap::new(), quarantines: Vec::new() };
-        Ok(World { flow, map, noise, physics, state })
+        let n = state.vehicles.len();
+        Ok(World { flow, map, noise, physics, state, flow_at: vec![FlowAt::NONE; n], located: Vec::with_capacity(n), pool: None })
     }
 
     pub fn state(&self) -> &WorldState {
@@ -197,16 +204,30 @@ impl World {
         self.state.tick as f64 * self.control_dt()
     }
 
+    /// Step the vehicles on `pool`'s threads from now on (None: on the caller's thread). The
+    /// results are the same bits for any number of threads: each vehicle's period depends on
+    /// that vehicle alone, and what is gathered (quarantines, transitions) is gathered in
+    /// robot-id order.
+    pub fn set_pool(&mut self, pool: Option<Arc<rayon::ThreadPool>>) {
+        self.pool = pool;
+    }
+
     /// Robot `robot`'s sample for this tick: its own position and the fluid velocity it
     /// measures there. `None` for a quarantined vehicle.
     pub fn sample(&mut self, robot: RobotId) -> Option<Sample> {
         let t = self.time();
         let tick = self.state.tick;
-        let v = self.state.vehicles.get_mut(robot.index())?;
+        let i = robot.index();
+        let v = self.state.vehicles.get_mut(i)?;
         if v.status != RobotStatus::Live {
             return None;
         }
-        let mut flow = self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t);
+        // The flow here and now is also the first physics step's: `advance` left it behind.
+        let at = &mut self.flow_at[i];
+        if at.tick != tick {
+            *at = FlowAt { tick, f: self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t) };
+        }
+        let mut flow = at.f;
         if self.noise.measurement_std > 0.0 {
             let nx: f64 = StandardNormal.sample(&mut v.measurement);
             let ny: f64 = StandardNormal.sample(&mut v.measurement);
@@ -219,70 +240,47 @@ impl World {
     /// robots' entries are ignored). Returns the vehicles quarantined during this period.
     pub fn advance(&mut self, commands: &[[f64; 2]]) -> Vec<Quarantine> {
         let dt = self.physics.dt_s;
-        let control_dt = self.control_dt();
-        let t0 = self.time();
-        let k = self.noise.step_scale(dt);
-        let noisy = k > 0.0;
-        let bounds = self.map.bounds();
-        let reflect = self.physics.boundary == Boundary::Reflect;
         let tick = self.state.tick;
-        let mut quarantined = Vec::new();
-
-        for (i, v) in self.state.vehicles.iter_mut().enumerate() {
-            if v.status != RobotStatus::Live {
-                continue;
-            }
-            let cmd = commands.get(i).copied().unwrap_or([0.0; 2]);
-            let u = Point::new(cmd[0], cmd[1]);
-            let mut reason = None;
-            let speed = u.norm();
-            if speed.is_finite() {
-                let mut p = Point::new(v.pos[0], v.pos[1]);
-                let mut done = 0u32;
-                for s in 0..self.physics.substeps {
-                    let t = t0 + f64::from(s) * dt;
-                    let f = self.flow.velocity(p, t);
-                    if !(f.x.is_finite() && f.y.is_finite()) {
-                        reason = Some(QuarantineReason::NonFiniteFlow);
-                        break;
-                    }
-                    let mut next = p + (f + u) * dt;
-                    if noisy {
-                        let nx: f64 = StandardNormal.sample(&mut v.noise);
-                        let ny: f64 = StandardNormal.sample(&mut v.noise);
-                        next += Point::new(nx, ny) * k;
-                    }
-                    if reflect {
-                        next = physics::reflect(next, bounds);
-                    }
-                    if !(next.x.is_finite() && next.y.is_finite()) {
-                        reason = Some(QuarantineReason::NonFinitePosition);
-                        break;
-                    }
-                    p = next;
-                    done += 1;
-                }
-                // On a failure the vehicle keeps its last finite position, and the effort
-                // of the steps it did make.
-                v.pos = [p.x, p.y];
-                v.effort += if reason.is_none() { speed * control_dt } else { speed * dt * f64::from(done) };
-            } else {
-                // Covers NaN or infinite components and finite ones whose norm overflows.
-                reason = Some(QuarantineReason::NonFiniteCommand);
-            }
-            if let Some(reason) = reason {
-                v.status = RobotStatus::Quarantined { tick, reason };
-                quarantined.push(Quarantine { robot: RobotId(i as u32), tick, t: t0, reason });
-            }
-        }
+        let step = Period {
+            flow: &*self.flow,
+            map: &self.map,
+            dt,
+            control_dt: self.control_dt(),
+            t0: self.time(),
+            t_next: (tick + 1) as f64 * self.control_dt(),
+            k: self.noise.step_scale(dt),
+            bounds: self.map.bounds(),
+            reflect: self.physics.boundary == Boundary::Reflect,
+            substeps: self.physics.substeps,
+            tick,
+        };
+        let n = self.state.vehicles.len();
+        self.located.resize(n, None);
+        let vehicles = &mut self.state.vehicles;
+        let (flow_at, located) = (&mut self.flow_at, &mut self.located);
+        let quarantined: Vec<Quarantine> = match &self.pool {
+            Some(pool) if pool.current_num_threads() > 1 && n >= 2 * MIN_CHUNK => pool.install(|| {
+                use rayon::prelude::*;
+                // A few chunks per thread, so that a thread that was descheduled for a while
+                // holds up less; the split never changes a result.
+                let chunk = n.div_ceil(4 * pool.current_num_threads()).max(MIN_CHUNK);
+                vehicles
+                    .par_chunks_mut(chunk)
+                    .zip(flow_at.par_chunks_mut(chunk))
+                    .zip(located.par_chunks_mut(chunk))
+                    .enumerate()
+                    .map(|(c, ((v, f), l))| step.chunk(c * chunk, v, f, l, commands))
+                    .collect::<Vec<_>>()
+                    .concat()
+            }),
+            _ => step.chunk(0, vehicles, flow_at, located, commands),
+        };
 
         self.state.tick += 1;
-        for v in &mut self.state.vehicles {
+        for (v, &cell) in self.state.vehicles.iter_mut().zip(&self.located) {
             // A quarantined vehicle leaves the count without moving: not a transition.
-            let live = v.status == RobotStatus::Live;
-            let cell = if live { self.map.locate(Point::new(v.pos[0], v.pos[1])) } else { None };
             if cell != v.cell {
-                if live {
+                if v.status == RobotStatus::Live {
                     *self.state.transitions.entry((v.cell, cell)).or_insert(0) += 1;
                 }
                 v.cell = cell;
@@ -290,6 +288,107 @@ impl World {
         }
         self.state.quarantines.extend_from_slice(&quarantined);
         quarantined
+    }
+}
+
+/// The fewest vehicles per unit of parallel work.
+const MIN_CHUNK: usize = 32;
+
+/// The fluid velocity at a vehicle's position at the start of tick `tick` (`u64::MAX`: none
+/// yet). It is needed twice, for the robot's sample and for the first physics step.
+#[derive(Debug, Clone, Copy)]
+struct FlowAt {
+    tick: u64,
+    f: Point,
+}
+
+impl FlowAt {
+    const NONE: FlowAt = FlowAt { tick: u64::MAX, f: Point::new(0.0, 0.0) };
+}
+
+/// What one control period is for every vehicle.
+struct Period<'a> {
+    flow: &'a dyn Flow,
+    map: &'a CellMap,
+    dt: f64,
+    control_dt: f64,
+    t0: f64,
+    t_next: f64,
+    k: f64,
+    bounds: cellmap::Rect,
+    reflect: bool,
+    substeps: u32,
+    tick: u64,
+}
+
+impl Period<'_> {
+    /// The period of the vehicles `first..` of one chunk: each one's flow for the next tick
+    /// and its cell after the period land in `flow_at` and `located`; returns the quarantines.
+    fn chunk(
+        &self,
+        first: usize,
+        vehicles: &mut [Vehicle],
+        flow_at: &mut [FlowAt],
+        located: &mut [Option<CellId>],
+        commands: &[[f64; 2]],
+    ) -> Vec<Quarantine> {
+        let mut quarantined = Vec::new();
+        for (j, ((v, at), cell)) in vehicles.iter_mut().zip(flow_at).zip(located).enumerate() {
+            let i = first + j;
+            if v.status == RobotStatus::Live {
+                let cmd = commands.get(i).copied().unwrap_or([0.0; 2]);
+                if let Some(reason) = self.vehicle(v, at, cmd) {
+                    v.status = RobotStatus::Quarantined { tick: self.tick, reason };
+                    quarantined.push(Quarantine { robot: RobotId(i as u32), tick: self.tick, t: self.t0, reason });
+                }
+            }
+            *cell = if v.status == RobotStatus::Live { self.map.locate(Point::new(v.pos[0], v.pos[1])) } else { None };
+        }
+        quarantined
+    }
+
+    /// One vehicle's period: `substeps` physics steps of the flow plus `cmd` plus the noise,
+    /// then the walls. Why it was quarantined, if it was.
+    fn vehicle(&self, v: &mut Vehicle, at: &mut FlowAt, cmd: [f64; 2]) -> Option<QuarantineReason> {
+        let u = Point::new(cmd[0], cmd[1]);
+        let speed = u.norm();
+        if !speed.is_finite() {
+            // Covers NaN or infinite components and finite ones whose norm overflows.
+            return Some(QuarantineReason::NonFiniteCommand);
+        }
+        let mut reason = None;
+        let mut p = Point::new(v.pos[0], v.pos[1]);
+        let mut done = 0u32;
+        for s in 0..self.substeps {
+            let f = if s == 0 && at.tick == self.tick { at.f } else { self.flow.velocity(p, self.t0 + f64::from(s) * self.dt) };
+            if !(f.x.is_finite() && f.y.is_finite()) {
+                reason = Some(QuarantineReason::NonFiniteFlow);
+                break;
+            }
+            let mut next = p + (f + u) * self.dt;
+            if self.k > 0.0 {
+                let nx: f64 = StandardNormal.sample(&mut v.noise);
+                let ny: f64 = StandardNormal.sample(&mut v.noise);
+                next += Point::new(nx, ny) * self.k;
+            }
+            if self.reflect {
+                next = physics::reflect(next, self.bounds);
+            }
+            if !(next.x.is_finite() && next.y.is_finite()) {
+                reason = Some(QuarantineReason::NonFinitePosition);
+                break;
+            }
+            p = next;
+            done += 1;
+        }
+        // On a failure the vehicle keeps its last finite position, and the effort of the steps
+        // it did make.
+        v.pos = [p.x, p.y];
+        v.effort += if reason.is_none() { speed * self.control_dt } else { speed * self.dt * f64::from(done) };
+        if reason.is_none() {
+            *at = FlowAt { tick: self.tick + 1, f: self.flow.velocity(p, self.t_next) };
+        }
+        reason
     }
 }
 

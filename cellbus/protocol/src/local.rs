@@ -9,6 +9,7 @@
 //! sees the same set and decides consistently, with no coordinator. Bids are delivered in
 //! robot-id order, so even an order-sensitive consumer sees the same thing in every mode.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
@@ -55,10 +56,11 @@ impl LocalBus {
     }
 }
 
-/// N robots in one thread: each robot's `RobotSide` is stepped the moment the world answers
-/// it, its messages are held for the world as a process's requests would be, and its bids go
-/// through one `LocalBus`. A robot whose side was ended (`end`) is gone, as a dead process:
-/// the world finds it when it waits for it.
+/// N robots in one process: the world answers every robot, then each robot's `RobotSide` is
+/// stepped with its answer (on a thread pool's threads when given one, `with_pool`), its
+/// messages are held for the world as a process's requests would be, and its bids go through
+/// one `LocalBus`, in robot-id order whatever the threads. A robot whose side was ended
+/// (`end`) is gone, as a dead process: the world finds it when it waits for it.
 #[derive(Debug)]
 pub struct LocalSwarm<'s, C> {
     sides: Vec<Option<RobotSide<C>>>,
@@ -67,8 +69,9 @@ pub struct LocalSwarm<'s, C> {
     /// What each robot sent and the world has not taken yet.
     sent: Vec<Option<ToWorld>>,
     bus: LocalBus,
-    /// The set handed to a robot: as an auctioneer publishes it.
-    set: Vec<Bid>,
+    /// Each robot's answer of the current `answer_all`, before it is handed over.
+    answers: Vec<Option<ToRobot>>,
+    pool: Option<Arc<rayon::ThreadPool>>,
     /// When each ended robot was ended; it is reported gone once.
     ended: Vec<Option<Instant>>,
     gone: Vec<Gone>,
@@ -87,7 +90,8 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
             held: vec![None; n],
             sent,
             bus: LocalBus::new(cells),
-            set: Vec::new(),
+            answers: vec![None; n],
+            pool: None,
             ended: vec![None; n],
             gone: Vec::new(),
             stop,
@@ -116,39 +120,74 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
         self.sides[i] = Some(side);
     }
 
-    /// Hand `message` to robot `i` and carry out what it does.
-    fn deliver(&mut self, i: usize, message: ToRobot) -> Result<(), TransportError> {
-        let Some(side) = self.sides[i].as_mut() else { return Ok(()) };
-        let mut event = Event::World(message);
-        loop {
-            let actions = side.handle(event).map_err(|e| TransportError::Failed(Box::new(e)))?;
-            let mut fetch = None;
-            for action in actions {
-                match *action {
-                    Action::Send(m) => self.sent[i] = Some(m),
-                    Action::FetchSet { cell, round } => fetch = Some((cell, round)),
-                    Action::Publish(bid) | Action::PublishLate(bid) => self.bus.post(bid),
-                    // Membership and wall-clock delays are the process transport's.
-                    Action::Locate { .. } | Action::Quarantined { .. } | Action::Join(_) | Action::Delay(_) | Action::Stopped => {}
-                }
+    /// Step the robots on `pool`'s threads (None: on the caller's). The same bits either
+    /// way: a robot's step reads only its own answer and the bus's delivered bids, and what it
+    /// posts is gathered in robot-id order.
+    pub fn with_pool(mut self, pool: Option<Arc<rayon::ThreadPool>>) -> Self {
+        self.pool = pool;
+        self
+    }
+}
+
+/// The fewest robots per unit of parallel work.
+const MIN_CHUNK: usize = 16;
+
+/// Hand each robot of a chunk its answer, if it has one, and carry out what it does: what it
+/// sends lands in `sent`, what it publishes is returned (in robot order).
+fn deliver_chunk<C: Decide>(
+    sides: &mut [Option<RobotSide<C>>],
+    answers: &mut [Option<ToRobot>],
+    sent: &mut [Option<ToWorld>],
+    bus: &LocalBus,
+) -> Result<Vec<Bid>, TransportError> {
+    let mut posted = Vec::new();
+    let mut set = Vec::new();
+    for ((side, answer), sent) in sides.iter_mut().zip(answers).zip(sent) {
+        if let (Some(side), Some(message)) = (side.as_mut(), answer.take()) {
+            deliver(side, message, sent, &mut posted, &mut set, bus)?;
+        }
+    }
+    Ok(posted)
+}
+
+/// Hand `message` to `side` and carry out what it does.
+fn deliver<C: Decide>(
+    side: &mut RobotSide<C>,
+    message: ToRobot,
+    sent: &mut Option<ToWorld>,
+    posted: &mut Vec<Bid>,
+    set: &mut Vec<Bid>,
+    bus: &LocalBus,
+) -> Result<(), TransportError> {
+    let mut event = Event::World(message);
+    loop {
+        let actions = side.handle(event).map_err(|e| TransportError::Failed(Box::new(e)))?;
+        let mut fetch = None;
+        for action in actions {
+            match *action {
+                Action::Send(m) => *sent = Some(m),
+                Action::FetchSet { cell, round } => fetch = Some((cell, round)),
+                Action::Publish(bid) | Action::PublishLate(bid) => posted.push(bid),
+                // Membership and wall-clock delays are the process transport's.
+                Action::Locate { .. } | Action::Quarantined { .. } | Action::Join(_) | Action::Delay(_) | Action::Stopped => {}
             }
-            match fetch {
-                // The set as the cell's auctioneer publishes it (`ipc::cell`): the round's
-                // bids of the cell, posted at the previous tick, one per robot (its first),
-                // sorted by robot id.
-                Some((cell, round)) => {
-                    self.set.clear();
-                    self.set.extend(self.bus.delivered(cell).iter().filter(|b| b.round == round && b.cell == cell));
-                    self.set.dedup_by_key(|b| b.robot);
-                    event = Event::Set(Some(&self.set));
-                }
-                None => return Ok(()),
+        }
+        match fetch {
+            // The set as the cell's auctioneer publishes it (`ipc::cell`): the round's bids of
+            // the cell, posted at the previous tick, one per robot (its first), sorted by
+            // robot id.
+            Some((cell, round)) => {
+                set.clear();
+                set.extend(bus.delivered(cell).iter().filter(|b| b.round == round && b.cell == cell));
+                set.dedup_by_key(|b| b.robot);
+                event = Event::Set(Some(set));
             }
+            None => return Ok(()),
         }
     }
 }
 
-impl<C: Decide> WorldTransport for LocalSwarm<'_, C> {
+impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
     fn answer_all<F: FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>>(
         &mut self,
         answered: &mut [bool],
@@ -165,7 +204,26 @@ impl<C: Decide> WorldTransport for LocalSwarm<'_, C> {
             self.held[i] = None;
             *was_answered = true;
             count += 1;
-            self.deliver(i, message)?;
+            self.answers[i] = Some(message);
+        }
+        let (sides, answers, sent, bus) = (&mut self.sides, &mut self.answers, &mut self.sent, &self.bus);
+        let posted = match &self.pool {
+            Some(pool) if pool.current_num_threads() > 1 && count >= 2 * MIN_CHUNK => pool.install(|| {
+                use rayon::prelude::*;
+                // A few chunks per thread; the split never changes a result.
+                let chunk = sides.len().div_ceil(4 * pool.current_num_threads()).max(MIN_CHUNK);
+                sides
+                    .par_chunks_mut(chunk)
+                    .zip(answers.par_chunks_mut(chunk))
+                    .zip(sent.par_chunks_mut(chunk))
+                    .map(|((s, a), m)| deliver_chunk(s, a, m, bus))
+                    .collect::<Result<Vec<_>, _>>()
+            })?
+            .concat(),
+            _ => deliver_chunk(sides, answers, sent, bus)?,
+        };
+        for bid in posted {
+            self.bus.post(bid);
         }
         Ok(count)
     }

@@ -1,5 +1,6 @@
-//! `harness bench`: time the in-process run (default: the Case I Ring run, N=500, t=450),
-//! then the multi-process swarm at several N for a fixed number of ticks, each beside the
+//! `harness bench`: time the in-process run (default: the Case I Ring run, N=500, t=450)
+//! beside its arithmetic limit (`bench::bare_limit`) on the same threads, then the
+//! multi-process swarm at several N for a fixed number of ticks, each beside the
 //! machine's bare wake-up limit for the same N (`fanout`).
 
 use std::process::ExitCode;
@@ -18,6 +19,9 @@ pub struct Args {
     /// How many timed in-process runs.
     #[arg(long, default_value_t = 5)]
     pub repeat: u32,
+    /// Threads of the in-process run and of its limit. Default: every core.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub threads: Option<u32>,
     /// Swarm sizes for the multi-process part, comma separated; `none` skips it.
     #[arg(long, value_name = "N,N,..", default_value = "100,500,1000")]
     pub swarm: String,
@@ -28,8 +32,11 @@ pub struct Args {
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
-    let timings = bench::time_runs(&resolved, args.repeat)?;
-    print!("{}", bench::report(&resolved, &timings));
+    let threads = args.threads.map_or_else(crate::inproc::all_cores, |t| t as usize);
+    let timings = bench::time_runs(&resolved, args.repeat, threads)?;
+    let bare = bench::bare_limit(&resolved, args.repeat, threads)?;
+    let velocity = bench::velocity_ns(&resolved, 3)?;
+    print!("{}", bench::report_with_limit(&resolved, &timings, &bare, velocity, threads));
 
     let sizes: Vec<u32> = if args.swarm == "none" {
         Vec::new()
