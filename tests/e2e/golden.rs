@@ -1,11 +1,14 @@
-//! Golden outputs: runs made with main at 26d2121, before the tick protocol and the crate
-//! layering were redesigned, must come out byte for byte the same from this build. Each run's
-//! `population.csv`, `snapshots.csv` and `positions_final.csv` are compared as bytes, its
-//! `summary.json` as text once the wall-clock figures (`WALL_CLOCK`) are blanked.
+//! Golden outputs: runs made before a change meant to keep behaviour must come out byte for
+//! byte the same from this build. Each run's `population.csv`, `snapshots.csv` and
+//! `positions_final.csv` are compared as bytes, its `summary.json` as text once the
+//! wall-clock figures (`WALL_CLOCK`) are blanked. Made with `MADE_WITH`; a change meant to
+//! change results remakes them (`GYRESWARM_BLESS=1 cargo test -p gyreswarm-tests --test e2e
+//! golden` writes this build's outputs over them) and says so in its commit.
 //!
-//! The goldens were made on one machine (x86-64, Debian glibc 2.36); the flow's `sin` and
-//! `cos` come from the system libm. On a machine whose libm or CPU gives other last bits the
-//! first difference shows as a tiny change in a position or an RMSE, and the failure says so.
+//! The flow's sines and cosines are the project's own (`world::trig`), the same bits on every
+//! x86-64 machine; the noise's normal draws (a ziggurat) still call libm's `exp` and `log` in
+//! their rare wedge and tail cases, so a machine whose libm rounds those differently could show a tiny first
+//! difference in a position or an RMSE, and the failure says so.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -13,6 +16,9 @@ use std::time::Duration;
 use gyreswarm_tests::{Namespace, Sandbox, code, stderr};
 
 const DEADLINE: Duration = Duration::from_secs(240);
+
+/// The build that made the goldens, named in failures.
+const MADE_WITH: &str = "main after b1881d8 (issue 14: the flow's own sin and cos), on x86-64 with Debian glibc 2.36";
 
 /// Fields of `summary.json` measured on the wall clock, which no two runs share: blanked
 /// before the comparison, wherever they stand (`wall_s` at the top, `detected_ms` in `lost`,
@@ -108,6 +114,14 @@ fn check(golden: &Golden) {
     }
     let out = sb.run(sb.harness().args(&args), DEADLINE);
     assert_eq!(code(&out.status), Some(0), "{}: stderr: {}", golden.name, stderr(&out));
+    if std::env::var_os("GYRESWARM_BLESS").is_some() {
+        let dir = golden_dir(golden.name);
+        std::fs::create_dir_all(&dir).expect("golden directory");
+        for &(file, _) in FILES {
+            std::fs::write(dir.join(file), sb.read(Path::new("r").join(file))).expect("write a golden file");
+        }
+        return;
+    }
     let mut wrong = Vec::new();
     for &(file, as_bytes) in FILES {
         let want_path = golden_dir(golden.name).join(file);
@@ -120,9 +134,9 @@ fn check(golden: &Golden) {
     }
     assert!(
         wrong.is_empty(),
-        "{} differs from its golden output (tests/data/golden/{}), made with main at 26d2121 on x86-64 with \
-         Debian glibc 2.36; a change in only the last digits of positions or RMSE can also mean this machine's \
-         libm or CPU rounds sin/cos differently from the one that made the goldens:\n  {}",
+        "{} differs from its golden output (tests/data/golden/{}), made with {MADE_WITH}; a change in only the \
+         last digits of positions or RMSE can also mean this machine's libm rounds exp or log (the noise's rare \
+         wedge and tail cases) differently from the one that made the goldens:\n  {}",
         golden.name,
         golden.name,
         wrong.join("\n  ")

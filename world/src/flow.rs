@@ -2,11 +2,14 @@
 //!
 //! `MultiGyre` is the paper's wind-driven multi-gyre model, eq. (2) without its noise terms
 //! (noise belongs to the integrator). The `Flow` trait is what a gridded-data flow implements
-//! to stand in for it.
+//! to stand in for it. Its sines and cosines are `trig`'s, not libm's: faster, and the same
+//! bits on every x86-64 machine.
 
 use std::f64::consts::PI;
 
 use cellmap::{Point, Rect};
+
+use crate::trig::{self, sin_cos_pi};
 
 /// A deterministic velocity field.
 pub trait Flow: Send + Sync + std::fmt::Debug {
@@ -63,33 +66,38 @@ impl Gyres {
 pub struct MultiGyre {
     config: Gyres,
     pi_a: f64,
+    /// pi / s, in df/dx.
     k: f64,
+    /// 1 / s: the arguments are taken in units of pi (`sin_cos_pi(x / s)` is `sin(pi x / s)`).
+    inv_s: f64,
 }
 
 impl MultiGyre {
     pub fn new(config: Gyres) -> MultiGyre {
         let pi_a = PI * config.a;
         let k = PI / config.s;
-        MultiGyre { config, pi_a, k }
+        MultiGyre { config, pi_a, k, inv_s: 1.0 / config.s }
     }
 
     /// f(x, t) and its analytic derivative df/dx.
+    #[inline]
     pub fn f_and_dfdx(&self, x: f64, t: f64) -> (f64, f64) {
         let c = &self.config;
         if c.eps == 0.0 {
             return (x, 1.0);
         }
-        let wave = (c.omega * t + c.psi).sin();
-        let (s, co) = (0.5 * self.k * x).sin_cos();
+        let wave = trig::sin(c.omega * t + c.psi);
+        let (s, co) = sin_cos_pi(0.5 * x * self.inv_s);
         (x + c.eps * s * wave, 1.0 + c.eps * 0.5 * self.k * co * wave)
     }
 }
 
 impl Flow for MultiGyre {
+    #[inline]
     fn velocity(&self, p: Point, t: f64) -> Point {
         let (f, dfdx) = self.f_and_dfdx(p.x, t);
-        let (sf, cf) = (self.k * f).sin_cos();
-        let (sy, cy) = (self.k * p.y).sin_cos();
+        let (sf, cf) = sin_cos_pi(f * self.inv_s);
+        let (sy, cy) = sin_cos_pi(p.y * self.inv_s);
         let mu = self.config.mu;
         Point::new(-self.pi_a * sf * cy - mu * p.x, self.pi_a * cf * sy * dfdx - mu * p.y)
     }

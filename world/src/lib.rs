@@ -17,6 +17,7 @@ pub mod macroscopic;
 pub mod metrics;
 pub mod physics;
 pub mod rng;
+pub mod trig;
 pub mod world;
 
 pub use cellmap as map;
