@@ -41,7 +41,7 @@ pub enum RunError {
     Threads {
         threads: usize,
         #[source]
-        source: rayon::ThreadPoolBuildError,
+        source: std::io::Error,
     },
     /// The run itself failed; what was written before stays.
     #[error(transparent)]
@@ -128,44 +128,34 @@ pub fn run_in_process(
     scenario: &Scenario,
     source: &str,
     threads: usize,
-    sink: &mut (dyn Sink + Send),
+    sink: &mut dyn Sink,
     stop: &AtomicBool,
 ) -> Result<Summary, RunError> {
     let scenario::Setup { map, desired, mut world } = scenario.setup()?;
-    let pool = pool(threads)?;
-    world.set_pool(pool.clone());
+    let gang = gang(threads)?;
+    world.set_gang(gang.clone());
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
     let targets = scenario::plan::targets(scenario.controller.policy, &world, &desired)?;
     let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
     let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults) };
     let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
-    let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_pool(pool.clone());
+    let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_gang(gang);
     let mut host = InProcess { robots, signalled: false };
     // No deadline binds: every robot answers the moment it is asked.
     let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO };
     let run = Run { scenario, source, deadlines, profile_dir: None };
-    // The driver runs on one of the pool's threads, so the parallel steps inside it start
-    // there and the others join in, without handing every step to another thread.
-    let drive = || driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host);
-    let (summary, _) = match &pool {
-        Some(pool) => pool.install(drive)?,
-        None => drive()?,
-    };
+    let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
     Ok(summary)
 }
 
 /// The threads of one run (None for one: then the caller's thread does everything).
-fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, RunError> {
+fn gang(threads: usize) -> Result<Option<Arc<gang::Gang>>, RunError> {
     if threads <= 1 {
         return Ok(None);
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("inproc-{i}"))
-        .build()
-        .map_err(|source| RunError::Threads { threads, source })?;
-    Ok(Some(Arc::new(pool)))
+    let gang = gang::Gang::new(threads, "inproc").map_err(|source| RunError::Threads { threads, source })?;
+    Ok(Some(Arc::new(gang)))
 }
 
 /// Every core of this machine: the default for a single in-process run.

@@ -90,7 +90,7 @@ fn crate_graph() -> std::collections::BTreeMap<String, Vec<String>> {
 
 /// The layers, bottom first: a crate may depend only on crates of lower layers.
 const LAYERS: &[&[&str]] = &[
-    &["cellmap"],
+    &["cellmap", "gang"],
     &["protocol"],
     &["cellbus"],
     &["world", "agent"],

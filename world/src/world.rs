@@ -124,7 +124,7 @@ pub struct World {
     flow_at: Vec<FlowAt>,
     /// Each vehicle's cell after the last period, before transitions are counted.
     located: Vec<Option<CellId>>,
-    pool: Option<Arc<rayon::ThreadPool>>,
+    gang: Option<Arc<gang::Gang>>,
 }
 
 impl World {
@@ -176,7 +176,7 @@ impl World {
             .collect();
         let state = WorldState { seed, tick: 0, vehicles, transitions: BTreeMap::new(), quarantines: Vec::new() };
         let n = state.vehicles.len();
-        Ok(World { flow, map, noise, physics, state, flow_at: vec![FlowAt::NONE; n], located: Vec::with_capacity(n), pool: None })
+        Ok(World { flow, map, noise, physics, state, flow_at: vec![FlowAt::NONE; n], located: Vec::with_capacity(n), gang: None })
     }
 
     pub fn state(&self) -> &WorldState {
@@ -204,12 +204,12 @@ impl World {
         self.state.tick as f64 * self.control_dt()
     }
 
-    /// Step the vehicles on `pool`'s threads from now on (None: on the caller's thread). The
+    /// Step the vehicles on `gang`'s threads from now on (None: on the caller's thread). The
     /// results are the same bits for any number of threads: each vehicle's period depends on
     /// that vehicle alone, and what is gathered (quarantines, transitions) is gathered in
     /// robot-id order.
-    pub fn set_pool(&mut self, pool: Option<Arc<rayon::ThreadPool>>) {
-        self.pool = pool;
+    pub fn set_gang(&mut self, gang: Option<Arc<gang::Gang>>) {
+        self.gang = gang;
     }
 
     /// Robot `robot`'s sample for this tick: its own position and the fluid velocity it
@@ -258,21 +258,22 @@ impl World {
         self.located.resize(n, None);
         let vehicles = &mut self.state.vehicles;
         let (flow_at, located) = (&mut self.flow_at, &mut self.located);
-        let quarantined: Vec<Quarantine> = match &self.pool {
-            Some(pool) if pool.current_num_threads() > 1 && n >= 2 * MIN_CHUNK => pool.install(|| {
-                use rayon::prelude::*;
+        let quarantined: Vec<Quarantine> = match &self.gang {
+            Some(gang) if gang.threads() > 1 && n >= 2 * MIN_CHUNK => {
                 // A few chunks per thread, so that a thread that was descheduled for a while
                 // holds up less; the split never changes a result.
-                let chunk = n.div_ceil(4 * pool.current_num_threads()).max(MIN_CHUNK);
-                vehicles
-                    .par_chunks_mut(chunk)
-                    .zip(flow_at.par_chunks_mut(chunk))
-                    .zip(located.par_chunks_mut(chunk))
-                    .enumerate()
-                    .map(|(c, ((v, f), l))| step.chunk(c * chunk, v, f, l, commands))
-                    .collect::<Vec<_>>()
-                    .concat()
-            }),
+                let chunk = n.div_ceil(8 * gang.threads()).max(MIN_CHUNK);
+                let mut parts: Vec<Part<'_>> = vehicles
+                    .chunks_mut(chunk)
+                    .zip(flow_at.chunks_mut(chunk))
+                    .zip(located.chunks_mut(chunk))
+                    .map(|((vehicles, flow_at), located)| Part { vehicles, flow_at, located, quarantined: Vec::new() })
+                    .collect();
+                gang.each(&mut parts, |c, part| {
+                    part.quarantined = step.chunk(c * chunk, part.vehicles, part.flow_at, part.located, commands);
+                });
+                parts.into_iter().flat_map(|p| p.quarantined).collect()
+            }
             _ => step.chunk(0, vehicles, flow_at, located, commands),
         };
 
@@ -293,6 +294,15 @@ impl World {
 
 /// The fewest vehicles per unit of parallel work.
 const MIN_CHUNK: usize = 32;
+
+/// One unit of parallel work of `World::advance`: consecutive vehicles and what their period
+/// leaves behind.
+struct Part<'a> {
+    vehicles: &'a mut [Vehicle],
+    flow_at: &'a mut [FlowAt],
+    located: &'a mut [Option<CellId>],
+    quarantined: Vec<Quarantine>,
+}
 
 /// The fluid velocity at a vehicle's position at the start of tick `tick` (`u64::MAX`: none
 /// yet). It is needed twice, for the robot's sample and for the first physics step.

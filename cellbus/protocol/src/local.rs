@@ -71,7 +71,7 @@ pub struct LocalSwarm<'s, C> {
     bus: LocalBus,
     /// Each robot's answer of the current `answer_all`, before it is handed over.
     answers: Vec<Option<ToRobot>>,
-    pool: Option<Arc<rayon::ThreadPool>>,
+    gang: Option<Arc<gang::Gang>>,
     /// When each ended robot was ended; it is reported gone once.
     ended: Vec<Option<Instant>>,
     gone: Vec<Gone>,
@@ -91,7 +91,7 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
             sent,
             bus: LocalBus::new(cells),
             answers: vec![None; n],
-            pool: None,
+            gang: None,
             ended: vec![None; n],
             gone: Vec::new(),
             stop,
@@ -120,11 +120,11 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
         self.sides[i] = Some(side);
     }
 
-    /// Step the robots on `pool`'s threads (None: on the caller's). The same bits either
+    /// Step the robots on `gang`'s threads (None: on the caller's). The same bits either
     /// way: a robot's step reads only its own answer and the bus's delivered bids, and what it
     /// posts is gathered in robot-id order.
-    pub fn with_pool(mut self, pool: Option<Arc<rayon::ThreadPool>>) -> Self {
-        self.pool = pool;
+    pub fn with_gang(mut self, gang: Option<Arc<gang::Gang>>) -> Self {
+        self.gang = gang;
         self
     }
 }
@@ -207,24 +207,29 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
             self.answers[i] = Some(message);
         }
         let (sides, answers, sent, bus) = (&mut self.sides, &mut self.answers, &mut self.sent, &self.bus);
-        let posted = match &self.pool {
-            Some(pool) if pool.current_num_threads() > 1 && count >= 2 * MIN_CHUNK => pool.install(|| {
-                use rayon::prelude::*;
+        let posted = match &self.gang {
+            Some(gang) if gang.threads() > 1 && count >= 2 * MIN_CHUNK => {
                 // A few chunks per thread; the split never changes a result.
-                let chunk = sides.len().div_ceil(4 * pool.current_num_threads()).max(MIN_CHUNK);
-                sides
-                    .par_chunks_mut(chunk)
-                    .zip(answers.par_chunks_mut(chunk))
-                    .zip(sent.par_chunks_mut(chunk))
-                    .map(|((s, a), m)| deliver_chunk(s, a, m, bus))
-                    .collect::<Result<Vec<_>, _>>()
-            })?
-            .concat(),
+                let chunk = sides.len().div_ceil(8 * gang.threads()).max(MIN_CHUNK);
+                let mut parts: Vec<(Result<Vec<Bid>, TransportError>, _)> = sides
+                    .chunks_mut(chunk)
+                    .zip(answers.chunks_mut(chunk))
+                    .zip(sent.chunks_mut(chunk))
+                    .map(|chunks| (Ok(Vec::new()), chunks))
+                    .collect();
+                gang.each(&mut parts, |_, (posted, ((s, a), m))| *posted = deliver_chunk(s, a, m, bus));
+                let mut all = Vec::new();
+                for (posted, _) in parts {
+                    all.extend(posted?);
+                }
+                all
+            }
             _ => deliver_chunk(sides, answers, sent, bus)?,
         };
         for bid in posted {
             self.bus.post(bid);
         }
+
         Ok(count)
     }
 
@@ -239,6 +244,7 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
     ) -> Result<usize, TransportError> {
         // Every robot has answered by now (each was stepped when it was answered): take what
         // they sent, then give up on awaited robots that are gone.
+
         let mut missing = 0;
         for (i, awaited) in waiting.iter_mut().enumerate().take(self.held.len()) {
             if self.held[i].is_none()
@@ -286,6 +292,7 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
 
     fn end_tick(&mut self) {
         self.bus.advance();
+
     }
 }
 

@@ -242,10 +242,12 @@ impl CellMap {
         }
         match self.grid {
             Some(Grid { cols, rows }) => {
+                // Non-negative inside the bounds, so truncation is the floor (`floor` is a
+                // libm call on baseline x86-64).
                 let fx = (p.x - self.bounds.x0) / self.bounds.width() * f64::from(cols);
                 let fy = (p.y - self.bounds.y0) / self.bounds.height() * f64::from(rows);
-                let mut col = (fx.floor() as u32).min(cols - 1);
-                let mut row = (fy.floor() as u32).min(rows - 1);
+                let mut col = (fx as u32).min(cols - 1);
+                let mut row = (fy as u32).min(rows - 1);
                 // The division above may round across an edge; the cell rectangles are the
                 // truth, so step to the neighbour when it disagrees.
                 let rect = |c: u32, r: u32| match self.cells[(r * cols + c) as usize].shape {
