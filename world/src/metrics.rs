@@ -9,7 +9,7 @@ use protocol::CellId;
 use protocol::Schedule;
 use serde::{Deserialize, Serialize};
 
-use crate::world::{RobotStatus, World};
+use crate::world::World;
 
 /// Where the robots are at one instant.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -25,14 +25,15 @@ pub struct Population {
 impl Population {
     pub fn of(world: &World) -> Population {
         let mut per_cell = vec![0; world.map().len()];
-        let (mut outside, mut quarantined) = (0, 0);
-        for v in &world.state().vehicles {
-            match (v.status, v.cell) {
-                (RobotStatus::Quarantined { .. }, _) => quarantined += 1,
-                (RobotStatus::Live, Some(c)) => per_cell[c.index()] += 1,
-                (RobotStatus::Live, None) => outside += 1,
-            }
+        // From the world's compact array of cells (`None` outside or quarantined) and its
+        // quarantines (a vehicle is quarantined once, for good), not from every vehicle.
+        let mut in_cells = 0u32;
+        for &c in world.cells().iter().flatten() {
+            per_cell[c.index()] += 1;
+            in_cells += 1;
         }
+        let quarantined = world.state().quarantines.len() as u32;
+        let outside = world.robots() as u32 - in_cells - quarantined;
         Population { per_cell, outside, quarantined }
     }
 

@@ -122,7 +122,8 @@ pub struct World {
     /// Each vehicle's flow at the start of the tick, left by `advance` (not state: rebuilt
     /// from it on demand).
     flow_at: Vec<FlowAt>,
-    /// Each vehicle's cell after the last period, before transitions are counted.
+    /// Each vehicle's cell (`Vehicle::cell`, kept here too as one compact array, which the
+    /// metrics read every tick without touching the vehicles).
     located: Vec<Option<CellId>>,
     gang: Option<Arc<gang::Gang>>,
 }
@@ -176,7 +177,8 @@ impl World {
             .collect();
         let state = WorldState { seed, tick: 0, vehicles, transitions: BTreeMap::new(), quarantines: Vec::new() };
         let n = state.vehicles.len();
-        Ok(World { flow, map, noise, physics, state, flow_at: vec![FlowAt::NONE; n], located: Vec::with_capacity(n), gang: None })
+        let located = state.vehicles.iter().map(|v| v.cell).collect();
+        Ok(World { flow, map, noise, physics, state, flow_at: vec![FlowAt::NONE; n], located, gang: None })
     }
 
     pub fn state(&self) -> &WorldState {
@@ -185,6 +187,12 @@ impl World {
 
     pub fn map(&self) -> &CellMap {
         &self.map
+    }
+
+    /// Every vehicle's cell, robot by robot (`None` outside the workspace or quarantined):
+    /// the same as each `Vehicle::cell`, in one compact array.
+    pub fn cells(&self) -> &[Option<CellId>] {
+        &self.located
     }
 
     pub fn robots(&self) -> usize {
@@ -255,10 +263,9 @@ impl World {
             tick,
         };
         let n = self.state.vehicles.len();
-        self.located.resize(n, None);
         let vehicles = &mut self.state.vehicles;
         let (flow_at, located) = (&mut self.flow_at, &mut self.located);
-        let quarantined: Vec<Quarantine> = match &self.gang {
+        let mut parts: Vec<Part<'_>> = match &self.gang {
             Some(gang) if gang.threads() > 1 && n >= 2 * MIN_CHUNK => {
                 // A few chunks per thread, so that a thread that was descheduled for a while
                 // holds up less; the split never changes a result.
@@ -267,24 +274,25 @@ impl World {
                     .chunks_mut(chunk)
                     .zip(flow_at.chunks_mut(chunk))
                     .zip(located.chunks_mut(chunk))
-                    .map(|((vehicles, flow_at), located)| Part { vehicles, flow_at, located, quarantined: Vec::new() })
+                    .enumerate()
+                    .map(|(c, ((vehicles, flow_at), located))| Part::new(c * chunk, vehicles, flow_at, located))
                     .collect();
-                gang.each(&mut parts, |c, part| {
-                    part.quarantined = step.chunk(c * chunk, part.vehicles, part.flow_at, part.located, commands);
-                });
-                parts.into_iter().flat_map(|p| p.quarantined).collect()
+                gang.each(&mut parts, |_, part| step.chunk(part, commands));
+                parts
             }
-            _ => step.chunk(0, vehicles, flow_at, located, commands),
+            _ => {
+                let mut part = Part::new(0, vehicles, flow_at, located);
+                step.chunk(&mut part, commands);
+                vec![part]
+            }
         };
 
         self.state.tick += 1;
-        for (v, &cell) in self.state.vehicles.iter_mut().zip(&self.located) {
-            // A quarantined vehicle leaves the count without moving: not a transition.
-            if cell != v.cell {
-                if v.status == RobotStatus::Live {
-                    *self.state.transitions.entry((v.cell, cell)).or_insert(0) += 1;
-                }
-                v.cell = cell;
+        let mut quarantined = Vec::new();
+        for part in &mut parts {
+            quarantined.append(&mut part.quarantined);
+            for &edge in &part.moves {
+                *self.state.transitions.entry(edge).or_insert(0) += 1;
             }
         }
         self.state.quarantines.extend_from_slice(&quarantined);
@@ -295,13 +303,22 @@ impl World {
 /// The fewest vehicles per unit of parallel work.
 const MIN_CHUNK: usize = 32;
 
-/// One unit of parallel work of `World::advance`: consecutive vehicles and what their period
-/// leaves behind.
+/// One unit of parallel work of `World::advance`: consecutive vehicles, from robot `first`
+/// on, and what their period leaves behind.
 struct Part<'a> {
+    first: usize,
     vehicles: &'a mut [Vehicle],
     flow_at: &'a mut [FlowAt],
     located: &'a mut [Option<CellId>],
     quarantined: Vec<Quarantine>,
+    /// Moves between cells, (from, to), in robot order.
+    moves: Vec<(Option<CellId>, Option<CellId>)>,
+}
+
+impl<'a> Part<'a> {
+    fn new(first: usize, vehicles: &'a mut [Vehicle], flow_at: &'a mut [FlowAt], located: &'a mut [Option<CellId>]) -> Part<'a> {
+        Part { first, vehicles, flow_at, located, quarantined: Vec::new(), moves: Vec::new() }
+    }
 }
 
 /// The fluid velocity at a vehicle's position at the start of tick `tick` (`u64::MAX`: none
@@ -332,29 +349,29 @@ struct Period<'a> {
 }
 
 impl Period<'_> {
-    /// The period of the vehicles `first..` of one chunk: each one's flow for the next tick
-    /// and its cell after the period land in `flow_at` and `located`; returns the quarantines.
-    fn chunk(
-        &self,
-        first: usize,
-        vehicles: &mut [Vehicle],
-        flow_at: &mut [FlowAt],
-        located: &mut [Option<CellId>],
-        commands: &[[f64; 2]],
-    ) -> Vec<Quarantine> {
-        let mut quarantined = Vec::new();
-        for (j, ((v, at), cell)) in vehicles.iter_mut().zip(flow_at).zip(located).enumerate() {
-            let i = first + j;
+    /// The period of one part's vehicles: each one's flow for the next tick, its cell after
+    /// the period and its move, if it changed cell, land in the part.
+    fn chunk(&self, part: &mut Part<'_>, commands: &[[f64; 2]]) {
+        for (j, ((v, at), cell)) in part.vehicles.iter_mut().zip(part.flow_at.iter_mut()).zip(part.located.iter_mut()).enumerate() {
+            let i = part.first + j;
             if v.status == RobotStatus::Live {
                 let cmd = commands.get(i).copied().unwrap_or([0.0; 2]);
                 if let Some(reason) = self.vehicle(v, at, cmd) {
                     v.status = RobotStatus::Quarantined { tick: self.tick, reason };
-                    quarantined.push(Quarantine { robot: RobotId(i as u32), tick: self.tick, t: self.t0, reason });
+                    part.quarantined.push(Quarantine { robot: RobotId(i as u32), tick: self.tick, t: self.t0, reason });
                 }
             }
-            *cell = if v.status == RobotStatus::Live { self.map.locate(Point::new(v.pos[0], v.pos[1])) } else { None };
+            let live = v.status == RobotStatus::Live;
+            let now = if live { self.map.locate(Point::new(v.pos[0], v.pos[1])) } else { None };
+            if now != v.cell {
+                // A quarantined vehicle leaves the count without moving: not a transition.
+                if live {
+                    part.moves.push((v.cell, now));
+                }
+                v.cell = now;
+            }
+            *cell = now;
         }
-        quarantined
     }
 
     /// One vehicle's period: `substeps` physics steps of the flow plus `cmd` plus the noise,
