@@ -16,7 +16,7 @@ pub enum Purpose {
     Initial = 1,
     /// The flow noise eta acting on the robot.
     FlowNoise = 2,
-    /// Noise on the robot's measurement of the flow.
+    /// Noise on the robot's measurement of the flow, one stream per tick (`stream_at`).
     Measurement = 3,
     /// Which robots a fault picks (the "robot" of the stream is the fault's index).
     Fault = 4,
@@ -28,6 +28,13 @@ pub enum Purpose {
 /// The stream for (seed, robot, purpose).
 pub fn stream(seed: u64, robot: RobotId, purpose: Purpose) -> Stream {
     let key = splitmix64(splitmix64(splitmix64(seed) ^ u64::from(robot.0)) ^ purpose as u64);
+    Stream::seed_from_u64(key)
+}
+
+/// The stream for (seed, robot, purpose) at control tick `tick`: for draws made at most once
+/// a tick, which then do not depend on which earlier ticks drew.
+pub fn stream_at(seed: u64, robot: RobotId, purpose: Purpose, tick: u64) -> Stream {
+    let key = splitmix64(splitmix64(splitmix64(splitmix64(seed) ^ u64::from(robot.0)) ^ purpose as u64) ^ tick);
     Stream::seed_from_u64(key)
 }
 

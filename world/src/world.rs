@@ -85,7 +85,6 @@ pub struct Vehicle {
     /// Accumulated control effort, the integral of |u| dt.
     pub effort: f64,
     noise: Stream,
-    measurement: Stream,
 }
 
 /// The world's ground truth.
@@ -171,14 +170,14 @@ impl World {
                     cell: map.locate(Point::new(x, y)),
                     effort: 0.0,
                     noise: rng::stream(seed, id, Purpose::FlowNoise),
-                    measurement: rng::stream(seed, id, Purpose::Measurement),
                 }
             })
             .collect();
         let state = WorldState { seed, tick: 0, vehicles, transitions: BTreeMap::new(), quarantines: Vec::new() };
-        let n = state.vehicles.len();
         let located = state.vehicles.iter().map(|v| v.cell).collect();
-        Ok(World { flow, map, noise, physics, state, flow_at: vec![FlowAt::NONE; n], located, gang: None })
+        // The flow at every start, for the first samples and physics steps.
+        let flow_at = state.vehicles.iter().map(|v| FlowAt { tick: 0, f: flow.velocity(Point::new(v.pos[0], v.pos[1]), 0.0) }).collect();
+        Ok(World { flow, map, noise, physics, state, flow_at, located, gang: None })
     }
 
     pub fn state(&self) -> &WorldState {
@@ -221,24 +220,25 @@ impl World {
     }
 
     /// Robot `robot`'s sample for this tick: its own position and the fluid velocity it
-    /// measures there. `None` for a quarantined vehicle.
-    pub fn sample(&mut self, robot: RobotId) -> Option<Sample> {
+    /// measures there. `None` for a quarantined vehicle. Measurement noise, if any, comes
+    /// from the robot's stream for this tick, so asking twice gives the same sample and a
+    /// robot not asked at some tick changes nothing later.
+    pub fn sample(&self, robot: RobotId) -> Option<Sample> {
         let t = self.time();
         let tick = self.state.tick;
         let i = robot.index();
-        let v = self.state.vehicles.get_mut(i)?;
+        let v = self.state.vehicles.get(i)?;
         if v.status != RobotStatus::Live {
             return None;
         }
-        // The flow here and now is also the first physics step's: `advance` left it behind.
-        let at = &mut self.flow_at[i];
-        if at.tick != tick {
-            *at = FlowAt { tick, f: self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t) };
-        }
-        let mut flow = at.f;
+        // The flow here and now is also the first physics step's: `advance` left it behind
+        // (`World::new` for tick 0).
+        let at = self.flow_at[i];
+        let mut flow = if at.tick == tick { at.f } else { self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t) };
         if self.noise.measurement_std > 0.0 {
-            let nx: f64 = StandardNormal.sample(&mut v.measurement);
-            let ny: f64 = StandardNormal.sample(&mut v.measurement);
+            let mut noise = rng::stream_at(self.state.seed, robot, Purpose::Measurement, tick);
+            let nx: f64 = StandardNormal.sample(&mut noise);
+            let ny: f64 = StandardNormal.sample(&mut noise);
             flow += Point::new(nx, ny) * self.noise.measurement_std;
         }
         Some(Sample { robot, tick, t, pos: v.pos, flow: [flow.x, flow.y] })
@@ -321,16 +321,12 @@ impl<'a> Part<'a> {
     }
 }
 
-/// The fluid velocity at a vehicle's position at the start of tick `tick` (`u64::MAX`: none
-/// yet). It is needed twice, for the robot's sample and for the first physics step.
+/// The fluid velocity at a vehicle's position at the start of tick `tick`. It is needed
+/// twice, for the robot's sample and for the first physics step.
 #[derive(Debug, Clone, Copy)]
 struct FlowAt {
     tick: u64,
     f: Point,
-}
-
-impl FlowAt {
-    const NONE: FlowAt = FlowAt { tick: u64::MAX, f: Point::new(0.0, 0.0) };
 }
 
 /// What one control period is for every vehicle.
@@ -487,7 +483,7 @@ mod tests {
     #[test]
     fn robots_measure_the_noise_free_flow_unless_measurement_noise_is_set() {
         let flow = || Box::new(MultiGyre::new(Gyres::default()));
-        let mut exact =
+        let exact =
             World::new(flow(), grid(), NoiseConfig::default(), PhysicsConfig::default(), 500, 2, &Initial::default()).expect("world");
         let truth = MultiGyre::new(Gyres::default());
         for r in 0..500 {
@@ -496,7 +492,7 @@ mod tests {
             assert_eq!(s.flow, [f.x, f.y]);
         }
         let noise = NoiseConfig { measurement_std: 0.5, ..NoiseConfig::default() };
-        let mut noisy = World::new(flow(), grid(), noise, PhysicsConfig::default(), 500, 2, &Initial::default()).expect("world");
+        let noisy = World::new(flow(), grid(), noise, PhysicsConfig::default(), 500, 2, &Initial::default()).expect("world");
         let errors: Vec<f64> = (0..500)
             .flat_map(|r| {
                 let s = noisy.sample(RobotId(r)).expect("live");

@@ -56,8 +56,9 @@ impl LocalBus {
     }
 }
 
-/// N robots in one process: the world answers every robot, then each robot's `RobotSide` is
-/// stepped with its answer (on a thread pool's threads when given one, `with_pool`), its
+/// N robots in one process: each robot's `RobotSide` is stepped the moment the world answers
+/// it (on a gang's threads when given one, `with_gang`, each thread answering and stepping
+/// its share of the robots), its
 /// messages are held for the world as a process's requests would be, and its bids go through
 /// one `LocalBus`, in robot-id order whatever the threads. A robot whose side was ended
 /// (`end`) is gone, as a dead process: the world finds it when it waits for it.
@@ -69,8 +70,6 @@ pub struct LocalSwarm<'s, C> {
     /// What each robot sent and the world has not taken yet.
     sent: Vec<Option<ToWorld>>,
     bus: LocalBus,
-    /// Each robot's answer of the current `answer_all`, before it is handed over.
-    answers: Vec<Option<ToRobot>>,
     gang: Option<Arc<gang::Gang>>,
     /// When each ended robot was ended; it is reported gone once.
     ended: Vec<Option<Instant>>,
@@ -90,7 +89,6 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
             held: vec![None; n],
             sent,
             bus: LocalBus::new(cells),
-            answers: vec![None; n],
             gang: None,
             ended: vec![None; n],
             gone: Vec::new(),
@@ -120,9 +118,9 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
         self.sides[i] = Some(side);
     }
 
-    /// Step the robots on `gang`'s threads (None: on the caller's). The same bits either
-    /// way: a robot's step reads only its own answer and the bus's delivered bids, and what it
-    /// posts is gathered in robot-id order.
+    /// Answer and step the robots on `gang`'s threads (None: on the caller's). The same bits
+    /// either way: a robot's answer depends on the robot alone, its step reads only that
+    /// answer and the bus's delivered bids, and what it posts is gathered in robot-id order.
     pub fn with_gang(mut self, gang: Option<Arc<gang::Gang>>) -> Self {
         self.gang = gang;
         self
@@ -132,22 +130,46 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
 /// The fewest robots per unit of parallel work.
 const MIN_CHUNK: usize = 16;
 
-/// Hand each robot of a chunk its answer, if it has one, and carry out what it does: what it
-/// sends lands in `sent`, what it publishes is returned (in robot order).
-fn deliver_chunk<C: Decide>(
-    sides: &mut [Option<RobotSide<C>>],
-    answers: &mut [Option<ToRobot>],
-    sent: &mut [Option<ToWorld>],
-    bus: &LocalBus,
-) -> Result<Vec<Bid>, TransportError> {
-    let mut posted = Vec::new();
-    let mut set = Vec::new();
-    for ((side, answer), sent) in sides.iter_mut().zip(answers).zip(sent) {
-        if let (Some(side), Some(message)) = (side.as_mut(), answer.take()) {
-            deliver(side, message, sent, &mut posted, &mut set, bus)?;
+/// Consecutive robots, from robot `first` on: one unit of an `answer_all`'s work.
+struct Part<'a, C> {
+    first: usize,
+    sides: &'a mut [Option<RobotSide<C>>],
+    held: &'a mut [Option<ToWorld>],
+    sent: &'a mut [Option<ToWorld>],
+    answered: &'a mut [bool],
+    /// Robots answered.
+    count: usize,
+    /// What the robots published, in robot order; or why the part stopped.
+    posted: Result<Vec<Bid>, TransportError>,
+}
+
+impl<C: Decide> Part<'_, C> {
+    /// Answer each robot of the part with a held request that `answer` answers, and carry out
+    /// what the robot then does.
+    fn answer<F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot>>(&mut self, answer: &F, bus: &LocalBus, stop: &AtomicBool) {
+        let mut posted = Vec::new();
+        let mut set = Vec::new();
+        for j in 0..self.held.len() {
+            let i = self.first + j;
+            self.answered[j] = false;
+            if i % 1024 == 1023 && stop.load(Ordering::Relaxed) {
+                self.posted = Err(TransportError::Stopped);
+                return;
+            }
+            let Some(request) = self.held[j] else { continue };
+            let Some(message) = answer(RobotId(i as u32), Some(&request)) else { continue };
+            self.held[j] = None;
+            self.answered[j] = true;
+            self.count += 1;
+            if let Some(side) = self.sides[j].as_mut()
+                && let Err(e) = deliver(side, message, &mut self.sent[j], &mut posted, &mut set, bus)
+            {
+                self.posted = Err(e);
+                return;
+            }
         }
+        self.posted = Ok(posted);
     }
-    Ok(posted)
 }
 
 /// Hand `message` to `side` and carry out what it does.
@@ -188,48 +210,46 @@ fn deliver<C: Decide>(
 }
 
 impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
-    fn answer_all<F: FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>>(
+    fn answer_all<F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync>(
         &mut self,
         answered: &mut [bool],
-        mut answer: F,
+        answer: F,
     ) -> Result<usize, TransportError> {
-        let mut count = 0;
-        for (i, was_answered) in answered.iter_mut().enumerate().take(self.held.len()) {
-            *was_answered = false;
-            if i % 1024 == 1023 && self.stop.load(Ordering::Relaxed) {
-                return Err(TransportError::Stopped);
-            }
-            let Some(request) = self.held[i] else { continue };
-            let Some(message) = answer(RobotId(i as u32), Some(&request)) else { continue };
-            self.held[i] = None;
-            *was_answered = true;
-            count += 1;
-            self.answers[i] = Some(message);
-        }
-        let (sides, answers, sent, bus) = (&mut self.sides, &mut self.answers, &mut self.sent, &self.bus);
-        let posted = match &self.gang {
-            Some(gang) if gang.threads() > 1 && count >= 2 * MIN_CHUNK => {
+        let n = self.held.len().min(answered.len());
+        let (bus, stop) = (&self.bus, self.stop);
+        let part =
+            |first: usize, sides, held, sent, answered| Part { first, sides, held, sent, answered, count: 0, posted: Ok(Vec::new()) };
+        let mut parts: Vec<Part<'_, C>> = match &self.gang {
+            Some(gang) if gang.threads() > 1 && n >= 2 * MIN_CHUNK => {
                 // A few chunks per thread; the split never changes a result.
-                let chunk = sides.len().div_ceil(8 * gang.threads()).max(MIN_CHUNK);
-                let mut parts: Vec<(Result<Vec<Bid>, TransportError>, _)> = sides
+                let chunk = n.div_ceil(8 * gang.threads()).max(MIN_CHUNK);
+                let mut parts: Vec<Part<'_, C>> = self.sides[..n]
                     .chunks_mut(chunk)
-                    .zip(answers.chunks_mut(chunk))
-                    .zip(sent.chunks_mut(chunk))
-                    .map(|chunks| (Ok(Vec::new()), chunks))
+                    .zip(self.held[..n].chunks_mut(chunk))
+                    .zip(self.sent[..n].chunks_mut(chunk))
+                    .zip(answered[..n].chunks_mut(chunk))
+                    .enumerate()
+                    .map(|(c, (((sides, held), sent), answered))| part(c * chunk, sides, held, sent, answered))
                     .collect();
-                gang.each(&mut parts, |_, (posted, ((s, a), m))| *posted = deliver_chunk(s, a, m, bus));
-                let mut all = Vec::new();
-                for (posted, _) in parts {
-                    all.extend(posted?);
-                }
-                all
+                gang.each(&mut parts, |_, p| p.answer(&answer, bus, stop));
+                parts
             }
-            _ => deliver_chunk(sides, answers, sent, bus)?,
+            _ => {
+                let mut p = part(0, &mut self.sides[..n], &mut self.held[..n], &mut self.sent[..n], &mut answered[..n]);
+                p.answer(&answer, bus, stop);
+                vec![p]
+            }
         };
+        let mut count = 0;
+        let mut posted = Vec::new();
+        for p in &mut parts {
+            count += p.count;
+            posted.append(p.posted.as_mut().map_err(|e| std::mem::replace(e, TransportError::Stopped))?);
+        }
+        drop(parts);
         for bid in posted {
             self.bus.post(bid);
         }
-
         Ok(count)
     }
 
@@ -292,7 +312,6 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
 
     fn end_tick(&mut self) {
         self.bus.advance();
-
     }
 }
 

@@ -358,8 +358,9 @@ pub trait WorldTransport {
     /// Answer held requests, then wake the robots: `answer(robot, request)` gives the answer,
     /// or None to keep that request held for a later phase (the request is None where the
     /// robot sent something that is no message of the protocol). `answered[i]` says who was
-    /// answered (and so will send again); returns how many.
-    fn answer_all<F: FnMut(RobotId, Option<&ToWorld>) -> Option<ToRobot>>(
+    /// answered (and so will send again); returns how many. `answer` depends on its
+    /// arguments alone (it may be called from several threads, in any order).
+    fn answer_all<F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync>(
         &mut self,
         answered: &mut [bool],
         answer: F,

@@ -349,7 +349,7 @@ impl WorldLink {
     pub fn answer_all(
         &mut self,
         answered: &mut [bool],
-        answer: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot>,
+        answer: &dyn Fn(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot>,
     ) -> Result<usize, LinkError> {
         self.answers.clear();
         for (i, slot) in self.held.iter().enumerate() {
@@ -381,12 +381,12 @@ fn failed(e: LinkError) -> TransportError {
 }
 
 impl WorldTransport for WorldLink {
-    fn answer_all<F: FnMut(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot>>(
+    fn answer_all<F: Fn(RobotId, Option<&protocol::ToWorld>) -> Option<protocol::ToRobot> + Sync>(
         &mut self,
         answered: &mut [bool],
-        mut answer: F,
+        answer: F,
     ) -> Result<usize, TransportError> {
-        WorldLink::answer_all(self, answered, &mut answer).map_err(failed)
+        WorldLink::answer_all(self, answered, &answer).map_err(failed)
     }
 
     fn collect<F: FnMut(RobotId, Option<&protocol::ToWorld>) -> bool>(

@@ -364,8 +364,9 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     let tick = world.tick();
     // Every held request gets this tick's sample, also one left over from a tick the robot
     // missed: that brings it back into step.
+    let sampled: &World = world;
     let awaited = link.answer_all(waiting, |robot, _: Option<&ToWorld>| {
-        Some(match world.sample(robot) {
+        Some(match sampled.sample(robot) {
             Some(s) => ToRobot::Sample(s),
             None => ToRobot::Idle { tick },
         })
@@ -382,7 +383,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
             tracing::warn!(tick, missing, "robots missed the auction barrier");
         }
         // Only this tick's `Ready`s get `Go`; anything else stays held for the next tick.
-        let go = &mut |_: RobotId, m: Option<&ToWorld>| {
+        let go = |_: RobotId, m: Option<&ToWorld>| {
             matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick).then_some(ToRobot::Go { tick })
         };
         awaited = link.answer_all(waiting, go)?;
