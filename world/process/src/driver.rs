@@ -174,6 +174,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let mut modes = vec![None; n];
     // Robots found gone: they are not awaited, and their misses not counted.
     let mut lost = vec![false; n];
+    let mut lost_count = 0usize;
     // Ticks each robot sent no command for by the deadline.
     let mut misses = vec![0u64; n];
     // Faults that end robots, as carried out: (index, when, robots).
@@ -212,7 +213,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
             first_tick = Some(ProcStats::own());
         }
         let tick_started = Instant::now();
-        let live = n - lost.iter().filter(|l| **l).count();
+        let live = n - lost_count;
         let exchanged = world_tick(
             &mut world,
             transport,
@@ -231,14 +232,20 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         stats.hops.tick.record(exchange.as_nanos().min(u128::from(u64::MAX)) as u64);
         match exchanged {
             Ok(phases) => {
-                for (i, m) in modes.iter().enumerate() {
-                    if m.is_none() && !lost[i] {
-                        transport.check_silent(RobotId(i as u32));
+                // Most ticks every robot answered: then the passes over the robots below have
+                // nothing to do.
+                let silent = modes.contains(&None);
+                if silent {
+                    for (i, m) in modes.iter().enumerate() {
+                        if m.is_none() && !lost[i] {
+                            transport.check_silent(RobotId(i as u32));
+                        }
                     }
                 }
                 for (robot, found) in transport.take_gone() {
                     if !lost[robot.index()] {
                         lost[robot.index()] = true;
+                        lost_count += 1;
                         let detected_ms = found.saturating_duration_since(tick_started).as_secs_f64() * 1000.0;
                         // The fault that ended it, if one did, and the time from it to the finding.
                         let cause = injected
@@ -252,18 +259,23 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 }
                 // A lost robot with a request held is a new process for it (a restart): it is
                 // answered with its sample at the next tick and is live again.
-                for (i, l) in lost.iter_mut().enumerate() {
-                    if *l && transport.holds(RobotId(i as u32)) {
-                        *l = false;
-                        rec.rejoined(RobotId(i as u32), tick);
+                if lost_count > 0 {
+                    for (i, l) in lost.iter_mut().enumerate() {
+                        if *l && transport.holds(RobotId(i as u32)) {
+                            *l = false;
+                            lost_count -= 1;
+                            rec.rejoined(RobotId(i as u32), tick);
+                        }
                     }
                 }
-                for (i, m) in modes.iter().enumerate() {
-                    if m.is_none() && !lost[i] {
-                        misses[i] += 1;
+                if silent {
+                    for (i, m) in modes.iter().enumerate() {
+                        if m.is_none() && !lost[i] {
+                            misses[i] += 1;
+                        }
                     }
+                    rec.set_misses(&misses);
                 }
-                rec.set_misses(&misses);
                 transport.end_tick();
                 let integrating = Instant::now();
                 for q in world.advance(&commands) {
