@@ -1,6 +1,7 @@
 //! The in-process reference run: the world and N robots in one process. It is the one world
 //! driver (`world_process::driver`) over the in-memory transport (`cellbus::local::LocalSwarm`,
-//! which steps every robot's `RobotSide` in one thread), so both modes run the same tick.
+//! which steps every robot's `RobotSide` in this process, on a gang of threads when the run
+//! has more than one), so both modes run the same tick.
 //!
 //! Process faults are played on the robot sides: a killed or exited robot's side ends (its
 //! vehicle drifts with u = 0, it bids no more), a restarted robot gets a new side at once

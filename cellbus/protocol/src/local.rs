@@ -1,5 +1,5 @@
 //! The in-memory transport of the in-process reference run: `LocalBus`, the cell bus, and
-//! `LocalSwarm`, N robots' `RobotSide`s stepped in one thread behind the world's half of the
+//! `LocalSwarm`, N robots' `RobotSide`s stepped in one process behind the world's half of the
 //! protocol (`protocol::WorldTransport`), so the one world driver runs them as it runs robot
 //! processes.
 //!
