@@ -50,7 +50,7 @@ use cellmap::CellId;
 use iceoryx2::port::LoanError;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 
@@ -90,14 +90,13 @@ const SET_SAMPLES: usize = 8;
 
 /// The auctioneer's set publisher: one segment of `SET_SAMPLES` sets of up to `robots` bids
 /// each, so it never grows (a cell holds at most every robot).
-fn set_publisher(set: &SetFactory, cell: CellId, robots: usize) -> Result<Publisher<Srv, [Bid], ()>, CellError> {
+fn set_publisher(set: &SetFactory, robots: usize) -> Result<Publisher<Srv, [Bid], ()>, PublisherCreateError> {
     set.publisher_builder()
         .initial_max_slice_len(robots)
         .allocation_strategy(AllocationStrategy::Static)
         .override_sample_preallocation(|_| SET_SAMPLES)
         .max_loaned_samples(1)
         .create()
-        .map_err(fail(&names::cell_set(cell), "cannot create the publisher"))
 }
 
 /// How to reach a cell's bus; sized for a swarm of `robots`, since every robot may crowd into
@@ -132,10 +131,13 @@ pub struct Membership {
     auctioneer: Option<Auctioneer>,
 }
 
+/// The role's ports. Fields drop in order: the set's publisher and notifier go before the
+/// bids' subscriber, which is the claim itself, so the next member to claim the role never
+/// finds the set's one publisher still taken.
 struct Auctioneer {
-    bids_in: Subscriber<Srv, Bid, ()>,
     set_out: Publisher<Srv, [Bid], ()>,
     set_ready: Notifier<Srv>,
+    bids_in: Subscriber<Srv, Bid, ()>,
     /// The most bids a set can hold: N.
     set_len: usize,
 }
@@ -261,10 +263,17 @@ impl CellBus {
             Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers) => return Ok(false),
             Err(x) => return Err(fail(&names::cell_bids(cell), "cannot create the subscriber")(x)),
         };
-        let set_out = set_publisher(&member.set, cell, self.robots)?;
+        let set_out = match set_publisher(&member.set, self.robots) {
+            Ok(p) => p,
+            // A holder that is letting go still has the set's one publisher (its process was
+            // put aside between its ports' drops, or it died holding them): not ours yet.
+            // Dropping `bids_in` gives the claim back.
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => return Ok(false),
+            Err(e) => return Err(fail(&names::cell_set(cell), "cannot create the publisher")(e)),
+        };
         let set_ready =
             member.ready.notifier_builder().create().map_err(fail(&names::cell_set_ready(cell), "cannot create the notifier"))?;
-        member.auctioneer = Some(Auctioneer { bids_in, set_out, set_ready, set_len: self.robots });
+        member.auctioneer = Some(Auctioneer { set_out, set_ready, bids_in, set_len: self.robots });
         Ok(true)
     }
 }
@@ -295,10 +304,10 @@ impl Membership {
     /// Replace the auctioneer's set publisher by a new one, with a new pool. The old one goes
     /// first: the service admits one publisher.
     fn renew_set_publisher(&mut self) -> Result<(), CellError> {
-        if let Some(Auctioneer { bids_in, set_out, set_ready, set_len }) = self.auctioneer.take() {
+        if let Some(Auctioneer { set_out, set_ready, bids_in, set_len }) = self.auctioneer.take() {
             drop(set_out);
-            let set_out = set_publisher(&self.set, self.cell, set_len)?;
-            self.auctioneer = Some(Auctioneer { bids_in, set_out, set_ready, set_len });
+            let set_out = set_publisher(&self.set, set_len).map_err(fail(&names::cell_set(self.cell), "cannot create the publisher"))?;
+            self.auctioneer = Some(Auctioneer { set_out, set_ready, bids_in, set_len });
         }
         Ok(())
     }
@@ -475,6 +484,22 @@ mod tests {
         for (round, sample) in &held {
             assert_eq!(sample.payload(), &[bid(0, *round)][..], "a held set is intact");
         }
+    }
+
+    #[test]
+    fn a_claim_while_the_set_publisher_is_still_taken_is_no_claim() {
+        // The state a holder leaves for a moment if it lets go of the claim before its set
+        // publisher (or dies between the two): the next member must not fail, nor keep a
+        // half-made role.
+        let ns = scratch("half", 4, 1);
+        let node = crate::ipc::link::node(&ns.0, "n").expect("node");
+        let bus = CellBus::new(4);
+        let mut a = bus.join(&node, CellId(0)).expect("join");
+        let leftover = set_publisher(&a.set, 4).expect("the set's one publisher");
+        assert!(!bus.claim(&mut a).expect("no error"), "not the auctioneer while the publisher is taken");
+        assert!(!a.is_auctioneer());
+        drop(leftover);
+        assert!(bus.claim(&mut a).expect("claim"), "the role is free once the publisher is gone");
     }
 
     #[test]
