@@ -4,7 +4,7 @@
 //!
 //! The stuck rule: a connected world says something at least every
 //! `control::HEARTBEAT_EVERY`, also from inside its waits for the robots, so one that says
-//! nothing for `control::STUCK_AFTER` is stuck (stopped, hung), whatever the deadlines.
+//! nothing for `control::stuck_after(N)` is stuck (stopped, hung), whatever the deadlines.
 //! Silence is counted only when no line is waiting (time the harness spends busy is not the
 //! world's) and from after the harness answered a fault (carrying it out was the harness's
 //! time). Connecting has its own, longer limit, set by the caller.
@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::bail;
 use rustix::process::Signal;
-use world_process::control::{self, Answer, Ended, Report};
+use world_process::control::{Answer, Ended, Report};
 
 use super::files::TickTimes;
 use super::inject::inject;
@@ -84,14 +84,16 @@ pub(super) struct Follow {
     lines: mpsc::Receiver<String>,
     pub progress: Progress,
     last_heard: Instant,
-    /// How long the world may be silent now: `control::STUCK_AFTER`, or longer while it
-    /// waits for an answer the harness did not give.
+    /// How long the world may be silent now: `stuck_after`, or longer while it waits for an
+    /// answer the harness did not give.
     silence: Duration,
+    /// The stuck rule of this swarm (`control::stuck_after`).
+    stuck_after: Duration,
 }
 
 impl Follow {
-    pub fn new(lines: mpsc::Receiver<String>, progress: Progress) -> Follow {
-        Follow { lines, progress, last_heard: Instant::now(), silence: control::STUCK_AFTER }
+    pub fn new(lines: mpsc::Receiver<String>, progress: Progress, stuck_after: Duration) -> Follow {
+        Follow { lines, progress, last_heard: Instant::now(), silence: stuck_after, stuck_after }
     }
 
     /// The next report within `wait`. A line that does not decode is warned about and
@@ -116,7 +118,7 @@ impl Follow {
     /// Count silence from now (after the harness itself was busy on the world's behalf).
     fn heard_now(&mut self) {
         self.last_heard = Instant::now();
-        self.silence = control::STUCK_AFTER;
+        self.silence = self.stuck_after;
     }
 
     /// Allow `silence` from now until the world next speaks.
@@ -336,10 +338,11 @@ impl Progress {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use world_process::control;
 
     fn follow() -> (mpsc::Sender<String>, Follow) {
         let (tx, rx) = mpsc::channel();
-        (tx, Follow::new(rx, Progress::new(ProgressMode::Quiet, 100)))
+        (tx, Follow::new(rx, Progress::new(ProgressMode::Quiet, 100), control::STUCK_AFTER))
     }
 
     #[test]

@@ -224,7 +224,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     swarm.write_pids();
 
     // The world's services must exist before robots open them.
-    let mut follow = Follow::new(lines, Progress::new(opts.progress, s.ticks()));
+    let mut follow = Follow::new(lines, Progress::new(opts.progress, s.ticks()), world_process::control::stuck_after(s.robots));
     match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Ready))? {
         Waited::Report => {}
         Waited::Stopped => return interrupted_before_start(swarm),

@@ -4,7 +4,7 @@
 //!
 //! Liveness: the world says something at least every `HEARTBEAT_EVERY` (a `Heartbeat` when it
 //! has nothing else to say, also from inside its waits for the robots), so the harness can
-//! declare a world that says nothing for `STUCK_AFTER` stuck, whatever the deadlines are.
+//! declare a world that says nothing for `stuck_after(N)` stuck, whatever the deadlines are.
 //! Two waits are exempt: connecting (the harness applies its own, longer limit) and a fault
 //! the world announced and waits for the harness to carry out (the harness is the one busy).
 
@@ -14,8 +14,17 @@ use std::time::Duration;
 pub const HEARTBEAT_EVERY: Duration = Duration::from_millis(250);
 
 /// How long a connected world may say nothing before the harness declares it stuck: one
-/// heartbeat period plus a second for a busy machine.
+/// heartbeat period plus a second for a busy machine (but see `stuck_after`).
 pub const STUCK_AFTER: Duration = Duration::from_millis(1250);
+
+/// The stuck rule for a swarm of `robots`: `STUCK_AFTER`, or 1.25 ms per robot when that is
+/// longer (2.5 s at N = 2000). With thousands of robot processes runnable at once on a few
+/// cores (the first auction, when every robot joins its bus), a healthy world can wait that
+/// long for the CPU to say its next heartbeat: at N = 2000, 2 of 14 profile runs here were
+/// ended as stuck under the flat 1.25 s.
+pub fn stuck_after(robots: u32) -> Duration {
+    STUCK_AFTER.max(Duration::from_micros(1250) * robots)
+}
 
 /// How a run ended, as the world's `done` says.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,6 +166,13 @@ impl Answer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_stuck_rule_grows_with_the_swarm_beyond_a_thousand_robots() {
+        assert_eq!(stuck_after(10), STUCK_AFTER);
+        assert_eq!(stuck_after(1000), STUCK_AFTER);
+        assert_eq!(stuck_after(2000), Duration::from_millis(2500));
+    }
 
     #[test]
     fn every_report_and_answer_decodes_to_itself() {
