@@ -265,11 +265,10 @@ impl World {
         let n = self.state.vehicles.len();
         let vehicles = &mut self.state.vehicles;
         let (flow_at, located) = (&mut self.flow_at, &mut self.located);
-        let mut parts: Vec<Part<'_>> = match &self.gang {
-            Some(gang) if gang.threads() > 1 && n >= 2 * MIN_CHUNK => {
-                // A few chunks per thread, so that a thread that was descheduled for a while
-                // holds up less; the split never changes a result.
-                let chunk = n.div_ceil(8 * gang.threads()).max(MIN_CHUNK);
+        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
+        let mut parts: Vec<Part<'_>> = match split {
+            // The split never changes a result.
+            Some((gang, chunk)) => {
                 let mut parts: Vec<Part<'_>> = vehicles
                     .chunks_mut(chunk)
                     .zip(flow_at.chunks_mut(chunk))
@@ -299,9 +298,6 @@ impl World {
         quarantined
     }
 }
-
-/// The fewest vehicles per unit of parallel work.
-const MIN_CHUNK: usize = 32;
 
 /// One unit of parallel work of `World::advance`: consecutive vehicles, from robot `first`
 /// on, and what their period leaves behind.

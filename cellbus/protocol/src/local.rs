@@ -127,9 +127,6 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
     }
 }
 
-/// The fewest robots per unit of parallel work.
-const MIN_CHUNK: usize = 16;
-
 /// Consecutive robots, from robot `first` on: one unit of an `answer_all`'s work.
 struct Part<'a, C> {
     first: usize,
@@ -219,10 +216,10 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
         let (bus, stop) = (&self.bus, self.stop);
         let part =
             |first: usize, sides, held, sent, answered| Part { first, sides, held, sent, answered, count: 0, posted: Ok(Vec::new()) };
-        let mut parts: Vec<Part<'_, C>> = match &self.gang {
-            Some(gang) if gang.threads() > 1 && n >= 2 * MIN_CHUNK => {
-                // A few chunks per thread; the split never changes a result.
-                let chunk = n.div_ceil(8 * gang.threads()).max(MIN_CHUNK);
+        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
+        let parts: Vec<Part<'_, C>> = match split {
+            // The same split as the world's (`Gang::chunk_len`); it never changes a result.
+            Some((gang, chunk)) => {
                 let mut parts: Vec<Part<'_, C>> = self.sides[..n]
                     .chunks_mut(chunk)
                     .zip(self.held[..n].chunks_mut(chunk))
@@ -242,11 +239,10 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
         };
         let mut count = 0;
         let mut posted = Vec::new();
-        for p in &mut parts {
+        for p in parts {
             count += p.count;
-            posted.append(p.posted.as_mut().map_err(|e| std::mem::replace(e, TransportError::Stopped))?);
+            posted.extend(p.posted?);
         }
-        drop(parts);
         for bid in posted {
             self.bus.post(bid);
         }

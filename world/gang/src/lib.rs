@@ -23,6 +23,9 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+/// The fewest items per unit of work `chunk_len` proposes.
+const MIN_CHUNK: usize = 32;
+
 /// How long an idle member spins, looking for the next step, before it sleeps.
 const SPIN: Duration = Duration::from_micros(200);
 
@@ -169,6 +172,15 @@ impl Gang {
         self.members.len() + 1
     }
 
+    /// How many of `items` consecutive items (robots, vehicles) one unit of `each` should
+    /// take: a few units per thread, so that a thread the OS put aside holds up less, and at
+    /// least `MIN_CHUNK`; None when splitting is not worth it (one thread, or too few items).
+    /// Every caller that splits the same items this way gives each thread the same items, so
+    /// the robots a thread steps are the vehicles it integrates.
+    pub fn chunk_len(&self, items: usize) -> Option<usize> {
+        (self.threads() > 1 && items >= 2 * MIN_CHUNK).then(|| items.div_ceil(8 * self.threads()).max(MIN_CHUNK))
+    }
+
     /// `f(i, &mut items[i])` for every item, each exactly once, on the gang's threads (the
     /// caller's among them); returns when all are done. A panic in `f` is raised here once
     /// every item is done.
@@ -208,7 +220,7 @@ impl Gang {
         }
         shared.work_on(Step { epoch, items: len, work }, 0);
         let mut spins = 0u32;
-        while shared.done.load(Ordering::Acquire) < items_len(len) {
+        while shared.done.load(Ordering::Acquire) < items.len() {
             spins = spins.wrapping_add(1);
             if spins.is_multiple_of(64) {
                 std::thread::yield_now();
@@ -224,10 +236,6 @@ impl Gang {
             resume_unwind(payload);
         }
     }
-}
-
-fn items_len(len: u32) -> usize {
-    len as usize
 }
 
 /// The items' base pointer, shared with the members.
@@ -334,6 +342,15 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn chunks_are_a_few_per_thread_and_none_for_one_thread_or_few_items() {
+        let two = Gang::new(2, "test").expect("gang");
+        assert_eq!(two.chunk_len(500), Some(32));
+        assert_eq!(two.chunk_len(4000), Some(250));
+        assert_eq!(two.chunk_len(63), None);
+        assert_eq!(Gang::new(1, "test").expect("gang").chunk_len(4000), None);
     }
 
     #[test]
