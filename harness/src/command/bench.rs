@@ -20,8 +20,8 @@ pub struct Args {
     #[arg(long, default_value_t = 5)]
     pub repeat: u32,
     /// Threads of the in-process run and of its limit. Default: every core.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-    pub threads: Option<u32>,
+    #[arg(long, value_parser = super::threads)]
+    pub threads: Option<usize>,
     /// Swarm sizes for the multi-process part, comma separated; `none` skips it.
     #[arg(long, value_name = "N,N,..", default_value = "100,500,1000")]
     pub swarm: String,
@@ -32,7 +32,7 @@ pub struct Args {
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
-    let threads = args.threads.map_or_else(crate::inproc::all_cores, |t| t as usize);
+    let threads = args.threads.unwrap_or_else(crate::inproc::all_cores);
     let timings = bench::time_runs(&resolved, args.repeat, threads)?;
     let bare = bench::bare_limit(&resolved, args.repeat, threads)?;
     let velocity = bench::velocity_ns(&resolved, 3)?;

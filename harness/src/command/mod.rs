@@ -17,6 +17,17 @@ pub mod sweep;
 
 use scenario::Overrides;
 
+/// `--threads N`: a whole number of threads, at least 1.
+pub fn threads(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!(
+            "give a whole number of threads, at least 1 (1 runs everything on one thread; this machine has {})",
+            crate::inproc::all_cores()
+        )),
+    }
+}
+
 /// Which scenario, and what the command line changes in it.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ScenarioArgs {
@@ -42,5 +53,17 @@ pub struct ScenarioArgs {
 impl ScenarioArgs {
     pub fn overrides(&self) -> Overrides {
         Overrides { seed: self.seed, robots: self.robots, set: self.set.clone(), faults: self.faults.clone() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn threads_are_a_whole_number_from_one() {
+        assert_eq!(super::threads("3"), Ok(3));
+        for bad in ["0", "-1", "two", ""] {
+            let e = super::threads(bad).expect_err(bad);
+            assert!(e.contains("at least 1"), "{e}");
+        }
     }
 }

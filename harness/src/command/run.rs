@@ -25,9 +25,10 @@ pub struct Args {
     /// reference mode; same results as the default multi-process run).
     #[arg(long)]
     pub in_process: bool,
-    /// In-process runs: worker threads (the same results for any number). Default: every core.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-    pub threads: Option<u32>,
+    /// With --in-process: how many threads the run uses (the same results for any number).
+    /// Default: every core.
+    #[arg(long, requires = "in_process", value_parser = super::threads)]
+    pub threads: Option<usize>,
     /// Multi-process runs: how long a robot's command may take in a tick before it counts as
     /// missed (u = 0 that tick), in ms.
     #[arg(long, value_name = "MS", default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
@@ -63,7 +64,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let (summary, mode) = if args.in_process {
         let cells = s.cell_map()?.len();
         let mut sink = RunDir::create(&dir, s, cells)?;
-        let threads = args.threads.map_or_else(inproc::all_cores, |t| t as usize);
+        let threads = args.threads.unwrap_or_else(inproc::all_cores);
         let summary = inproc::run_in_process(s, &resolved.source, threads, &mut sink, &stop)
             .with_context(|| format!("run of scenario `{}` into `{}` failed", resolved.source, dir.display()))?;
         (summary, "in-process".to_string())
