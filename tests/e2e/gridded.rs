@@ -269,8 +269,14 @@ fn ocean_file(path: &std::path::Path) {
 #[test]
 fn an_ocean_products_netcdf4_file_in_longitude_and_latitude_runs() {
     let sb = Sandbox::new();
+    // Written under another name, then copied: the HDF5 library under netCDF-4 locks a file
+    // it writes and opens it without close-on-exec, so a process another test spawns at that
+    // moment can inherit the locked file until it exits, and the harness's open below then
+    // fails ("NetCDF: HDF error", seen once in CI). The copy is a new file no one holds.
+    let written = sb.path().join("ocean-written.nc");
+    ocean_file(&written);
     let path = sb.path().join("ocean.nc");
-    ocean_file(&path);
+    std::fs::copy(&written, &path).expect("copy the record");
     let run = tank_run(&sb, "tank", "ocean", &strs(&on_file("netcdf", &path.display().to_string())));
     assert_eq!(code(&run.status), Some(0), "stderr: {}", stderr(&run));
     assert!(!stderr(&run).contains("HDF5"), "no library diagnostics: {}", stderr(&run));
