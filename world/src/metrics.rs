@@ -5,7 +5,6 @@
 
 use std::collections::BTreeMap;
 
-use protocol::CellId;
 use protocol::Schedule;
 use serde::{Deserialize, Serialize};
 
@@ -167,8 +166,8 @@ pub struct RegimeMetrics {
     in_force: Vec<bool>,
     /// The regime of the last auction tick, in force from the step after it.
     decided: Option<Vec<bool>>,
-    /// The world's cumulative move counts at the last observation.
-    seen: BTreeMap<(Option<CellId>, Option<CellId>), u64>,
+    /// The world's tick at the last observation (`observe` follows every advance).
+    seen_tick: u64,
     /// Per regime (0 = no surplus, 1 = surplus): robot-ticks per cell and moves per edge.
     robot_ticks: [Vec<u64>; 2],
     moves: [BTreeMap<(u32, Option<u32>), u64>; 2],
@@ -185,7 +184,7 @@ impl RegimeMetrics {
             in_force: vec![false; cells],
             decided: None,
             desired,
-            seen: world.state().transitions.clone(),
+            seen_tick: world.tick(),
             robot_ticks: [vec![0; cells], vec![0; cells]],
             moves: [BTreeMap::new(), BTreeMap::new()],
         };
@@ -201,15 +200,12 @@ impl RegimeMetrics {
                 self.robot_ticks[usize::from(surplus)][i] += u64::from(n);
             }
         }
-        for (&(from, to), &count) in &world.state().transitions {
-            let seen = self.seen.entry((from, to)).or_insert(0);
-            let delta = count.saturating_sub(*seen);
-            *seen = count;
-            if let Some(from) = from
-                && delta > 0
-            {
+        debug_assert_eq!(world.tick(), self.seen_tick + 1, "observed after every advance");
+        self.seen_tick = world.tick();
+        for &(from, to) in world.last_moves() {
+            if let Some(from) = from {
                 let surplus = self.in_force.get(from.index()).copied().unwrap_or(false);
-                *self.moves[usize::from(surplus)].entry((from.0, to.map(|c| c.0))).or_insert(0) += delta;
+                *self.moves[usize::from(surplus)].entry((from.0, to.map(|c| c.0))).or_insert(0) += 1;
             }
         }
         if let Some(decided) = self.decided.take() {

@@ -124,6 +124,8 @@ pub struct World {
     /// Each vehicle's cell (`Vehicle::cell`, kept here too as one compact array, which the
     /// metrics read every tick without touching the vehicles).
     located: Vec<Option<CellId>>,
+    /// The moves between cells of the last `advance`, in robot order.
+    last_moves: Vec<(Option<CellId>, Option<CellId>)>,
     gang: Option<Arc<gang::Gang>>,
 }
 
@@ -177,7 +179,7 @@ impl World {
         let located = state.vehicles.iter().map(|v| v.cell).collect();
         // The flow at every start, for the first samples and physics steps.
         let flow_at = state.vehicles.iter().map(|v| FlowAt { tick: 0, f: flow.velocity(Point::new(v.pos[0], v.pos[1]), 0.0) }).collect();
-        Ok(World { flow, map, noise, physics, state, flow_at, located, gang: None })
+        Ok(World { flow, map, noise, physics, state, flow_at, located, last_moves: Vec::new(), gang: None })
     }
 
     pub fn state(&self) -> &WorldState {
@@ -192,6 +194,12 @@ impl World {
     /// the same as each `Vehicle::cell`, in one compact array.
     pub fn cells(&self) -> &[Option<CellId>] {
         &self.located
+    }
+
+    /// The moves between cells (from, to) of the last `advance` (the one that reached the
+    /// current tick), in robot order; `transitions` sums them over the run.
+    pub fn last_moves(&self) -> &[(Option<CellId>, Option<CellId>)] {
+        &self.last_moves
     }
 
     pub fn robots(&self) -> usize {
@@ -245,8 +253,15 @@ impl World {
     }
 
     /// Advance one control period with `commands[robot]` held by each robot (quarantined
-    /// robots' entries are ignored). Returns the vehicles quarantined during this period.
+    /// robots' entries are ignored; robots past the end get u = 0). Returns the vehicles
+    /// quarantined during this period.
     pub fn advance(&mut self, commands: &[[f64; 2]]) -> Vec<Quarantine> {
+        self.advance_by(|i| commands.get(i).copied().unwrap_or([0.0; 2]))
+    }
+
+    /// `advance` with robot i's command `command(i)` (called once for each live robot, from
+    /// the gang's threads when there is a gang).
+    pub fn advance_by<U: Fn(usize) -> [f64; 2] + Sync>(&mut self, command: U) -> Vec<Quarantine> {
         let dt = self.physics.dt_s;
         let tick = self.state.tick;
         let step = Period {
@@ -276,23 +291,25 @@ impl World {
                     .enumerate()
                     .map(|(c, ((vehicles, flow_at), located))| Part::new(c * chunk, vehicles, flow_at, located))
                     .collect();
-                gang.each(&mut parts, |_, part| step.chunk(part, commands));
+                gang.each(&mut parts, |_, part| step.chunk(part, &command));
                 parts
             }
             _ => {
                 let mut part = Part::new(0, vehicles, flow_at, located);
-                step.chunk(&mut part, commands);
+                step.chunk(&mut part, &command);
                 vec![part]
             }
         };
 
         self.state.tick += 1;
         let mut quarantined = Vec::new();
+        self.last_moves.clear();
         for part in &mut parts {
             quarantined.append(&mut part.quarantined);
             for &edge in &part.moves {
                 *self.state.transitions.entry(edge).or_insert(0) += 1;
             }
+            self.last_moves.extend_from_slice(&part.moves);
         }
         self.state.quarantines.extend_from_slice(&quarantined);
         quarantined
@@ -343,11 +360,11 @@ struct Period<'a> {
 impl Period<'_> {
     /// The period of one part's vehicles: each one's flow for the next tick, its cell after
     /// the period and its move, if it changed cell, land in the part.
-    fn chunk(&self, part: &mut Part<'_>, commands: &[[f64; 2]]) {
+    fn chunk<U: Fn(usize) -> [f64; 2]>(&self, part: &mut Part<'_>, command: &U) {
         for (j, ((v, at), cell)) in part.vehicles.iter_mut().zip(part.flow_at.iter_mut()).zip(part.located.iter_mut()).enumerate() {
             let i = part.first + j;
             if v.status == RobotStatus::Live {
-                let cmd = commands.get(i).copied().unwrap_or([0.0; 2]);
+                let cmd = command(i);
                 if let Some(reason) = self.vehicle(v, at, cmd) {
                     v.status = RobotStatus::Quarantined { tick: self.tick, reason };
                     part.quarantined.push(Quarantine { robot: RobotId(i as u32), tick: self.tick, t: self.t0, reason });

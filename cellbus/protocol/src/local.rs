@@ -169,6 +169,51 @@ impl<C: Decide> Part<'_, C> {
     }
 }
 
+/// Consecutive robots, from robot `first` on: one unit of a `collect`'s work.
+struct Take<'a, C, A> {
+    first: usize,
+    sides: &'a mut [Option<RobotSide<C>>],
+    held: &'a mut [Option<ToWorld>],
+    sent: &'a mut [Option<ToWorld>],
+    waiting: &'a mut [bool],
+    taken: &'a mut [Option<A>],
+    /// Awaited robots that gave no taken message.
+    missing: usize,
+    /// Awaited robots whose side was ended: the world checks them (`check_silent`).
+    ended: Vec<RobotId>,
+}
+
+impl<C, A> Take<'_, C, A> {
+    /// Take what each robot of the part sent and `accept` takes; hold every message.
+    fn take<F: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(&mut self, accept: &F) {
+        for j in 0..self.held.len() {
+            let robot = RobotId((self.first + j) as u32);
+            if self.held[j].is_none()
+                && let Some(m) = self.sent[j].take()
+            {
+                let a = accept(robot, Some(&m));
+                self.held[j] = Some(m);
+                let took = a.is_some();
+                if a.is_some() {
+                    self.taken[j] = a;
+                }
+                if self.waiting[j] {
+                    self.waiting[j] = false;
+                    self.missing += usize::from(!took);
+                }
+            }
+            if self.waiting[j] {
+                self.waiting[j] = false;
+                if self.sides[j].is_none() {
+                    self.ended.push(robot);
+                } else {
+                    self.missing += 1;
+                }
+            }
+        }
+    }
+}
+
 /// Hand `message` to `side` and carry out what it does.
 fn deliver<C: Decide>(
     side: &mut RobotSide<C>,
@@ -249,38 +294,52 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
         Ok(count)
     }
 
-    fn collect<F: FnMut(RobotId, Option<&ToWorld>) -> bool>(
+    fn collect<A: Send, F: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync>(
         &mut self,
         waiting: &mut [bool],
         _missing: usize,
         _deadline: Instant,
         _stop: &AtomicBool,
         _waiting_still: &mut dyn FnMut(),
-        mut accept: F,
+        taken: &mut [Option<A>],
+        accept: F,
     ) -> Result<usize, TransportError> {
         // Every robot has answered by now (each was stepped when it was answered): take what
-        // they sent, then give up on awaited robots that are gone.
-
+        // they sent, on the same threads and in the same shares as `answer_all` (so each
+        // robot's messages stay in its thread's cache), then give up on awaited robots that
+        // are gone.
+        let n = self.held.len().min(waiting.len()).min(taken.len());
+        let part =
+            |first, sides, held, sent, waiting, taken| Take { first, sides, held, sent, waiting, taken, missing: 0, ended: Vec::new() };
+        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
+        let parts: Vec<Take<'_, C, A>> = match split {
+            Some((gang, chunk)) => {
+                let mut parts: Vec<Take<'_, C, A>> = self.sides[..n]
+                    .chunks_mut(chunk)
+                    .zip(self.held[..n].chunks_mut(chunk))
+                    .zip(self.sent[..n].chunks_mut(chunk))
+                    .zip(waiting[..n].chunks_mut(chunk))
+                    .zip(taken[..n].chunks_mut(chunk))
+                    .enumerate()
+                    .map(|(c, ((((sides, held), sent), waiting), taken))| part(c * chunk, sides, held, sent, waiting, taken))
+                    .collect();
+                gang.each(&mut parts, |_, p| p.take(&accept));
+                parts
+            }
+            _ => {
+                let mut p = part(0, &mut self.sides[..n], &mut self.held[..n], &mut self.sent[..n], &mut waiting[..n], &mut taken[..n]);
+                p.take(&accept);
+                vec![p]
+            }
+        };
         let mut missing = 0;
-        for (i, awaited) in waiting.iter_mut().enumerate().take(self.held.len()) {
-            if self.held[i].is_none()
-                && let Some(m) = self.sent[i].take()
-            {
-                let accepted = accept(RobotId(i as u32), Some(&m));
-                self.held[i] = Some(m);
-                if *awaited {
-                    *awaited = false;
-                    missing += usize::from(!accepted);
-                }
-            }
-            if *awaited {
-                *awaited = false;
-                if self.sides[i].is_none() {
-                    self.check_silent(RobotId(i as u32));
-                } else {
-                    missing += 1;
-                }
-            }
+        let mut ended = Vec::new();
+        for p in parts {
+            missing += p.missing;
+            ended.extend(p.ended);
+        }
+        for robot in ended {
+            self.check_silent(robot);
         }
         Ok(missing)
     }

@@ -10,6 +10,10 @@ pub struct Schedule {
     pub ticks_per_auction: u64,
     /// Control ticks at the start of each period in which the robot may actuate.
     pub active_ticks: u64,
+    /// `u64::MAX / ticks_per_auction + 1`: dividing a tick by the period is one
+    /// multiplication (`split`), not a hardware division every robot makes several times a
+    /// tick.
+    inverse: u64,
 }
 
 /// Why T_a and T_c do not fit the control period.
@@ -38,22 +42,43 @@ impl Schedule {
         }
         let ticks_per_auction = whole as u64;
         let active_ticks = ((t_c / control_dt).round() as u64).min(ticks_per_auction);
-        Ok(Schedule { ticks_per_auction, active_ticks })
+        Ok(Schedule::of(ticks_per_auction, active_ticks))
+    }
+
+    /// The schedule of `ticks_per_auction` ticks per period (at least 1) of which the first
+    /// `active_ticks` actuate.
+    pub const fn of(ticks_per_auction: u64, active_ticks: u64) -> Schedule {
+        let ticks_per_auction = if ticks_per_auction == 0 { 1 } else { ticks_per_auction };
+        Schedule { ticks_per_auction, active_ticks, inverse: (u64::MAX / ticks_per_auction).wrapping_add(1) }
+    }
+
+    /// `(tick / ticks_per_auction, tick % ticks_per_auction)`. Below 2^32 (a run of 13 years
+    /// at a 0.1 s control period) it is Lemire, Kaser and Kurz's exact division by a
+    /// multiplication ("Faster remainder by direct computation", 2019); beyond, the plain
+    /// division.
+    pub fn split(&self, tick: u64) -> (u64, u64) {
+        let d = self.ticks_per_auction;
+        if tick >> 32 == 0 && d >> 32 == 0 && d > 1 {
+            let q = ((u128::from(self.inverse) * u128::from(tick)) >> 64) as u64;
+            (q, tick - q * d)
+        } else {
+            (tick / d, tick % d)
+        }
     }
 
     /// Whether `tick` starts an auction round.
     pub fn is_auction(&self, tick: u64) -> bool {
-        tick.is_multiple_of(self.ticks_per_auction)
+        self.split(tick).1 == 0
     }
 
     /// The auction round that `tick` belongs to.
     pub fn round(&self, tick: u64) -> u64 {
-        tick / self.ticks_per_auction
+        self.split(tick).0
     }
 
     /// Whether `tick` lies in the actuation window, the first T_c of its auction period.
     pub fn is_active(&self, tick: u64) -> bool {
-        tick % self.ticks_per_auction < self.active_ticks
+        self.split(tick).1 < self.active_ticks
     }
 }
 
@@ -64,10 +89,25 @@ mod tests {
     #[test]
     fn schedule_counts_whole_control_periods() {
         let s = Schedule::new(10.0, 8.0, 0.1).expect("fits");
-        assert_eq!(s, Schedule { ticks_per_auction: 100, active_ticks: 80 });
+        assert_eq!(s, Schedule::of(100, 80));
+        assert_eq!((s.ticks_per_auction, s.active_ticks), (100, 80));
         assert!(s.is_auction(0) && s.is_auction(200) && !s.is_auction(150));
         assert!(s.is_active(279) && !s.is_active(280) && s.is_active(300));
         assert_eq!(s.round(250), 2);
+    }
+
+    #[test]
+    fn the_division_by_multiplication_is_the_division() {
+        let ticks = (0..5000u64).chain([u64::from(u32::MAX) - 1, u64::from(u32::MAX), 1 << 32, (1 << 32) + 7, u64::MAX]);
+        let ticks: Vec<u64> = ticks.collect();
+        for d in (1..400u64).chain([997, 1 << 20, (1 << 20) + 1, u64::from(u32::MAX), 1 << 32, u64::MAX]) {
+            let s = Schedule::of(d, d / 2);
+            for &t in &ticks {
+                assert_eq!(s.split(t), (t / d, t % d), "tick {t} / {d}");
+                let t = t.wrapping_mul(2_654_435_761) >> 32;
+                assert_eq!(s.split(t), (t / d, t % d), "tick {t} / {d}");
+            }
+        }
     }
 
     #[test]

@@ -69,7 +69,7 @@ pub fn map() -> Arc<CellMap> {
 }
 
 pub fn schedule() -> Schedule {
-    Schedule { ticks_per_auction: TICKS_PER_AUCTION, active_ticks: TICKS_PER_AUCTION }
+    Schedule::of(TICKS_PER_AUCTION, TICKS_PER_AUCTION)
 }
 
 /// The faults the script expects: robot 0 sends its bid twice at tick 2, robot 1 its previous
@@ -114,17 +114,14 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
     let n = ROBOTS as usize;
     let stop = AtomicBool::new(false);
     let mut waiting = vec![true; n];
-    let mut versions = Vec::new();
-    let hello = &mut |_: RobotId, m: Option<&ToWorld>| match m {
-        Some(ToWorld::Hello { robot, version }) => {
-            versions.push((robot.0, *version));
-            true
-        }
-        _ => false,
+    let mut hellos = vec![None; n];
+    let hello = |_: RobotId, m: Option<&ToWorld>| match m {
+        Some(ToWorld::Hello { robot, version }) => Some((robot.0, *version)),
+        _ => None,
     };
     let fail = |e: crate::tick::TransportError| e.to_string();
-    let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, hello).map_err(fail)?;
-    versions.sort_unstable();
+    let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, &mut hellos, hello).map_err(fail)?;
+    let versions: Vec<(u32, u32)> = hellos.into_iter().flatten().collect();
     if missing > 0 || versions != (0..ROBOTS).map(|r| (r, PROTOCOL_VERSION)).collect::<Vec<_>>() {
         return Err(format!("hellos: {missing} missing, got {versions:?}"));
     }
@@ -136,15 +133,14 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
             return Err(format!("tick {tick}: {answered} robots answered, not {n}"));
         }
         if schedule.is_auction(tick) {
-            let mut early = Vec::new();
-            let ready = &mut |robot: RobotId, m: Option<&ToWorld>| match m {
-                Some(ToWorld::Ready { tick: t, .. }) => *t == tick,
-                _ => {
-                    early.push(robot.0);
-                    false
-                }
+            // Ok(()) a ready robot, Err(()) one that sent something else before Go.
+            let mut seen = vec![None; n];
+            let ready = |_: RobotId, m: Option<&ToWorld>| match m {
+                Some(ToWorld::Ready { tick: t, .. }) => (*t == tick).then_some(Ok(())),
+                _ => Some(Err(())),
             };
-            let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, ready).map_err(fail)?;
+            let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, &mut seen, ready).map_err(fail)?;
+            let early: Vec<usize> = seen.iter().enumerate().filter(|(_, s)| **s == Some(Err(()))).map(|(r, _)| r).collect();
             if missing > 0 || !early.is_empty() {
                 return Err(format!("tick {tick}: {missing} robots not ready, {early:?} sent something else before Go"));
             }
@@ -153,15 +149,13 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
                 return Err(format!("tick {tick}: {go} robots got Go, not {n}"));
             }
         }
-        let mut taken = Vec::new();
-        let take = &mut |robot: RobotId, m: Option<&ToWorld>| match m {
-            Some(ToWorld::Command(c)) if c.tick == tick && c.robot == robot => {
-                taken.push(robot.0);
-                true
-            }
-            _ => false,
+        let mut commands = vec![None; n];
+        let take = |robot: RobotId, m: Option<&ToWorld>| match m {
+            Some(ToWorld::Command(c)) if c.tick == tick && c.robot == robot => Some(()),
+            _ => None,
         };
-        let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, take).map_err(fail)?;
+        let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, &mut commands, take).map_err(fail)?;
+        let taken: Vec<u32> = (0..ROBOTS).filter(|&r| commands[r as usize].is_some()).collect();
         let expected_missing = usize::from(tick == STALE_TICK);
         if missing != expected_missing || taken.contains(&STALE_ROBOT) == (tick == STALE_TICK) {
             return Err(format!("tick {tick}: {missing} commands missing (expected {expected_missing}), taken {taken:?}"));

@@ -367,17 +367,22 @@ pub trait WorldTransport {
     ) -> Result<usize, TransportError>;
 
     /// Wait until every robot with `waiting[i]` has sent a message `accept` takes, or until
-    /// `deadline`, or until `stop` is set (`TransportError::Stopped`). Every message is held,
-    /// accepted or not; a robot whose message was not accepted is no longer awaited. Robots
-    /// found gone stop being awaited. `waiting_still` is called at least every 50 ms while it
-    /// waits. Returns how many awaited robots gave no accepted message.
-    fn collect<F: FnMut(RobotId, Option<&ToWorld>) -> bool>(
+    /// `deadline`, or until `stop` is set (`TransportError::Stopped`). `accept(robot,
+    /// message)` judges each message: `Some(a)` takes it, and `taken[robot]` becomes `Some(a)`
+    /// (the slots of robots that sent nothing taken are left as they were); `None` does not.
+    /// Every message is held, taken or not; a robot whose message was not taken is no longer
+    /// awaited. Robots found gone stop being awaited. `accept` depends on its arguments alone
+    /// (it may be called from several threads, in any order). `waiting_still` is called at
+    /// least every 50 ms while it waits. Returns how many awaited robots gave no taken message.
+    #[allow(clippy::too_many_arguments)]
+    fn collect<A: Send, F: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync>(
         &mut self,
         waiting: &mut [bool],
         missing: usize,
         deadline: Instant,
         stop: &std::sync::atomic::AtomicBool,
         waiting_still: &mut dyn FnMut(),
+        taken: &mut [Option<A>],
         accept: F,
     ) -> Result<usize, TransportError>;
 

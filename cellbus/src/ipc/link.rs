@@ -389,16 +389,24 @@ impl WorldTransport for WorldLink {
         WorldLink::answer_all(self, answered, &answer).map_err(failed)
     }
 
-    fn collect<F: FnMut(RobotId, Option<&protocol::ToWorld>) -> bool>(
+    fn collect<A: Send, F: Fn(RobotId, Option<&protocol::ToWorld>) -> Option<A> + Sync>(
         &mut self,
         waiting: &mut [bool],
         missing: usize,
         deadline: Instant,
         stop: &AtomicBool,
         waiting_still: &mut dyn FnMut(),
-        mut accept: F,
+        taken: &mut [Option<A>],
+        accept: F,
     ) -> Result<usize, TransportError> {
-        WorldLink::collect(self, waiting, missing, deadline, stop, waiting_still, &mut accept).map_err(failed)
+        let on = &mut |robot: RobotId, m: Option<&protocol::ToWorld>| match (accept(robot, m), taken.get_mut(robot.index())) {
+            (Some(a), Some(slot)) => {
+                *slot = Some(a);
+                true
+            }
+            (a, _) => a.is_some(),
+        };
+        WorldLink::collect(self, waiting, missing, deadline, stop, waiting_still, on).map_err(failed)
     }
 
     fn holds(&self, robot: RobotId) -> bool {

@@ -17,7 +17,7 @@ use cellbus::Schedule;
 use cellbus::ipc::{RunNamespace, WorldLink};
 use cellbus::procstat::ProcStats;
 use cellbus::protocol::{PROTOCOL_VERSION, ToRobot, ToWorld, TransportError, WorldTransport};
-use cellbus::{Mode, RobotId};
+use cellbus::{Command, RobotId};
 
 use scenario::Scenario;
 use scenario::record::{Lost, Recorder, RunDir, Sink, Status, Summary, log_quarantine};
@@ -145,18 +145,15 @@ pub fn run<T: WorldTransport, H: Host<T>>(
 
     let started = Instant::now();
     let mut waiting = vec![true; n];
-    let mut version = None;
-    let hello = &mut |robot: RobotId, m: Option<&ToWorld>| match m {
-        Some(ToWorld::Hello { version: v, .. }) => {
-            if *v != PROTOCOL_VERSION && version.is_none() {
-                version = Some((robot.0, *v));
-            }
-            true
-        }
-        _ => false,
+    let mut versions = vec![None; n];
+    let hello = |_: RobotId, m: Option<&ToWorld>| match m {
+        Some(ToWorld::Hello { version, .. }) => Some(*version),
+        _ => None,
     };
-    let missing = transport.collect(&mut waiting, n, started + run.deadlines.connect, stop, &mut || host.waiting(), hello)?;
-    if let Some((robot, theirs)) = version {
+    let missing =
+        transport.collect(&mut waiting, n, started + run.deadlines.connect, stop, &mut || host.waiting(), &mut versions, hello)?;
+    let other = versions.iter().enumerate().find_map(|(r, v)| v.filter(|&v| v != PROTOCOL_VERSION).map(|v| (r as u32, v)));
+    if let Some((robot, theirs)) = other {
         return Err(SwarmError::Version { robot, theirs, ours: PROTOCOL_VERSION });
     }
     if missing > 0 {
@@ -170,8 +167,8 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     tracing::info!(ticks, control_dt, "the run starts");
     let mut rec = Recorder::start(scenario, run.source, desired.to_vec(), schedule, &world, sink)?;
     let mut stats = LinkStats::default();
-    let mut commands = vec![[0.0; 2]; n];
-    let mut modes = vec![None; n];
+    // Each robot's command of this tick, None for a robot that sent none in time.
+    let mut commands: Vec<Option<Command>> = vec![None; n];
     // Robots found gone: they are not awaited, and their misses not counted.
     let mut lost = vec![false; n];
     let mut lost_count = 0usize;
@@ -214,19 +211,8 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         }
         let tick_started = Instant::now();
         let live = n - lost_count;
-        let exchanged = world_tick(
-            &mut world,
-            transport,
-            &mut waiting,
-            &mut commands,
-            &mut modes,
-            &mut stats,
-            live,
-            schedule,
-            run.deadlines.command,
-            stop,
-            host,
-        );
+        let exchanged =
+            world_tick(&mut world, transport, &mut waiting, &mut commands, &mut stats, live, schedule, run.deadlines.command, stop, host);
         let exchange = tick_started.elapsed();
         stats.tick_us.push(exchange.as_micros().min(u128::from(u32::MAX)) as u32);
         stats.hops.tick.record(exchange.as_nanos().min(u128::from(u64::MAX)) as u64);
@@ -234,9 +220,9 @@ pub fn run<T: WorldTransport, H: Host<T>>(
             Ok(phases) => {
                 // Most ticks every robot answered: then the passes over the robots below have
                 // nothing to do.
-                let silent = modes.contains(&None);
+                let silent = commands.contains(&None);
                 if silent {
-                    for (i, m) in modes.iter().enumerate() {
+                    for (i, m) in commands.iter().enumerate() {
                         if m.is_none() && !lost[i] {
                             transport.check_silent(RobotId(i as u32));
                         }
@@ -269,7 +255,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                     }
                 }
                 if silent {
-                    for (i, m) in modes.iter().enumerate() {
+                    for (i, m) in commands.iter().enumerate() {
                         if m.is_none() && !lost[i] {
                             misses[i] += 1;
                         }
@@ -278,7 +264,8 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 }
                 transport.end_tick();
                 let integrating = Instant::now();
-                for q in world.advance(&commands) {
+                let commands = &commands;
+                for q in world.advance_by(|i| commands[i].map_or([0.0; 2], |c| c.u)) {
                     log_quarantine(&q);
                 }
                 let integrated = integrating.elapsed();
@@ -286,7 +273,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 if let Some(t) = timeline.as_mut() {
                     t.row(tick, world.time(), &phases, integrated, exchange, schedule.is_some_and(|s| s.is_auction(tick)))?;
                 }
-                rec.tick(&world, &modes)?;
+                rec.tick(&world, commands)?;
             }
             Err(TransportError::Stopped) => {
                 status = Status::Interrupted;
@@ -358,8 +345,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     world: &mut World,
     link: &mut T,
     waiting: &mut [bool],
-    commands: &mut [[f64; 2]],
-    modes: &mut [Option<Mode>],
+    commands: &mut [Option<Command>],
     stats: &mut LinkStats,
     live: usize,
     schedule: Option<Schedule>,
@@ -389,8 +375,9 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     let mut awaited = awaited;
     if schedule.is_some_and(|s| s.is_auction(tick)) {
         let barrier = Instant::now();
-        let ready = &mut |_: RobotId, m: Option<&ToWorld>| matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick);
-        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), ready)?;
+        let ready = |_: RobotId, m: Option<&ToWorld>| matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick).then_some(());
+        let mut readied = vec![None; waiting.len()];
+        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), &mut readied, ready)?;
         if missing > 0 {
             tracing::warn!(tick, missing, "robots missed the auction barrier");
         }
@@ -406,28 +393,23 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     phases.awaited = awaited;
     let collecting = Instant::now();
 
-    commands.fill([0.0; 2]);
-    modes.fill(None);
-    let take = &mut |robot: RobotId, m: Option<&ToWorld>| match m {
+    commands.fill(None);
+    let take = |robot: RobotId, m: Option<&ToWorld>| match m {
         // A new process for the robot (a restart): held, answered at the next tick.
-        Some(ToWorld::Hello { .. }) => false,
+        Some(ToWorld::Hello { .. }) => None,
         Some(ToWorld::Command(c)) if c.robot == robot && c.tick < tick => {
             // Late (a robot that fell behind, or a spoiled command): a miss, and the robot is
             // brought back into step at the next tick.
             tracing::debug!(robot = robot.0, tick, their_tick = c.tick, "late command; ignored");
-            false
+            None
         }
-        Some(ToWorld::Command(c)) if c.robot == robot && c.tick == tick => {
-            commands[robot.index()] = c.u;
-            modes[robot.index()] = Some(c.mode);
-            true
-        }
+        Some(ToWorld::Command(c)) if c.robot == robot && c.tick == tick => Some(*c),
         other => {
             tracing::warn!(robot = robot.0, tick, message = ?other, "unexpected message from a robot; ignored");
-            false
+            None
         }
     };
-    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), take)?;
+    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), commands, take)?;
     if missing > 0 {
         tracing::warn!(tick, missing, "robots missed the command deadline; they get u = 0 this tick");
         stats.misses += missing as u64;
@@ -494,9 +476,15 @@ fn stop_robots<T: WorldTransport>(link: &mut T, n: usize) {
     let missing = waiting.iter().filter(|w| **w).count();
     let quiet = AtomicBool::new(false);
     // Robots still computing (a stop mid-tick) get a moment to ask, so they can be answered.
-    if let Err(e) =
-        link.collect(&mut waiting, missing, Instant::now() + Duration::from_millis(200), &quiet, &mut || {}, |_, _: Option<&ToWorld>| true)
-    {
+    if let Err(e) = link.collect(
+        &mut waiting,
+        missing,
+        Instant::now() + Duration::from_millis(200),
+        &quiet,
+        &mut || {},
+        &mut vec![None; n],
+        |_, _: Option<&ToWorld>| Some(()),
+    ) {
         tracing::warn!(error = %e, "cannot collect the robots' last requests");
     }
     if let Err(e) = link.answer_all(&mut waiting, |_, _: Option<&ToWorld>| Some(ToRobot::Stop)) {
