@@ -127,91 +127,101 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
     }
 }
 
-/// Consecutive robots, from robot `first` on: one unit of an `answer_all`'s work.
-struct Part<'a, C> {
+/// Consecutive robots, from robot `first` on: one thread's unit of work in `answer_all`,
+/// `collect` and `answer_collect`. The parts always split the robots the same way
+/// (`Gang::chunk_len`), so a robot's messages stay in the cache of the thread that steps it.
+struct Lane<'a, C, A> {
     first: usize,
     sides: &'a mut [Option<RobotSide<C>>],
     held: &'a mut [Option<ToWorld>],
     sent: &'a mut [Option<ToWorld>],
-    answered: &'a mut [bool],
-    /// Robots answered.
-    count: usize,
-    /// What the robots published, in robot order; or why the part stopped.
-    posted: Result<Vec<Bid>, TransportError>,
-}
-
-impl<C: Decide> Part<'_, C> {
-    /// Answer each robot of the part with a held request that `answer` answers, and carry out
-    /// what the robot then does.
-    fn answer<F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot>>(&mut self, answer: &F, bus: &LocalBus, stop: &AtomicBool) {
-        let mut posted = Vec::new();
-        let mut set = Vec::new();
-        for j in 0..self.held.len() {
-            let i = self.first + j;
-            self.answered[j] = false;
-            if i % 1024 == 1023 && stop.load(Ordering::Relaxed) {
-                self.posted = Err(TransportError::Stopped);
-                return;
-            }
-            let Some(request) = self.held[j] else { continue };
-            let Some(message) = answer(RobotId(i as u32), Some(&request)) else { continue };
-            self.held[j] = None;
-            self.answered[j] = true;
-            self.count += 1;
-            if let Some(side) = self.sides[j].as_mut()
-                && let Err(e) = deliver(side, message, &mut self.sent[j], &mut posted, &mut set, bus)
-            {
-                self.posted = Err(e);
-                return;
-            }
-        }
-        self.posted = Ok(posted);
-    }
-}
-
-/// Consecutive robots, from robot `first` on: one unit of a `collect`'s work.
-struct Take<'a, C, A> {
-    first: usize,
-    sides: &'a mut [Option<RobotSide<C>>],
-    held: &'a mut [Option<ToWorld>],
-    sent: &'a mut [Option<ToWorld>],
+    /// Answered (`answer_all`), then awaited (`collect`).
     waiting: &'a mut [bool],
+    /// What `collect` took (empty in `answer_all`).
     taken: &'a mut [Option<A>],
+    /// Robots answered.
+    answered: usize,
     /// Awaited robots that gave no taken message.
     missing: usize,
     /// Awaited robots whose side was ended: the world checks them (`check_silent`).
     ended: Vec<RobotId>,
+    /// What the robots published, in robot order; or why the part stopped.
+    posted: Result<Vec<Bid>, TransportError>,
 }
 
-impl<C, A> Take<'_, C, A> {
-    /// Take what each robot of the part sent and `accept` takes; hold every message.
-    fn take<F: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(&mut self, accept: &F) {
+impl<C: Decide, A> Lane<'_, C, A> {
+    /// Every robot of the lane: answered if `answer` answers its held request, and its
+    /// messages taken if `accept` is given.
+    fn run<F, G>(&mut self, answer: Option<&F>, accept: Option<&G>, bus: &LocalBus, stop: &AtomicBool)
+    where
+        F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot>,
+        G: Fn(RobotId, Option<&ToWorld>) -> Option<A>,
+    {
+        let mut posted = Vec::new();
+        let mut set = Vec::new();
         for j in 0..self.held.len() {
-            let robot = RobotId((self.first + j) as u32);
-            if self.held[j].is_none()
-                && let Some(m) = self.sent[j].take()
-            {
-                let a = accept(robot, Some(&m));
-                self.held[j] = Some(m);
-                let took = a.is_some();
-                if a.is_some() {
-                    self.taken[j] = a;
+            let i = self.first + j;
+            if i % 1024 == 1023 && stop.load(Ordering::Relaxed) {
+                self.posted = Err(TransportError::Stopped);
+                return;
+            }
+            if let Some(answer) = answer {
+                self.waiting[j] = false;
+                if let Some(request) = self.held[j]
+                    && let Some(message) = answer(RobotId(i as u32), Some(&request))
+                {
+                    self.held[j] = None;
+                    self.waiting[j] = true;
+                    self.answered += 1;
+                    if let Some(side) = self.sides[j].as_mut()
+                        && let Err(e) = deliver(side, message, &mut self.sent[j], &mut posted, &mut set, bus)
+                    {
+                        self.posted = Err(e);
+                        return;
+                    }
                 }
-                if self.waiting[j] {
-                    self.waiting[j] = false;
-                    self.missing += usize::from(!took);
-                }
+            }
+            if let Some(accept) = accept {
+                self.take(j, accept);
+            }
+        }
+        self.posted = Ok(posted);
+    }
+
+    /// Take what robot `first + j` sent, if `accept` takes it; hold it either way.
+    fn take<G: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(&mut self, j: usize, accept: &G) {
+        let robot = RobotId((self.first + j) as u32);
+        if self.held[j].is_none()
+            && let Some(m) = self.sent[j].take()
+        {
+            let a = accept(robot, Some(&m));
+            self.held[j] = Some(m);
+            let took = a.is_some();
+            if a.is_some() {
+                self.taken[j] = a;
             }
             if self.waiting[j] {
                 self.waiting[j] = false;
-                if self.sides[j].is_none() {
-                    self.ended.push(robot);
-                } else {
-                    self.missing += 1;
-                }
+                self.missing += usize::from(!took);
+            }
+        }
+        if self.waiting[j] {
+            self.waiting[j] = false;
+            if self.sides[j].is_none() {
+                self.ended.push(robot);
+            } else {
+                self.missing += 1;
             }
         }
     }
+}
+
+/// What one `answer_all`, `collect` or `answer_collect` did, over all lanes.
+struct Done {
+    answered: usize,
+    missing: usize,
+    ended: Vec<RobotId>,
+    posted: Vec<Bid>,
 }
 
 /// Hand `message` to `side` and carry out what it does.
@@ -251,47 +261,96 @@ fn deliver<C: Decide>(
     }
 }
 
+impl<C: Decide + Send> LocalSwarm<'_, C> {
+    /// Run the lanes: answer with `answer` if given, then take with `accept` if given, robot
+    /// by robot, on the gang's threads when there is a gang; `taken` may be empty when there
+    /// is no `accept`. Bids posted go to the bus, ended robots are checked.
+    fn lanes<A: Send, F, G>(
+        &mut self,
+        waiting: &mut [bool],
+        taken: &mut [Option<A>],
+        answer: Option<&F>,
+        accept: Option<&G>,
+    ) -> Result<Done, TransportError>
+    where
+        F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync,
+        G: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync,
+    {
+        let mut n = self.held.len().min(waiting.len());
+        if accept.is_some() {
+            n = n.min(taken.len());
+        }
+        let taken_len = if accept.is_some() { n } else { 0 };
+        let (bus, stop) = (&self.bus, self.stop);
+        let lane = |first, sides, held, sent, waiting, taken| Lane {
+            first,
+            sides,
+            held,
+            sent,
+            waiting,
+            taken,
+            answered: 0,
+            missing: 0,
+            ended: Vec::new(),
+            posted: Ok(Vec::new()),
+        };
+        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
+        let lanes: Vec<Lane<'_, C, A>> = match split {
+            // The same split as the world's (`Gang::chunk_len`); it never changes a result.
+            Some((gang, chunk)) => {
+                let taken_chunks = taken[..taken_len].chunks_mut(chunk).map(Some).chain(std::iter::repeat_with(|| None));
+                let mut lanes: Vec<Lane<'_, C, A>> = self.sides[..n]
+                    .chunks_mut(chunk)
+                    .zip(self.held[..n].chunks_mut(chunk))
+                    .zip(self.sent[..n].chunks_mut(chunk))
+                    .zip(waiting[..n].chunks_mut(chunk))
+                    .zip(taken_chunks)
+                    .enumerate()
+                    .map(|(c, ((((sides, held), sent), waiting), taken))| {
+                        lane(c * chunk, sides, held, sent, waiting, taken.unwrap_or_default())
+                    })
+                    .collect();
+                gang.each(&mut lanes, |_, l| l.run(answer, accept, bus, stop));
+                lanes
+            }
+            _ => {
+                let mut l =
+                    lane(0, &mut self.sides[..n], &mut self.held[..n], &mut self.sent[..n], &mut waiting[..n], &mut taken[..taken_len]);
+                l.run(answer, accept, bus, stop);
+                vec![l]
+            }
+        };
+        let mut done = Done { answered: 0, missing: 0, ended: Vec::new(), posted: Vec::new() };
+        for l in lanes {
+            done.answered += l.answered;
+            done.missing += l.missing;
+            done.ended.extend(l.ended);
+            done.posted.extend(l.posted?);
+        }
+        for bid in std::mem::take(&mut done.posted) {
+            self.bus.post(bid);
+        }
+        for &robot in &done.ended {
+            self.check_silent(robot);
+        }
+        Ok(done)
+    }
+}
+
+/// No message is taken (`answer_all` alone).
+type TakeNothing = fn(RobotId, Option<&ToWorld>) -> Option<()>;
+/// No robot is answered (`collect` alone).
+type AnswerNothing = fn(RobotId, Option<&ToWorld>) -> Option<ToRobot>;
+
 impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
+    const ANSWERS_AT_ONCE: bool = true;
+
     fn answer_all<F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync>(
         &mut self,
         answered: &mut [bool],
         answer: F,
     ) -> Result<usize, TransportError> {
-        let n = self.held.len().min(answered.len());
-        let (bus, stop) = (&self.bus, self.stop);
-        let part =
-            |first: usize, sides, held, sent, answered| Part { first, sides, held, sent, answered, count: 0, posted: Ok(Vec::new()) };
-        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
-        let parts: Vec<Part<'_, C>> = match split {
-            // The same split as the world's (`Gang::chunk_len`); it never changes a result.
-            Some((gang, chunk)) => {
-                let mut parts: Vec<Part<'_, C>> = self.sides[..n]
-                    .chunks_mut(chunk)
-                    .zip(self.held[..n].chunks_mut(chunk))
-                    .zip(self.sent[..n].chunks_mut(chunk))
-                    .zip(answered[..n].chunks_mut(chunk))
-                    .enumerate()
-                    .map(|(c, (((sides, held), sent), answered))| part(c * chunk, sides, held, sent, answered))
-                    .collect();
-                gang.each(&mut parts, |_, p| p.answer(&answer, bus, stop));
-                parts
-            }
-            _ => {
-                let mut p = part(0, &mut self.sides[..n], &mut self.held[..n], &mut self.sent[..n], &mut answered[..n]);
-                p.answer(&answer, bus, stop);
-                vec![p]
-            }
-        };
-        let mut count = 0;
-        let mut posted = Vec::new();
-        for p in parts {
-            count += p.count;
-            posted.extend(p.posted?);
-        }
-        for bid in posted {
-            self.bus.post(bid);
-        }
-        Ok(count)
+        Ok(self.lanes::<(), F, TakeNothing>(answered, &mut [], Some(&answer), None)?.answered)
     }
 
     fn collect<A: Send, F: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync>(
@@ -305,43 +364,29 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
         accept: F,
     ) -> Result<usize, TransportError> {
         // Every robot has answered by now (each was stepped when it was answered): take what
-        // they sent, on the same threads and in the same shares as `answer_all` (so each
-        // robot's messages stay in its thread's cache), then give up on awaited robots that
-        // are gone.
-        let n = self.held.len().min(waiting.len()).min(taken.len());
-        let part =
-            |first, sides, held, sent, waiting, taken| Take { first, sides, held, sent, waiting, taken, missing: 0, ended: Vec::new() };
-        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
-        let parts: Vec<Take<'_, C, A>> = match split {
-            Some((gang, chunk)) => {
-                let mut parts: Vec<Take<'_, C, A>> = self.sides[..n]
-                    .chunks_mut(chunk)
-                    .zip(self.held[..n].chunks_mut(chunk))
-                    .zip(self.sent[..n].chunks_mut(chunk))
-                    .zip(waiting[..n].chunks_mut(chunk))
-                    .zip(taken[..n].chunks_mut(chunk))
-                    .enumerate()
-                    .map(|(c, ((((sides, held), sent), waiting), taken))| part(c * chunk, sides, held, sent, waiting, taken))
-                    .collect();
-                gang.each(&mut parts, |_, p| p.take(&accept));
-                parts
-            }
-            _ => {
-                let mut p = part(0, &mut self.sides[..n], &mut self.held[..n], &mut self.sent[..n], &mut waiting[..n], &mut taken[..n]);
-                p.take(&accept);
-                vec![p]
-            }
-        };
-        let mut missing = 0;
-        let mut ended = Vec::new();
-        for p in parts {
-            missing += p.missing;
-            ended.extend(p.ended);
-        }
-        for robot in ended {
-            self.check_silent(robot);
-        }
-        Ok(missing)
+        // they sent, then give up on awaited robots that are gone.
+        Ok(self.lanes::<A, AnswerNothing, F>(waiting, taken, None, Some(&accept))?.missing)
+    }
+
+    fn answer_collect<A: Send, F, G>(
+        &mut self,
+        waiting: &mut [bool],
+        answer: F,
+        _deadline: Instant,
+        _stop: &AtomicBool,
+        _waiting_still: &mut dyn FnMut(),
+        taken: &mut [Option<A>],
+        accept: G,
+    ) -> Result<(usize, usize), TransportError>
+    where
+        F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync,
+        G: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync,
+    {
+        // Each robot is answered, stepped and its reply taken before the next one's turn:
+        // one pass, the same as answering them all and then taking all their replies, since
+        // what a robot does this tick depends on it and on the bus's delivered bids alone.
+        let done = self.lanes(waiting, taken, Some(&answer), Some(&accept))?;
+        Ok((done.answered, done.missing))
     }
 
     fn holds(&self, robot: RobotId) -> bool {

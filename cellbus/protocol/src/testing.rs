@@ -15,6 +15,10 @@
 //! - a stale command (`drop-commands` marks it with a past tick, as a robot that fell behind
 //!   sends one): not taken, a miss for that tick, and the robot is back in step at the next;
 //! - `Stop`: every robot ends.
+//!
+//! Auction ticks go through `answer_all` and `collect`, the ticks between them through
+//! `answer_collect` (one pass for a transport whose robots answer at once), so a transport
+//! passes with both.
 
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
@@ -127,12 +131,17 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
     }
     let schedule = schedule();
     for tick in 0..TICKS {
-        let answered =
-            world.answer_all(&mut waiting, |robot, _: Option<&ToWorld>| Some(ToRobot::Sample(sample(robot, tick)))).map_err(fail)?;
-        if answered != n {
-            return Err(format!("tick {tick}: {answered} robots answered, not {n}"));
-        }
-        if schedule.is_auction(tick) {
+        let answer = |robot, _: Option<&ToWorld>| Some(ToRobot::Sample(sample(robot, tick)));
+        let mut commands = vec![None; n];
+        let take = |robot: RobotId, m: Option<&ToWorld>| match m {
+            Some(ToWorld::Command(c)) if c.tick == tick && c.robot == robot => Some(()),
+            _ => None,
+        };
+        let missing = if schedule.is_auction(tick) {
+            let answered = world.answer_all(&mut waiting, answer).map_err(fail)?;
+            if answered != n {
+                return Err(format!("tick {tick}: {answered} robots answered, not {n}"));
+            }
             // Ok(()) a ready robot, Err(()) one that sent something else before Go.
             let mut seen = vec![None; n];
             let ready = |_: RobotId, m: Option<&ToWorld>| match m {
@@ -148,13 +157,18 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
             if go != n {
                 return Err(format!("tick {tick}: {go} robots got Go, not {n}"));
             }
-        }
-        let mut commands = vec![None; n];
-        let take = |robot: RobotId, m: Option<&ToWorld>| match m {
-            Some(ToWorld::Command(c)) if c.tick == tick && c.robot == robot => Some(()),
-            _ => None,
+            world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, &mut commands, take).map_err(fail)?
+        } else {
+            // Between auctions, the answers and the replies in one call (one pass for a
+            // transport whose robots answer at once).
+            let (answered, missing) = world
+                .answer_collect(&mut waiting, answer, Instant::now() + deadline, &stop, &mut || {}, &mut commands, take)
+                .map_err(fail)?;
+            if answered != n {
+                return Err(format!("tick {tick}: {answered} robots answered, not {n}"));
+            }
+            missing
         };
-        let missing = world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, &mut commands, take).map_err(fail)?;
         let taken: Vec<u32> = (0..ROBOTS).filter(|&r| commands[r as usize].is_some()).collect();
         let expected_missing = usize::from(tick == STALE_TICK);
         if missing != expected_missing || taken.contains(&STALE_ROBOT) == (tick == STALE_TICK) {

@@ -386,6 +386,33 @@ pub trait WorldTransport {
         accept: F,
     ) -> Result<usize, TransportError>;
 
+    /// Whether every robot answers the moment it is asked (the robots are in memory): then
+    /// `answer_collect` is one pass, and a driver uses it where nothing comes between the
+    /// answers and the replies.
+    const ANSWERS_AT_ONCE: bool = false;
+
+    /// `answer_all`, then `collect` of the robots it answered; returns (answered, missing).
+    /// A transport whose robots answer at once does both robot by robot, in one pass.
+    #[allow(clippy::too_many_arguments)]
+    fn answer_collect<A: Send, F, G>(
+        &mut self,
+        waiting: &mut [bool],
+        answer: F,
+        deadline: Instant,
+        stop: &std::sync::atomic::AtomicBool,
+        waiting_still: &mut dyn FnMut(),
+        taken: &mut [Option<A>],
+        accept: G,
+    ) -> Result<(usize, usize), TransportError>
+    where
+        F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync,
+        G: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync,
+    {
+        let answered = self.answer_all(waiting, answer)?;
+        let missing = self.collect(waiting, answered, deadline, stop, waiting_still, taken, accept)?;
+        Ok((answered, missing))
+    }
+
     /// Whether robot `robot` has a message held.
     fn holds(&self, robot: RobotId) -> bool;
 

@@ -363,37 +363,12 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     // Every held request gets this tick's sample, also one left over from a tick the robot
     // missed: that brings it back into step.
     let sampled: &World = world;
-    let awaited = link.answer_all(waiting, |robot, _: Option<&ToWorld>| {
+    let sample = |robot, _: Option<&ToWorld>| {
         Some(match sampled.sample(robot) {
             Some(s) => ToRobot::Sample(s),
             None => ToRobot::Idle { tick },
         })
-    })?;
-    stats.misses += live.saturating_sub(awaited) as u64;
-    phases.answer = started.elapsed();
-
-    let mut awaited = awaited;
-    if schedule.is_some_and(|s| s.is_auction(tick)) {
-        let barrier = Instant::now();
-        let ready = |_: RobotId, m: Option<&ToWorld>| matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick).then_some(());
-        let mut readied = vec![None; waiting.len()];
-        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), &mut readied, ready)?;
-        if missing > 0 {
-            tracing::warn!(tick, missing, "robots missed the auction barrier");
-        }
-        // Only this tick's `Ready`s get `Go`; anything else stays held for the next tick.
-        let go = |_: RobotId, m: Option<&ToWorld>| {
-            matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick).then_some(ToRobot::Go { tick })
-        };
-        awaited = link.answer_all(waiting, go)?;
-        // Robots found dead in the barrier are no misses.
-        stats.misses += live.saturating_sub(link.gone_pending()).saturating_sub(awaited) as u64;
-        phases.barrier = barrier.elapsed();
-    }
-    phases.awaited = awaited;
-    let collecting = Instant::now();
-
-    commands.fill(None);
+    };
     let take = |robot: RobotId, m: Option<&ToWorld>| match m {
         // A new process for the robot (a restart): held, answered at the next tick.
         Some(ToWorld::Hello { .. }) => None,
@@ -409,12 +384,48 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
             None
         }
     };
-    let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), commands, take)?;
+    commands.fill(None);
+    let auction = schedule.is_some_and(|s| s.is_auction(tick));
+    let missing = if T::ANSWERS_AT_ONCE && !auction {
+        // Robots in memory with no barrier this tick: each is answered and its command taken
+        // in one pass.
+        let (awaited, missing) =
+            link.answer_collect(waiting, sample, Instant::now() + deadline, stop, &mut || host.waiting(), commands, take)?;
+        stats.misses += live.saturating_sub(awaited) as u64;
+        phases.answer = started.elapsed();
+        phases.awaited = awaited;
+        missing
+    } else {
+        let mut awaited = link.answer_all(waiting, sample)?;
+        stats.misses += live.saturating_sub(awaited) as u64;
+        phases.answer = started.elapsed();
+        if auction {
+            let barrier = Instant::now();
+            let ready = |_: RobotId, m: Option<&ToWorld>| matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick).then_some(());
+            let mut readied = vec![None; waiting.len()];
+            let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), &mut readied, ready)?;
+            if missing > 0 {
+                tracing::warn!(tick, missing, "robots missed the auction barrier");
+            }
+            // Only this tick's `Ready`s get `Go`; anything else stays held for the next tick.
+            let go = |_: RobotId, m: Option<&ToWorld>| {
+                matches!(m, Some(ToWorld::Ready { tick: t, .. }) if *t == tick).then_some(ToRobot::Go { tick })
+            };
+            awaited = link.answer_all(waiting, go)?;
+            // Robots found dead in the barrier are no misses.
+            stats.misses += live.saturating_sub(link.gone_pending()).saturating_sub(awaited) as u64;
+            phases.barrier = barrier.elapsed();
+        }
+        phases.awaited = awaited;
+        let collecting = Instant::now();
+        let missing = link.collect(waiting, awaited, Instant::now() + deadline, stop, &mut || host.waiting(), commands, take)?;
+        phases.collect = collecting.elapsed();
+        missing
+    };
     if missing > 0 {
         tracing::warn!(tick, missing, "robots missed the command deadline; they get u = 0 this tick");
         stats.misses += missing as u64;
     }
-    phases.collect = collecting.elapsed();
     phases.misses = stats.misses - misses_before;
     Ok(phases)
 }
