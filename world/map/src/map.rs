@@ -78,10 +78,22 @@ pub struct Cell {
 }
 
 /// How a map was built, kept for fast point location.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 struct Grid {
     cols: u32,
     rows: u32,
+    /// Columns and rows per unit of length, so that `locate` estimates a point's cell with
+    /// two multiplications instead of two divisions (it corrects the estimate against the
+    /// cells' own edges either way). Zero in a map read back from its serialised form, which
+    /// then divides.
+    #[serde(skip)]
+    per_unit: [f64; 2],
+}
+
+impl PartialEq for Grid {
+    fn eq(&self, other: &Grid) -> bool {
+        (self.cols, self.rows) == (other.cols, other.rows)
+    }
 }
 
 /// The workspace's cells and their adjacency graph.
@@ -166,7 +178,8 @@ impl CellMap {
                 neighbours.push(near);
             }
         }
-        Ok(CellMap { bounds, cells, neighbours, grid: Some(Grid { cols, rows }), subset: None })
+        let per_unit = [f64::from(cols) / bounds.width(), f64::from(rows) / bounds.height()];
+        Ok(CellMap { bounds, cells, neighbours, grid: Some(Grid { cols, rows, per_unit }), subset: None })
     }
 
     /// Only the cells `keep` of a `cols x rows` grid over `bounds` (the paper's Case III: two
@@ -241,11 +254,17 @@ impl CellMap {
             return None;
         }
         match self.grid {
-            Some(Grid { cols, rows }) => {
+            Some(Grid { cols, rows, per_unit }) => {
                 // Non-negative inside the bounds, so truncation is the floor (`floor` is a
                 // libm call on baseline x86-64).
-                let fx = (p.x - self.bounds.x0) / self.bounds.width() * f64::from(cols);
-                let fy = (p.y - self.bounds.y0) / self.bounds.height() * f64::from(rows);
+                let (fx, fy) = if per_unit[0] > 0.0 && per_unit[1] > 0.0 {
+                    ((p.x - self.bounds.x0) * per_unit[0], (p.y - self.bounds.y0) * per_unit[1])
+                } else {
+                    (
+                        (p.x - self.bounds.x0) / self.bounds.width() * f64::from(cols),
+                        (p.y - self.bounds.y0) / self.bounds.height() * f64::from(rows),
+                    )
+                };
                 let mut col = (fx as u32).min(cols - 1);
                 let mut row = (fy as u32).min(rows - 1);
                 // The division above may round across an edge; the cell rectangles are the
@@ -303,6 +322,45 @@ mod tests {
         assert_eq!(map.locate(Point::new(10.0, 30.0)), Some(CellId(4)));
         assert_eq!(map.locate(Point::new(79.0, 79.0)), Some(CellId(15)));
         assert_eq!(map.centroid(CellId(5)), Point::new(30.0, 30.0));
+    }
+
+    #[test]
+    fn locate_agrees_with_the_cells_own_rectangles_everywhere() {
+        // Edges that are not representable (thirds, sevenths) and points on and next to them.
+        for (cols, rows, bounds) in [
+            (4, 4, Rect { x0: 0.0, y0: 0.0, x1: 80.0, y1: 80.0 }),
+            (3, 7, Rect { x0: -1.0, y0: 0.1, x1: 1.0, y1: 0.4 }),
+            (13, 5, Rect { x0: 0.3, y0: -7.7, x1: 9.1, y1: 2.2 }),
+        ] {
+            let map = CellMap::grid(cols, rows, bounds).expect("grid");
+            let slow = CellMap { grid: map.grid.map(|g| Grid { per_unit: [0.0; 2], ..g }), ..map.clone() };
+            let mut xs: Vec<f64> = Vec::new();
+            let mut ys: Vec<f64> = Vec::new();
+            for c in &map.cells {
+                let Shape::Rect(r) = c.shape;
+                let near = |v: f64| [v, v.next_down(), v.next_up(), v + 1e-9, v - 1e-9];
+                xs.extend(near(r.x0).into_iter().chain(near(r.x1)));
+                ys.extend(near(r.y0).into_iter().chain(near(r.y1)));
+            }
+            xs.extend((0..50).map(|k| bounds.x0 + bounds.width() * f64::from(k) / 49.0));
+            ys.extend((0..50).map(|k| bounds.y0 + bounds.height() * f64::from(k) / 49.0));
+            for &x in &xs {
+                for &y in &ys {
+                    let p = Point::new(x, y);
+                    // Half-open cells, closed at the workspace's own top and right edges.
+                    let holds = |c: &&Cell| {
+                        let Shape::Rect(r) = c.shape;
+                        let xin = (r.x0..r.x1).contains(&x) || (x == r.x1 && r.x1 == bounds.x1);
+                        let yin = (r.y0..r.y1).contains(&y) || (y == r.y1 && r.y1 == bounds.y1);
+                        xin && yin
+                    };
+                    let truth = map.cells.iter().find(holds).map(|c| c.id);
+                    let located = map.locate(p);
+                    assert_eq!(located, truth, "{p:?}");
+                    assert_eq!(slow.locate(p), located, "{p:?}: the dividing path agrees");
+                }
+            }
+        }
     }
 
     #[test]
