@@ -2,35 +2,68 @@
 //! robot process would carry clap's code in its resident memory, and N robots make that
 //! count), signals, and the exit codes. `main.rs` only calls `main`.
 //!
+//! Two ways to start: `--robot ID`, this process is that robot; `--fork FIRST..END`, this
+//! process is a launcher that forks one robot process per id (`fork`; the harness starts a
+//! swarm so) and exits once they are released.
+//!
 //! Exit codes: 0 when the world ended the run (or on SIGUSR1, the harness's `exit` fault, which
 //! ends it at once without a word to anyone), 3 when a signal (SIGTERM, SIGINT) ended it,
 //! 1 on any failure (the message on stderr names the robot and what failed), 2 on a usage
-//! error.
+//! error. A launcher exits 0 once it has released its robots, 1 if it could not.
 
-use std::path::PathBuf;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
+use crate::fork::Forked;
+use crate::process::End;
+
 const USAGE: &str = "usage: agent --spec FILE --robot ID [--world-pid PID]
+       agent --spec FILE --fork FIRST..END [--world-pid PID]
 
 One robot of a multi-process swarm, started by `harness run`, not by hand.
-  --spec FILE       the run's agent spec (JSON, written by the harness)
-  --robot ID        this robot's id, 0..N
-  --world-pid PID   the world process, checked whenever the world is silent for a while";
+  --spec FILE         the run's agent spec (JSON, written by the harness)
+  --robot ID          this robot's id, 0..N
+  --fork FIRST..END   fork a process for each robot FIRST to END-1, print `ROBOT PID` for
+                      each, wait for `go` on stdin, release them and exit; the robots become
+                      children of this process's parent, which must be a child subreaper
+  --world-pid PID     the world process, checked whenever the world is silent for a while";
 
 /// The command line. Parsed by hand, not with clap: every robot process would carry clap's
 /// code in its resident memory, and N robots make that count.
 #[derive(Debug)]
 struct Args {
     spec: PathBuf,
-    robot: u32,
+    robots: Robots,
     world_pid: Option<u32>,
+}
+
+/// Which robots this process is.
+#[derive(Debug)]
+enum Robots {
+    /// This one, itself.
+    One(u32),
+    /// These, each in a process forked from this one.
+    Fork(Range<u32>),
+}
+
+/// `FIRST..END`, END above FIRST.
+fn parse_range(text: &str) -> Result<Range<u32>, String> {
+    let bad = || format!("--fork: `{text}` is not FIRST..END (robot ids, END above FIRST, e.g. 0..100)");
+    let (first, end) = text.split_once("..").ok_or_else(bad)?;
+    let (first, end) = (first.parse::<u32>().map_err(|_| bad())?, end.parse::<u32>().map_err(|_| bad())?);
+    if end <= first {
+        return Err(bad());
+    }
+    Ok(first..end)
 }
 
 fn parse_args() -> Result<Args, String> {
     let mut spec = None;
     let mut robot = None;
+    let mut fork = None;
     let mut world_pid = None;
     let mut args = std::env::args().skip(1);
     while let Some(flag) = args.next() {
@@ -38,15 +71,18 @@ fn parse_args() -> Result<Args, String> {
         match flag.as_str() {
             "--spec" => spec = Some(PathBuf::from(value()?)),
             "--robot" => robot = Some(value()?.parse::<u32>().map_err(|e| format!("--robot: {e}"))?),
+            "--fork" => fork = Some(parse_range(&value()?)?),
             "--world-pid" => world_pid = Some(value()?.parse::<u32>().map_err(|e| format!("--world-pid: {e}"))?),
             "--help" | "-h" => return Err(String::new()),
             "--version" | "-V" => return Err(format!("agent {}", env!("CARGO_PKG_VERSION"))),
             other => return Err(format!("unexpected argument `{other}`")),
         }
     }
-    match (spec, robot) {
-        (Some(spec), Some(robot)) => Ok(Args { spec, robot, world_pid }),
-        _ => Err("--spec and --robot are required".to_string()),
+    match (spec, robot, fork) {
+        (Some(spec), Some(robot), None) => Ok(Args { spec, robots: Robots::One(robot), world_pid }),
+        (Some(spec), None, Some(range)) => Ok(Args { spec, robots: Robots::Fork(range), world_pid }),
+        (_, Some(_), Some(_)) => Err("--robot and --fork exclude each other".to_string()),
+        _ => Err("--spec and one of --robot or --fork are required".to_string()),
     }
 }
 
@@ -75,6 +111,38 @@ pub fn main() -> ExitCode {
         .unwrap_or(tracing::Level::WARN);
     tracing_subscriber::fmt().with_max_level(level).with_writer(std::io::stderr).init();
     cellbus::ipc::init_logging();
+    match args.robots {
+        Robots::One(robot) => run_robot(robot, |stop| crate::process::run(&args.spec, cellbus::RobotId(robot), args.world_pid, stop)),
+        Robots::Fork(range) => launch(&args.spec, range, args.world_pid),
+    }
+}
+
+/// The launcher: read the spec once, fork the robots, and run the one this process turns out
+/// to be (in a child) or exit (in the launcher).
+fn launch(spec: &Path, range: Range<u32>, world_pid: Option<u32>) -> ExitCode {
+    let prepared = match crate::process::Prepared::read(spec) {
+        Ok(p) => p,
+        Err(e) => return failed(&e),
+    };
+    if range.end > prepared.robots() {
+        eprintln!("agent: --fork {}..{}: the run has robots 0..{} only\n{USAGE}", range.start, range.end, prepared.robots());
+        return ExitCode::from(2);
+    }
+    match crate::fork::fork_robots(range) {
+        Ok(Forked::Launcher) => ExitCode::SUCCESS,
+        Ok(Forked::Robot(robot)) => run_robot(robot, |stop| prepared.run(cellbus::RobotId(robot), world_pid, stop)),
+        Ok(Forked::Abandoned { robot, why }) => {
+            if let Some(why) = why {
+                eprintln!("agent {robot}: {why}");
+            }
+            ExitCode::FAILURE
+        }
+        Err(e) => failed(&e),
+    }
+}
+
+/// Run one robot with `run` under the signal handlers; its exit code.
+fn run_robot(robot: u32, run: impl FnOnce(&AtomicBool) -> Result<End, crate::process::AgentError>) -> ExitCode {
     let stop = Arc::new(AtomicBool::new(false));
     // SIGUSR1 is the harness's `exit` fault: leave at once, cleanly and without a word.
     let vanish = Arc::new(AtomicBool::new(false));
@@ -85,23 +153,26 @@ pub fn main() -> ExitCode {
         (signal_hook::consts::SIGUSR1, &vanish),
     ] {
         if let Err(e) = signal_hook::flag::register(signal, Arc::clone(flag)) {
-            eprintln!("agent {}: cannot install the signal handler: {e}", args.robot);
+            eprintln!("agent {robot}: cannot install the signal handler: {e}");
             return ExitCode::FAILURE;
         }
     }
-    match crate::process::run(&args.spec, cellbus::RobotId(args.robot), args.world_pid, &stop) {
-        Ok(crate::process::End::Stopped) => ExitCode::SUCCESS,
-        Ok(crate::process::End::Signalled) if vanish.load(std::sync::atomic::Ordering::Relaxed) => ExitCode::SUCCESS,
-        Ok(crate::process::End::Signalled) => ExitCode::from(3),
-        Err(e) => {
-            let mut msg = format!("agent: {e}");
-            let mut source = std::error::Error::source(&e);
-            while let Some(s) = source {
-                msg.push_str(&format!(": {s}"));
-                source = s.source();
-            }
-            eprintln!("{msg}");
-            ExitCode::FAILURE
-        }
+    match run(&stop) {
+        Ok(End::Stopped) => ExitCode::SUCCESS,
+        Ok(End::Signalled) if vanish.load(std::sync::atomic::Ordering::Relaxed) => ExitCode::SUCCESS,
+        Ok(End::Signalled) => ExitCode::from(3),
+        Err(e) => failed(&e),
     }
+}
+
+/// Print `e` with its causes on stderr; exit code 1.
+fn failed(e: &dyn std::error::Error) -> ExitCode {
+    let mut msg = format!("agent: {e}");
+    let mut source = e.source();
+    while let Some(s) = source {
+        msg.push_str(&format!(": {s}"));
+        source = s.source();
+    }
+    eprintln!("{msg}");
+    ExitCode::FAILURE
 }

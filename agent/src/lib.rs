@@ -4,11 +4,13 @@
 //! socket; the in-process run and the robot process drive the very same code.
 //!
 //! `process` is the robot process around it (the `agent` binary): it drives the controller
-//! over `cellbus::ipc`, reading its configuration from an `AgentSpec` (`spec`).
+//! over `cellbus::ipc`, reading its configuration from an `AgentSpec` (`spec`); `fork` starts
+//! many robot processes from one that has read the spec.
 
 pub mod cli;
 pub mod config;
 pub mod controller;
+pub mod fork;
 pub mod process;
 pub mod spec;
 

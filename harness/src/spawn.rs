@@ -2,7 +2,10 @@
 //! reaches only the harness, which then ends the run in order), a parent-death signal (SIGTERM
 //! when the harness dies, so nothing outlives it), and no inherited file descriptors beyond
 //! stdin, stdout and stderr (iceoryx2 opens some files without close-on-exec; a robot started
-//! with them held 97 fds instead of 27).
+//! with them held 97 fds instead of 27). The harness is also a child subreaper
+//! (`become_subreaper`): robots forked by a launcher it started (`agent --fork`) become its
+//! own children when that launcher exits, so it reaps them as it does the processes it
+//! spawned itself.
 //!
 //! This is the one module with `unsafe`: `pre_exec` runs between fork and exec.
 
@@ -36,6 +39,12 @@ pub fn spawn(command: &mut Command) -> std::io::Result<Child> {
         });
     }
     command.spawn()
+}
+
+/// Make this process the reaper of its descendants whose parent exits (`PR_SET_CHILD_SUBREAPER`):
+/// they become its children rather than init's. Harmless to call again.
+pub fn become_subreaper() -> std::io::Result<()> {
+    rustix::process::set_child_subreaper(Some(rustix::process::getpid())).map_err(std::io::Error::from)
 }
 
 /// Send `signal` to process `pid` (one we started). Errors (it is already gone) are ignored.

@@ -1,7 +1,8 @@
 //! The multi-process run: one `world` process and N `agent` processes over iceoryx2, as one
 //! sequence (`run`): check the machine's limits, make the run's private iceoryx2 namespace,
-//! write the resolved scenario and the agents' spec into it, start the world, wait until its
-//! services exist, start the agents, wait until all are connected, follow the world to its
+//! write the resolved scenario and the agents' spec into it, start the world and the robots'
+//! launcher (which forks every robot's process meanwhile), wait until the world's services
+//! exist, release the robots, wait until all are connected, follow the world to its
 //! `Done`, and end every process it started, by PID, and remove the namespace, however the
 //! run ends (completion, a failing process, SIGINT or SIGTERM).
 //!
@@ -222,6 +223,11 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let world_pid = world.pid();
     swarm.world = Some(world);
     swarm.write_pids();
+    // The robots' processes are forked from one launcher while the world makes its services,
+    // and released once they exist.
+    let launcher = Launcher { bin: agent_bin.clone(), spec: spec_path.clone(), world_pid };
+    swarm.forking = Some(launcher.fork(s.robots)?);
+    swarm.write_pids();
 
     // The world's services must exist before robots open them.
     let mut follow = Follow::new(lines, Progress::new(opts.progress, s.ticks()), world_process::control::stuck_after(s.robots));
@@ -234,14 +240,17 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             bail!(msg)
         }
     }
-    let launcher = Launcher { bin: agent_bin.clone(), spec: spec_path.clone(), world_pid };
-    for r in 0..s.robots {
-        if stop.load(Ordering::Relaxed) {
+    match swarm.release(Instant::now() + connect, stop) {
+        Ok(true) => {}
+        Ok(false) => {
             swarm.write_pids();
             return interrupted_before_start(swarm);
         }
-        let proc = launcher.start(r)?;
-        swarm.agents.push(proc);
+        Err(e) => {
+            let msg = format!("the run could not start: {e:#}");
+            swarm.ended = Some(msg.clone());
+            bail!(msg)
+        }
     }
     swarm.launcher = Some(launcher);
     swarm.write_pids();

@@ -7,18 +7,22 @@
 //! It does not decide when the run ends or why (`follow` and `mod.rs` do), and it does not
 //! carry out faults (`inject` does, through these processes' pids).
 
+use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use cellbus::ipc::RunNamespace;
 use rustix::process::Signal;
 
 use super::files::{self, Ending, ExitRecord, ProcessRecord};
 use crate::spawn;
 
-/// How a robot's process is started (at the start, and again for a restart).
+/// How robots' processes are started: all at once by forking (`fork`), one again for a
+/// restart (`start`).
 pub(super) struct Launcher {
     pub bin: PathBuf,
     pub spec: PathBuf,
@@ -26,6 +30,37 @@ pub(super) struct Launcher {
 }
 
 impl Launcher {
+    /// Start `agent --fork 0..robots`, which forks every robot's process now and releases them
+    /// when told (`Swarm::release`); the harness becomes a child subreaper first, so they
+    /// become its children then.
+    pub fn fork(&self, robots: u32) -> anyhow::Result<Forking> {
+        spawn::become_subreaper().context("cannot make the harness a child subreaper (needed to adopt the forked robots)")?;
+        let mut cmd = Command::new(&self.bin);
+        cmd.arg("--spec")
+            .arg(&self.spec)
+            .arg("--fork")
+            .arg(format!("0..{robots}"))
+            .arg("--world-pid")
+            .arg(self.world_pid.to_string())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        let mut child =
+            spawn::spawn(&mut cmd).with_context(|| format!("cannot start the robots' launcher (`{} --fork`)", self.bin.display()))?;
+        let stdin = child.stdin.take();
+        let (tx, lines) = mpsc::channel::<String>();
+        if let Some(stdout) = child.stdout.take() {
+            std::thread::spawn(move || {
+                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, reported: Vec::new() })
+    }
+
     pub fn start(&self, robot: u32) -> anyhow::Result<Proc> {
         let mut cmd = Command::new(&self.bin);
         cmd.arg("--spec")
@@ -42,32 +77,106 @@ impl Launcher {
     }
 }
 
+/// The robots' launcher while its robots wait to be released: the process, its stdin (where
+/// `go` is written) and its stdout's lines (`ROBOT PID`, one a robot), read on a thread.
+pub(super) struct Forking {
+    proc: Proc,
+    stdin: Option<ChildStdin>,
+    lines: mpsc::Receiver<String>,
+    robots: u32,
+    /// The robots reported so far: (robot, pid).
+    reported: Vec<(u32, u32)>,
+}
+
+impl Forking {
+    /// Take the lines that have come, until `until` (or at once if it has passed); true once
+    /// the launcher's stdout has ended. A line that is not `ROBOT PID` is an error.
+    fn take_lines(&mut self, until: Instant) -> anyhow::Result<bool> {
+        loop {
+            let line = match self.lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+                Ok(line) => line,
+                Err(mpsc::RecvTimeoutError::Timeout) => return Ok(false),
+                Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(true),
+            };
+            let parsed = line.split_once(' ').and_then(|(r, p)| Some((r.parse::<u32>().ok()?, p.parse::<u32>().ok()?)));
+            match parsed {
+                Some((robot, pid)) if robot < self.robots && pid > 0 => self.reported.push((robot, pid)),
+                _ => bail!("the robots' launcher (pid {}) said `{line}`, not `ROBOT PID`", self.proc.pid()),
+            }
+        }
+    }
+}
+
+/// How the harness holds a process: one it spawned, or a robot forked by the launcher and
+/// adopted once the launcher exited (a child all the same, reaped by pid).
+enum Handle {
+    Spawned(Child),
+    Forked(u32),
+}
+
 pub(super) struct Proc {
     pub role: &'static str,
     pub robot: Option<u32>,
-    pub child: Child,
+    handle: Handle,
     pub exit: Option<ExitStatus>,
+    /// It could not be reaped (it was not this process's child): its end is unknown.
+    lost: bool,
     /// A fault of the schedule was injected into it (its end is expected).
     pub faulted: bool,
 }
 
 impl Proc {
     pub fn new(role: &'static str, robot: Option<u32>, child: Child) -> Proc {
-        Proc { role, robot, child, exit: None, faulted: false }
+        Proc { role, robot, handle: Handle::Spawned(child), exit: None, lost: false, faulted: false }
+    }
+
+    /// Robot `robot`'s process `pid`, forked by the launcher, which has exited.
+    fn forked(robot: u32, pid: u32) -> Proc {
+        Proc { role: "agent", robot: Some(robot), handle: Handle::Forked(pid), exit: None, lost: false, faulted: false }
     }
 
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        match &self.handle {
+            Handle::Spawned(child) => child.id(),
+            Handle::Forked(pid) => *pid,
+        }
+    }
+
+    /// Reap if it has exited (waiting for it with `block`); true when it has.
+    fn reap(&mut self, block: bool) -> bool {
+        if self.exit.is_some() || self.lost {
+            return true;
+        }
+        match &mut self.handle {
+            Handle::Spawned(child) => {
+                let status = if block { child.wait().map(Some) } else { child.try_wait() };
+                if let Ok(Some(status)) = status {
+                    self.exit = Some(status);
+                }
+            }
+            Handle::Forked(pid) => {
+                use std::os::unix::process::ExitStatusExt;
+                let Some(id) = rustix::process::Pid::from_raw(*pid as i32) else {
+                    self.lost = true;
+                    return true;
+                };
+                let options = if block { rustix::process::WaitOptions::empty() } else { rustix::process::WaitOptions::NOHANG };
+                match rustix::process::waitpid(Some(id), options) {
+                    Ok(Some((_, status))) => self.exit = Some(ExitStatus::from_raw(status.as_raw())),
+                    Ok(None) | Err(rustix::io::Errno::INTR) => {}
+                    Err(e) => {
+                        tracing::warn!(robot = ?self.robot, pid, error = %e, "cannot reap the robot's process");
+                        self.lost = true;
+                    }
+                }
+            }
+        }
+        self.exit.is_some() || self.lost
     }
 
     /// Reap if it has exited; true when it has.
     pub fn poll(&mut self) -> bool {
-        if self.exit.is_none()
-            && let Ok(Some(status)) = self.child.try_wait()
-        {
-            self.exit = Some(status);
-        }
-        self.exit.is_some()
+        self.reap(false)
     }
 
     /// It exited with code 0.
@@ -108,6 +217,8 @@ pub(super) struct Swarm {
     pub agents: Vec<Proc>,
     /// Earlier processes of robots that were restarted.
     pub retired: Vec<Proc>,
+    /// The launcher and the robots it forked, until they are released (`release`).
+    pub forking: Option<Forking>,
     /// Where each robot's process comes from, once the world runs (for restarts).
     pub launcher: Option<Launcher>,
     /// Robots to start again, and when.
@@ -128,6 +239,7 @@ impl Swarm {
             world: None,
             agents: Vec::new(),
             retired: Vec::new(),
+            forking: None,
             launcher: None,
             restarts: Vec::new(),
             out,
@@ -141,9 +253,63 @@ impl Swarm {
         self.world.iter_mut().chain(self.agents.iter_mut()).chain(self.retired.iter_mut())
     }
 
+    /// Tell the launcher to release its robots, take every robot's pid and wait for the
+    /// launcher to exit (until `deadline`, or `stop`): the robots are then this process's
+    /// children, in `agents` by id. Ok(false) if stopped. Every robot must be reported once
+    /// and the launcher must exit with 0, or the run cannot start.
+    pub fn release(&mut self, deadline: Instant, stop: &AtomicBool) -> anyhow::Result<bool> {
+        let Some(forking) = self.forking.as_mut() else { bail!("no robots were forked") };
+        let launcher = forking.proc.pid();
+        if let Some(mut stdin) = forking.stdin.take() {
+            // A launcher that is gone cannot read it: that shows below as its exit.
+            let _ = writeln!(stdin, "go").and_then(|()| stdin.flush());
+        }
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(false);
+            }
+            if Instant::now() >= deadline {
+                bail!("the robots' launcher (pid {launcher}) did not report every robot in time");
+            }
+            if forking.take_lines(Instant::now() + Duration::from_millis(50))? {
+                // Its stdout closes a moment before it can be reaped.
+                if forking.proc.poll() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        let mut forking = self.forking.take().expect("checked above");
+        forking.reported.sort_unstable();
+        self.agents = forking.reported.iter().map(|&(robot, pid)| Proc::forked(robot, pid)).collect();
+        if !forking.proc.exited_cleanly() {
+            bail!("the robots' launcher (pid {launcher}) {} (its message, if any, is above)", describe(forking.proc.exit));
+        }
+        let ids_match = self.agents.iter().enumerate().all(|(i, p)| p.robot == Some(i as u32));
+        if self.agents.len() != forking.robots as usize || !ids_match {
+            bail!("the robots' launcher (pid {launcher}) reported {} robots of {}, or some twice", self.agents.len(), forking.robots);
+        }
+        Ok(true)
+    }
+
+    /// End the launcher if it still runs (its robots are then never released and leave on
+    /// their own), reap it, and take over the robots it reported, so they are ended and
+    /// reaped with the rest.
+    fn end_forking(&mut self) {
+        let Some(mut forking) = self.forking.take() else { return };
+        if !forking.proc.poll() {
+            spawn::signal(forking.proc.pid(), Signal::KILL);
+            forking.proc.reap(true);
+        }
+        // Its stdout ends with it (each robot put its own on /dev/null at once).
+        let _ = forking.take_lines(Instant::now() + Duration::from_secs(1));
+        self.agents.extend(forking.reported.iter().map(|&(robot, pid)| Proc::forked(robot, pid)));
+    }
+
     /// Ask every live process to end (SIGTERM), wait up to `grace`, then SIGKILL the rest,
     /// and reap all.
     pub fn end_all(&mut self, grace: Duration) {
+        self.end_forking();
         for p in self.all() {
             if !p.poll() {
                 spawn::signal(p.pid(), Signal::TERM);
@@ -157,18 +323,25 @@ impl Swarm {
             if !p.poll() {
                 tracing::warn!(role = p.role, robot = ?p.robot, pid = p.pid(), "did not end in time; killing it");
                 spawn::signal(p.pid(), Signal::KILL);
-                if let Ok(status) = p.child.wait() {
-                    p.exit = Some(status);
-                }
+                p.reap(true);
             }
         }
     }
 
     /// `<root>/pids`: every process started so far, one pid per line, for whoever has to clean
     /// up after a harness that was killed (`processes.json` is written only at the end).
+    /// The launcher and the robots it has reported come last, while it runs.
     pub fn write_pids(&self) {
-        let pids: String =
-            self.world.iter().chain(self.agents.iter()).chain(self.retired.iter()).map(|p| format!("{}\n", p.pid())).collect();
+        let forking = self.forking.iter().flat_map(|f| std::iter::once(f.proc.pid()).chain(f.reported.iter().map(|&(_, pid)| pid)));
+        let pids: String = self
+            .world
+            .iter()
+            .chain(self.agents.iter())
+            .chain(self.retired.iter())
+            .map(Proc::pid)
+            .chain(forking)
+            .map(|pid| format!("{pid}\n"))
+            .collect();
         let path = self.ns.root().join("pids");
         if let Err(e) = std::fs::write(&path, pids) {
             tracing::warn!(path = %path.display(), error = %e, "cannot record the run's pids");
@@ -198,6 +371,12 @@ impl Swarm {
     pub fn first_ended(&mut self) -> Option<String> {
         if let Some(failure) = self.world_ended() {
             return Some(failure);
+        }
+        // Before `go` the launcher only waits: any end of it is early.
+        if let Some(f) = self.forking.as_mut()
+            && f.proc.poll()
+        {
+            return Some(format!("the robots' launcher (pid {}) ended early: it {}", f.proc.pid(), describe(f.proc.exit)));
         }
         for a in &mut self.agents {
             if a.poll() {
