@@ -31,14 +31,17 @@ pub enum AgentError {
     Run { robot: u32, source: RobotError },
 }
 
-/// What every robot of a run knows before it starts, read and checked once: the spec and the
-/// cell map built from it. A robot process made with `--fork` inherits it from the process
-/// that read it; a plain one reads it itself.
+/// What every robot of a run knows before it starts, read and checked once: the spec, the
+/// cell map built from it and, when profiling, the empty histograms of its hops. A robot
+/// process made with `--fork` inherits it from the process that read it (the histograms'
+/// pages too, shared until written: each robot writes a few of them); a plain one reads it
+/// itself.
 #[derive(Debug)]
 pub struct Prepared {
     spec: AgentSpec,
     map: Arc<CellMap>,
     desired: Arc<[u32]>,
+    profile: Option<Profile>,
 }
 
 impl Prepared {
@@ -47,7 +50,8 @@ impl Prepared {
         let spec = AgentSpec::read(spec_path)?;
         let map = Arc::new(spec.cell_map(spec_path)?);
         let desired: Arc<[u32]> = spec.desired.clone().into();
-        Ok(Prepared { spec, map, desired })
+        let profile = spec.profile.then(Profile::default);
+        Ok(Prepared { spec, map, desired, profile })
     }
 
     /// The number of robots N of the run.
@@ -57,16 +61,16 @@ impl Prepared {
 
     /// Run robot `robot` until the world stops it, the world vanishes, or `stop` is set.
     /// `world_pid` is checked whenever the world is silent for the spec's patience.
-    pub fn run(&self, robot: RobotId, world_pid: Option<u32>, stop: &AtomicBool) -> Result<End, AgentError> {
-        let Prepared { spec, map, desired } = self;
+    pub fn run(self, robot: RobotId, world_pid: Option<u32>, stop: &AtomicBool) -> Result<End, AgentError> {
+        let Prepared { spec, map, desired, mut profile } = self;
         let r = robot.0;
         let target = spec.targets.get(robot.index()).map(|&c| CellId(c));
-        let controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(map), Arc::clone(desired), target)
+        let controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(&map), desired, target)
             .map_err(|source| AgentError::Controller { robot: r, source })?;
         let schedule =
             spec.controller.auction_schedule(spec.control_dt).map_err(|e| AgentError::Controller { robot: r, source: e.into() })?;
         let cells = map.len() as u32;
-        let mut side = RobotSide::new(robot, controller, Arc::clone(map), schedule, Arc::new(spec.message_faults.clone()));
+        let mut side = RobotSide::new(robot, controller, Arc::clone(&map), schedule, Arc::new(spec.message_faults.clone()));
         let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells };
         let mut link = RobotLink::open(&ns, robot).map_err(|source| AgentError::Link { robot: r, source })?;
         let bus = CellBus::new(spec.robots);
@@ -75,13 +79,12 @@ impl Prepared {
         // makes the check one system call (robots make it every 100 ms of waiting).
         let world = world_pid.map(ProcessWatch::new);
         let alive = || world.as_ref().is_none_or(ProcessWatch::running);
-        let mut profile = spec.profile.then(Profile::default);
-        let end = robot::run(&mut side, &mut link, Cells { map, bus: &bus }, waits, stop, &alive, profile.as_mut())
+        let end = robot::run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &alive, profile.as_mut())
             .map_err(|source| AgentError::Run { robot: r, source })?;
         if end == End::Stopped
             && let Some(p) = profile
         {
-            leave(spec, robot, &p);
+            leave(&spec, robot, &p);
         }
         Ok(end)
     }
