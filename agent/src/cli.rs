@@ -176,3 +176,18 @@ fn failed(e: &dyn std::error::Error) -> ExitCode {
     eprintln!("{msg}");
     ExitCode::FAILURE
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fork_range_is_first_dot_dot_end_with_end_above_first() {
+        assert_eq!(parse_range("0..2000"), Ok(0..2000));
+        assert_eq!(parse_range("7..8"), Ok(7..8));
+        for bad in ["", "5", "3..3", "4..2", "a..b", "-1..3", "0..", "..9", "0...9"] {
+            let err = parse_range(bad).expect_err(bad);
+            assert!(err.contains("--fork") && err.contains("FIRST..END"), "{bad}: {err}");
+        }
+    }
+}

@@ -2,10 +2,11 @@
 //! launcher, reads the spec and builds what every robot of the run shares (`Prepared`), then
 //! forks one child per robot; each child goes on exactly as a robot started with `--robot K`
 //! would after reading its spec: it makes its own iceoryx2 node and services, after the fork.
-//! The launcher makes no iceoryx2 node and starts no thread. What this saves, per robot, is
-//! what dominated starting 2000 of them on a virtual machine: exec, dynamic loading and
-//! relocation, the C library's and Rust's start-up (CPUID instructions, each a trap to the
-//! hypervisor) and reading the spec.
+//! The launcher makes no iceoryx2 node, touches nothing of iceoryx2 that holds a process's
+//! identity (it caches its process id on first use, which every child would inherit) and
+//! starts no thread. What this saves, per robot, is what dominated starting 2000 of them on a
+//! virtual machine: exec, dynamic loading and relocation, the C library's and Rust's start-up
+//! (CPUID instructions, each a trap to the hypervisor) and reading the spec.
 //!
 //! The children end up children of the harness, as robots started one by one are: the harness
 //! reaps them, so it has their exit status and no pid of theirs is reused while it may still
@@ -177,4 +178,24 @@ fn child(robot: u32, harness: Pid, launcher: OwnedFd, null: std::fs::File, relea
         return Forked::Abandoned { robot, why: None };
     }
     Forked::Robot(robot)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_process_running_threads_refuses_to_fork() {
+        // A second thread, alive for the whole call, so this test can never fork the test
+        // process, however the test runner runs it.
+        let (tx, rx) = std::sync::mpsc::channel::<()>();
+        let other = std::thread::spawn(move || rx.recv());
+        let result = fork_robots(0..1);
+        let _ = tx.send(());
+        let _ = other.join();
+        match result {
+            Err(ForkError::Threads { threads }) => assert!(threads >= 2, "{threads}"),
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
 }

@@ -240,6 +240,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             bail!(msg)
         }
     }
+    tracing::debug!(ms = started.elapsed().as_millis() as u64, "the world is ready");
     match swarm.release(Instant::now() + connect, stop) {
         Ok(true) => {}
         Ok(false) => {
@@ -252,6 +253,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             bail!(msg)
         }
     }
+    tracing::debug!(ms = started.elapsed().as_millis() as u64, robots = s.robots, "the robots are released");
     swarm.launcher = Some(launcher);
     swarm.write_pids();
     let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Connected { .. }))? {

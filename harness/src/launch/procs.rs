@@ -36,29 +36,8 @@ impl Launcher {
     pub fn fork(&self, robots: u32) -> anyhow::Result<Forking> {
         spawn::become_subreaper().context("cannot make the harness a child subreaper (needed to adopt the forked robots)")?;
         let mut cmd = Command::new(&self.bin);
-        cmd.arg("--spec")
-            .arg(&self.spec)
-            .arg("--fork")
-            .arg(format!("0..{robots}"))
-            .arg("--world-pid")
-            .arg(self.world_pid.to_string())
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        let mut child =
-            spawn::spawn(&mut cmd).with_context(|| format!("cannot start the robots' launcher (`{} --fork`)", self.bin.display()))?;
-        let stdin = child.stdin.take();
-        let (tx, lines) = mpsc::channel::<String>();
-        if let Some(stdout) = child.stdout.take() {
-            std::thread::spawn(move || {
-                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                    if tx.send(line).is_err() {
-                        break;
-                    }
-                }
-            });
-        }
-        Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, reported: Vec::new() })
+        cmd.arg("--spec").arg(&self.spec).arg("--fork").arg(format!("0..{robots}")).arg("--world-pid").arg(self.world_pid.to_string());
+        Forking::start(&mut cmd, robots).with_context(|| format!("cannot start the robots' launcher (`{} --fork`)", self.bin.display()))
     }
 
     pub fn start(&self, robot: u32) -> anyhow::Result<Proc> {
@@ -89,6 +68,24 @@ pub(super) struct Forking {
 }
 
 impl Forking {
+    /// Start `cmd`, a launcher of `robots` robots, with its stdin and stdout piped.
+    fn start(cmd: &mut Command, robots: u32) -> std::io::Result<Forking> {
+        cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+        let mut child = spawn::spawn(cmd)?;
+        let stdin = child.stdin.take();
+        let (tx, lines) = mpsc::channel::<String>();
+        if let Some(stdout) = child.stdout.take() {
+            std::thread::spawn(move || {
+                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, reported: Vec::new() })
+    }
+
     /// Take the lines that have come, until `until` (or at once if it has passed); true once
     /// the launcher's stdout has ended. A line that is not `ROBOT PID` is an error.
     fn take_lines(&mut self, until: Instant) -> anyhow::Result<bool> {
@@ -271,11 +268,17 @@ impl Swarm {
             if Instant::now() >= deadline {
                 bail!("the robots' launcher (pid {launcher}) did not report every robot in time");
             }
-            if forking.take_lines(Instant::now() + Duration::from_millis(50))? {
-                // Its stdout closes a moment before it can be reaped.
-                if forking.proc.poll() {
-                    break;
+            let ended = forking.take_lines(Instant::now() + Duration::from_millis(50))?;
+            if forking.proc.poll() {
+                // What it wrote is in the pipe; its stdout ends with it (unless a child still
+                // holds it, which a robot does not: it puts its own on /dev/null at once).
+                if !ended {
+                    forking.take_lines(Instant::now() + Duration::from_millis(500))?;
                 }
+                break;
+            }
+            if ended {
+                // Its stdout closes a moment before it can be reaped.
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
@@ -427,5 +430,89 @@ impl Drop for Swarm {
                 self.ns.id
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A swarm in a scratch namespace under a temporary directory (its `processes.json` there too).
+    fn scratch_swarm(tag: &str) -> (tempfile::TempDir, Swarm) {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let ns = RunNamespace { id: format!("procs{}{tag}", std::process::id()), shm: dir.path().to_path_buf(), robots: 2, cells: 1 };
+        ns.create_root().expect("root");
+        let swarm = Swarm::new(ns, dir.path().join("out"));
+        std::fs::create_dir(dir.path().join("out")).expect("out");
+        (dir, swarm)
+    }
+
+    /// A stand-in launcher: `sh` forks `sleep`s as its robots and reports them as the agent
+    /// does, then runs `then`.
+    fn fake_launcher(swarm: &mut Swarm, then: &str) {
+        spawn::become_subreaper().expect("subreaper");
+        let script = format!("sleep 30 & echo \"0 $!\"; sleep 30 & echo \"1 $!\"; {then}");
+        let forking = Forking::start(Command::new("sh").arg("-c").arg(script), 2).expect("sh");
+        swarm.forking = Some(forking);
+    }
+
+    fn processes(dir: &tempfile::TempDir) -> serde_json::Value {
+        let text = std::fs::read_to_string(dir.path().join("out/processes.json")).expect("processes.json");
+        serde_json::from_str(&text).expect("json")
+    }
+
+    #[test]
+    fn released_robots_are_adopted_by_the_harness_ended_and_reaped_by_pid() {
+        let (dir, mut swarm) = scratch_swarm("go");
+        fake_launcher(&mut swarm, "read line; [ \"$line\" = go ]");
+        let stop = AtomicBool::new(false);
+        assert!(swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect("released"));
+        let pids: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
+        assert_eq!(swarm.agents.iter().map(|p| p.robot).collect::<Vec<_>>(), [Some(0), Some(1)]);
+        // Children of this process now: running, and reapable by pid.
+        let parent = |pid: u32| {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("stat");
+            stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().nth(1).map(str::to_string)).expect("ppid")
+        };
+        for (p, &pid) in swarm.agents.iter_mut().zip(&pids) {
+            assert!(!p.poll(), "robot {pid} still runs");
+            assert_eq!(parent(pid), std::process::id().to_string(), "robot {pid} was adopted");
+        }
+        drop(swarm);
+        let records = processes(&dir);
+        let agents: Vec<_> = records["processes"].as_array().expect("array").iter().filter(|p| p["role"] == "agent").cloned().collect();
+        assert_eq!(agents.len(), 2, "{records}");
+        for a in &agents {
+            assert_eq!(a["exit"]["signal"], 15, "ended by SIGTERM and reaped: {a}");
+        }
+        for pid in pids {
+            assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "{pid} is gone");
+        }
+    }
+
+    #[test]
+    fn a_launcher_that_fails_before_go_fails_the_start_naming_it_and_its_robots_are_ended() {
+        let (dir, mut swarm) = scratch_swarm("fail");
+        fake_launcher(&mut swarm, "exit 3");
+        let stop = AtomicBool::new(false);
+        let err = swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect_err("no start");
+        assert!(err.to_string().contains("launcher") && err.to_string().contains("exited with code 3"), "{err}");
+        let pids: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
+        assert_eq!(pids.len(), 2);
+        drop(swarm);
+        assert_eq!(processes(&dir)["processes"].as_array().map(Vec::len), Some(2));
+        for pid in pids {
+            assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "{pid} is gone");
+        }
+    }
+
+    #[test]
+    fn a_launcher_that_says_anything_but_robot_and_pid_is_an_error() {
+        let (_dir, mut swarm) = scratch_swarm("bad");
+        spawn::become_subreaper().expect("subreaper");
+        swarm.forking = Some(Forking::start(Command::new("sh").arg("-c").arg("echo hello; read line"), 2).expect("sh"));
+        let stop = AtomicBool::new(false);
+        let err = swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect_err("no start");
+        assert!(err.to_string().contains("said `hello`, not `ROBOT PID`"), "{err}");
     }
 }
