@@ -1,8 +1,10 @@
-//! The run's processes and namespace: `Proc` (one child, reaped once), `Launcher` (how a
-//! robot's process is started, at the start and again for a restart) and `Swarm`, which owns
-//! them all with the namespace and whose `Drop` ends every process it started, by PID, writes
-//! `processes.json` if nothing has yet, and removes the namespace, so that no early return
-//! can leave a process or a shared-memory file behind.
+//! The run's processes and namespace: `Proc` (one child, reaped once: one the harness spawned,
+//! or a robot forked by the launcher and adopted), `Launcher` (how the robots' processes are
+//! started: all forked by one `agent --fork` at the start, `Forking` until they are released,
+//! and one spawned alone for a restart) and `Swarm`, which owns them all with the namespace
+//! and whose `Drop` ends every process it started, by PID, writes `processes.json` if nothing
+//! has yet, and removes the namespace, so that no early return can leave a process or a
+//! shared-memory file behind.
 //!
 //! It does not decide when the run ends or why (`follow` and `mod.rs` do), and it does not
 //! carry out faults (`inject` does, through these processes' pids).
