@@ -1,24 +1,30 @@
-//! The run's processes and namespace: `Proc` (one child, reaped once), `Launcher` (how a
-//! robot's process is started, at the start and again for a restart) and `Swarm`, which owns
-//! them all with the namespace and whose `Drop` ends every process it started, by PID, writes
-//! `processes.json` if nothing has yet, and removes the namespace, so that no early return
-//! can leave a process or a shared-memory file behind.
+//! The run's processes and namespace: `Proc` (one child, reaped once: one the harness spawned,
+//! or a robot forked by the launcher and adopted), `Launcher` (how the robots' processes are
+//! started: all forked by one `agent --fork` at the start, `Forking` until they are released,
+//! and one spawned alone for a restart) and `Swarm`, which owns them all with the namespace
+//! and whose `Drop` ends every process it started, by PID, writes `processes.json` if nothing
+//! has yet, and removes the namespace, so that no early return can leave a process or a
+//! shared-memory file behind.
 //!
 //! It does not decide when the run ends or why (`follow` and `mod.rs` do), and it does not
 //! carry out faults (`inject` does, through these processes' pids).
 
+use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use cellbus::ipc::RunNamespace;
 use rustix::process::Signal;
 
 use super::files::{self, Ending, ExitRecord, ProcessRecord};
 use crate::spawn;
 
-/// How a robot's process is started (at the start, and again for a restart).
+/// How robots' processes are started: all at once by forking (`fork`), one again for a
+/// restart (`start`).
 pub(super) struct Launcher {
     pub bin: PathBuf,
     pub spec: PathBuf,
@@ -26,6 +32,16 @@ pub(super) struct Launcher {
 }
 
 impl Launcher {
+    /// Start `agent --fork 0..robots`, which forks every robot's process now and releases them
+    /// when told (`Swarm::release`); the harness becomes a child subreaper first, so they
+    /// become its children then.
+    pub fn fork(&self, robots: u32) -> anyhow::Result<Forking> {
+        spawn::become_subreaper().context("cannot make the harness a child subreaper (needed to adopt the forked robots)")?;
+        let mut cmd = Command::new(&self.bin);
+        cmd.arg("--spec").arg(&self.spec).arg("--fork").arg(format!("0..{robots}")).arg("--world-pid").arg(self.world_pid.to_string());
+        Forking::start(&mut cmd, robots).with_context(|| format!("cannot start the robots' launcher (`{} --fork`)", self.bin.display()))
+    }
+
     pub fn start(&self, robot: u32) -> anyhow::Result<Proc> {
         let mut cmd = Command::new(&self.bin);
         cmd.arg("--spec")
@@ -42,32 +58,124 @@ impl Launcher {
     }
 }
 
+/// The robots' launcher while its robots wait to be released: the process, its stdin (where
+/// `go` is written) and its stdout's lines (`ROBOT PID`, one a robot), read on a thread.
+pub(super) struct Forking {
+    proc: Proc,
+    stdin: Option<ChildStdin>,
+    lines: mpsc::Receiver<String>,
+    robots: u32,
+    /// The robots reported so far: (robot, pid).
+    reported: Vec<(u32, u32)>,
+}
+
+impl Forking {
+    /// Start `cmd`, a launcher of `robots` robots, with its stdin and stdout piped.
+    fn start(cmd: &mut Command, robots: u32) -> std::io::Result<Forking> {
+        cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+        let mut child = spawn::spawn(cmd)?;
+        let stdin = child.stdin.take();
+        let (tx, lines) = mpsc::channel::<String>();
+        if let Some(stdout) = child.stdout.take() {
+            std::thread::spawn(move || {
+                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, reported: Vec::new() })
+    }
+
+    /// Take the lines that have come, until `until` (or at once if it has passed); true once
+    /// the launcher's stdout has ended. A line that is not `ROBOT PID` is an error.
+    fn take_lines(&mut self, until: Instant) -> anyhow::Result<bool> {
+        loop {
+            let line = match self.lines.recv_timeout(until.saturating_duration_since(Instant::now())) {
+                Ok(line) => line,
+                Err(mpsc::RecvTimeoutError::Timeout) => return Ok(false),
+                Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(true),
+            };
+            let parsed = line.split_once(' ').and_then(|(r, p)| Some((r.parse::<u32>().ok()?, p.parse::<u32>().ok()?)));
+            match parsed {
+                Some((robot, pid)) if robot < self.robots && pid > 0 => self.reported.push((robot, pid)),
+                _ => bail!("the robots' launcher (pid {}) said `{line}`, not `ROBOT PID`", self.proc.pid()),
+            }
+        }
+    }
+}
+
+/// How the harness holds a process: one it spawned, or a robot forked by the launcher and
+/// adopted once the launcher exited (a child all the same, reaped by pid).
+enum Handle {
+    Spawned(Child),
+    Forked(u32),
+}
+
 pub(super) struct Proc {
     pub role: &'static str,
     pub robot: Option<u32>,
-    pub child: Child,
+    handle: Handle,
     pub exit: Option<ExitStatus>,
+    /// It could not be reaped (it was not this process's child): its end is unknown.
+    lost: bool,
     /// A fault of the schedule was injected into it (its end is expected).
     pub faulted: bool,
 }
 
 impl Proc {
     pub fn new(role: &'static str, robot: Option<u32>, child: Child) -> Proc {
-        Proc { role, robot, child, exit: None, faulted: false }
+        Proc { role, robot, handle: Handle::Spawned(child), exit: None, lost: false, faulted: false }
+    }
+
+    /// Robot `robot`'s process `pid`, forked by the launcher, which has exited.
+    fn forked(robot: u32, pid: u32) -> Proc {
+        Proc { role: "agent", robot: Some(robot), handle: Handle::Forked(pid), exit: None, lost: false, faulted: false }
     }
 
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        match &self.handle {
+            Handle::Spawned(child) => child.id(),
+            Handle::Forked(pid) => *pid,
+        }
+    }
+
+    /// Reap if it has exited (waiting for it with `block`); true when it has.
+    fn reap(&mut self, block: bool) -> bool {
+        if self.exit.is_some() || self.lost {
+            return true;
+        }
+        match &mut self.handle {
+            Handle::Spawned(child) => {
+                let status = if block { child.wait().map(Some) } else { child.try_wait() };
+                if let Ok(Some(status)) = status {
+                    self.exit = Some(status);
+                }
+            }
+            Handle::Forked(pid) => {
+                use std::os::unix::process::ExitStatusExt;
+                let Some(id) = rustix::process::Pid::from_raw(*pid as i32) else {
+                    self.lost = true;
+                    return true;
+                };
+                let options = if block { rustix::process::WaitOptions::empty() } else { rustix::process::WaitOptions::NOHANG };
+                match rustix::process::waitpid(Some(id), options) {
+                    Ok(Some((_, status))) => self.exit = Some(ExitStatus::from_raw(status.as_raw())),
+                    Ok(None) | Err(rustix::io::Errno::INTR) => {}
+                    Err(e) => {
+                        tracing::warn!(robot = ?self.robot, pid, error = %e, "cannot reap the robot's process");
+                        self.lost = true;
+                    }
+                }
+            }
+        }
+        self.exit.is_some() || self.lost
     }
 
     /// Reap if it has exited; true when it has.
     pub fn poll(&mut self) -> bool {
-        if self.exit.is_none()
-            && let Ok(Some(status)) = self.child.try_wait()
-        {
-            self.exit = Some(status);
-        }
-        self.exit.is_some()
+        self.reap(false)
     }
 
     /// It exited with code 0.
@@ -108,6 +216,8 @@ pub(super) struct Swarm {
     pub agents: Vec<Proc>,
     /// Earlier processes of robots that were restarted.
     pub retired: Vec<Proc>,
+    /// The launcher and the robots it forked, until they are released (`release`).
+    pub forking: Option<Forking>,
     /// Where each robot's process comes from, once the world runs (for restarts).
     pub launcher: Option<Launcher>,
     /// Robots to start again, and when.
@@ -128,6 +238,7 @@ impl Swarm {
             world: None,
             agents: Vec::new(),
             retired: Vec::new(),
+            forking: None,
             launcher: None,
             restarts: Vec::new(),
             out,
@@ -141,9 +252,69 @@ impl Swarm {
         self.world.iter_mut().chain(self.agents.iter_mut()).chain(self.retired.iter_mut())
     }
 
+    /// Tell the launcher to release its robots, take every robot's pid and wait for the
+    /// launcher to exit (until `deadline`, or `stop`): the robots are then this process's
+    /// children, in `agents` by id. Ok(false) if stopped. Every robot must be reported once
+    /// and the launcher must exit with 0, or the run cannot start.
+    pub fn release(&mut self, deadline: Instant, stop: &AtomicBool) -> anyhow::Result<bool> {
+        let Some(forking) = self.forking.as_mut() else { bail!("no robots were forked") };
+        let launcher = forking.proc.pid();
+        if let Some(mut stdin) = forking.stdin.take() {
+            // A launcher that is gone cannot read it: that shows below as its exit.
+            let _ = writeln!(stdin, "go").and_then(|()| stdin.flush());
+        }
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(false);
+            }
+            if Instant::now() >= deadline {
+                bail!("the robots' launcher (pid {launcher}) did not report every robot in time");
+            }
+            let ended = forking.take_lines(Instant::now() + Duration::from_millis(50))?;
+            if forking.proc.poll() {
+                // What it wrote is in the pipe; its stdout ends with it (unless a child still
+                // holds it, which a robot does not: it puts its own on /dev/null at once).
+                if !ended {
+                    forking.take_lines(Instant::now() + Duration::from_millis(500))?;
+                }
+                break;
+            }
+            if ended {
+                // Its stdout closes a moment before it can be reaped.
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        let mut forking = self.forking.take().expect("checked above");
+        forking.reported.sort_unstable();
+        self.agents = forking.reported.iter().map(|&(robot, pid)| Proc::forked(robot, pid)).collect();
+        if !forking.proc.exited_cleanly() {
+            bail!("the robots' launcher (pid {launcher}) {} (its message, if any, is above)", describe(forking.proc.exit));
+        }
+        let ids_match = self.agents.iter().enumerate().all(|(i, p)| p.robot == Some(i as u32));
+        if self.agents.len() != forking.robots as usize || !ids_match {
+            bail!("the robots' launcher (pid {launcher}) reported {} robots of {}, or some twice", self.agents.len(), forking.robots);
+        }
+        Ok(true)
+    }
+
+    /// End the launcher if it still runs (its robots are then never released and leave on
+    /// their own), reap it, and take over the robots it reported, so they are ended and
+    /// reaped with the rest.
+    fn end_forking(&mut self) {
+        let Some(mut forking) = self.forking.take() else { return };
+        if !forking.proc.poll() {
+            spawn::signal(forking.proc.pid(), Signal::KILL);
+            forking.proc.reap(true);
+        }
+        // Its stdout ends with it (each robot put its own on /dev/null at once).
+        let _ = forking.take_lines(Instant::now() + Duration::from_secs(1));
+        self.agents.extend(forking.reported.iter().map(|&(robot, pid)| Proc::forked(robot, pid)));
+    }
+
     /// Ask every live process to end (SIGTERM), wait up to `grace`, then SIGKILL the rest,
     /// and reap all.
     pub fn end_all(&mut self, grace: Duration) {
+        self.end_forking();
         for p in self.all() {
             if !p.poll() {
                 spawn::signal(p.pid(), Signal::TERM);
@@ -157,18 +328,25 @@ impl Swarm {
             if !p.poll() {
                 tracing::warn!(role = p.role, robot = ?p.robot, pid = p.pid(), "did not end in time; killing it");
                 spawn::signal(p.pid(), Signal::KILL);
-                if let Ok(status) = p.child.wait() {
-                    p.exit = Some(status);
-                }
+                p.reap(true);
             }
         }
     }
 
     /// `<root>/pids`: every process started so far, one pid per line, for whoever has to clean
     /// up after a harness that was killed (`processes.json` is written only at the end).
+    /// The launcher and the robots it has reported come last, while it runs.
     pub fn write_pids(&self) {
-        let pids: String =
-            self.world.iter().chain(self.agents.iter()).chain(self.retired.iter()).map(|p| format!("{}\n", p.pid())).collect();
+        let forking = self.forking.iter().flat_map(|f| std::iter::once(f.proc.pid()).chain(f.reported.iter().map(|&(_, pid)| pid)));
+        let pids: String = self
+            .world
+            .iter()
+            .chain(self.agents.iter())
+            .chain(self.retired.iter())
+            .map(Proc::pid)
+            .chain(forking)
+            .map(|pid| format!("{pid}\n"))
+            .collect();
         let path = self.ns.root().join("pids");
         if let Err(e) = std::fs::write(&path, pids) {
             tracing::warn!(path = %path.display(), error = %e, "cannot record the run's pids");
@@ -198,6 +376,12 @@ impl Swarm {
     pub fn first_ended(&mut self) -> Option<String> {
         if let Some(failure) = self.world_ended() {
             return Some(failure);
+        }
+        // Before `go` the launcher only waits: any end of it is early.
+        if let Some(f) = self.forking.as_mut()
+            && f.proc.poll()
+        {
+            return Some(format!("the robots' launcher (pid {}) ended early: it {}", f.proc.pid(), describe(f.proc.exit)));
         }
         for a in &mut self.agents {
             if a.poll() {
@@ -248,5 +432,89 @@ impl Drop for Swarm {
                 self.ns.id
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A swarm in a scratch namespace under a temporary directory (its `processes.json` there too).
+    fn scratch_swarm(tag: &str) -> (tempfile::TempDir, Swarm) {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let ns = RunNamespace { id: format!("procs{}{tag}", std::process::id()), shm: dir.path().to_path_buf(), robots: 2, cells: 1 };
+        ns.create_root().expect("root");
+        let swarm = Swarm::new(ns, dir.path().join("out"));
+        std::fs::create_dir(dir.path().join("out")).expect("out");
+        (dir, swarm)
+    }
+
+    /// A stand-in launcher: `sh` forks `sleep`s as its robots and reports them as the agent
+    /// does, then runs `then`.
+    fn fake_launcher(swarm: &mut Swarm, then: &str) {
+        spawn::become_subreaper().expect("subreaper");
+        let script = format!("sleep 30 & echo \"0 $!\"; sleep 30 & echo \"1 $!\"; {then}");
+        let forking = Forking::start(Command::new("sh").arg("-c").arg(script), 2).expect("sh");
+        swarm.forking = Some(forking);
+    }
+
+    fn processes(dir: &tempfile::TempDir) -> serde_json::Value {
+        let text = std::fs::read_to_string(dir.path().join("out/processes.json")).expect("processes.json");
+        serde_json::from_str(&text).expect("json")
+    }
+
+    #[test]
+    fn released_robots_are_adopted_by_the_harness_ended_and_reaped_by_pid() {
+        let (dir, mut swarm) = scratch_swarm("go");
+        fake_launcher(&mut swarm, "read line; [ \"$line\" = go ]");
+        let stop = AtomicBool::new(false);
+        assert!(swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect("released"));
+        let pids: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
+        assert_eq!(swarm.agents.iter().map(|p| p.robot).collect::<Vec<_>>(), [Some(0), Some(1)]);
+        // Children of this process now: running, and reapable by pid.
+        let parent = |pid: u32| {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("stat");
+            stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().nth(1).map(str::to_string)).expect("ppid")
+        };
+        for (p, &pid) in swarm.agents.iter_mut().zip(&pids) {
+            assert!(!p.poll(), "robot {pid} still runs");
+            assert_eq!(parent(pid), std::process::id().to_string(), "robot {pid} was adopted");
+        }
+        drop(swarm);
+        let records = processes(&dir);
+        let agents: Vec<_> = records["processes"].as_array().expect("array").iter().filter(|p| p["role"] == "agent").cloned().collect();
+        assert_eq!(agents.len(), 2, "{records}");
+        for a in &agents {
+            assert_eq!(a["exit"]["signal"], 15, "ended by SIGTERM and reaped: {a}");
+        }
+        for pid in pids {
+            assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "{pid} is gone");
+        }
+    }
+
+    #[test]
+    fn a_launcher_that_fails_before_go_fails_the_start_naming_it_and_its_robots_are_ended() {
+        let (dir, mut swarm) = scratch_swarm("fail");
+        fake_launcher(&mut swarm, "exit 3");
+        let stop = AtomicBool::new(false);
+        let err = swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect_err("no start");
+        assert!(err.to_string().contains("launcher") && err.to_string().contains("exited with code 3"), "{err}");
+        let pids: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
+        assert_eq!(pids.len(), 2);
+        drop(swarm);
+        assert_eq!(processes(&dir)["processes"].as_array().map(Vec::len), Some(2));
+        for pid in pids {
+            assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "{pid} is gone");
+        }
+    }
+
+    #[test]
+    fn a_launcher_that_says_anything_but_robot_and_pid_is_an_error() {
+        let (_dir, mut swarm) = scratch_swarm("bad");
+        spawn::become_subreaper().expect("subreaper");
+        swarm.forking = Some(Forking::start(Command::new("sh").arg("-c").arg("echo hello; read line"), 2).expect("sh"));
+        let stop = AtomicBool::new(false);
+        let err = swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect_err("no start");
+        assert!(err.to_string().contains("said `hello`, not `ROBOT PID`"), "{err}");
     }
 }
