@@ -8,5 +8,7 @@
 pub mod ipc;
 
 pub use ::protocol::tick as protocol;
-pub use ::protocol::{Bid, CellId, Command, Decide, Decision, Mode, PROTOCOL_VERSION, RobotId, RobotSide, Sample, Schedule, ScheduleError};
+pub use ::protocol::{
+    Bid, CellId, Command, Decide, Decision, Mode, Order, PROTOCOL_VERSION, RobotId, RobotSide, Sample, Schedule, ScheduleError,
+};
 pub use ::protocol::{fault, ids, latency, local, msg, procstat, schedule, testing};

@@ -20,6 +20,6 @@ pub mod tick;
 
 pub use cellmap::CellId;
 pub use ids::RobotId;
-pub use msg::{Bid, Command, Mode, Sample};
+pub use msg::{Bid, Command, Mode, Order, Sample};
 pub use schedule::{Schedule, ScheduleError};
 pub use tick::{Decide, Decision, PROTOCOL_VERSION, RobotSide};

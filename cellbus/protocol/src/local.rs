@@ -65,10 +65,12 @@ impl LocalBus {
 #[derive(Debug)]
 pub struct LocalSwarm<'s, C> {
     sides: Vec<Option<RobotSide<C>>>,
-    /// The message the world holds for each robot (its request).
-    held: Vec<Option<ToWorld>>,
-    /// What each robot sent and the world has not taken yet.
-    sent: Vec<Option<ToWorld>>,
+    /// Whether the world holds robot i's message as its request.
+    held: Vec<bool>,
+    /// Each robot's last message: sent and not taken yet, or, once the world took it
+    /// (`held[i]`), its request (a slot and a flag rather than two slots, so that taking a
+    /// message moves nothing).
+    msg: Vec<Option<ToWorld>>,
     bus: LocalBus,
     gang: Option<Arc<gang::Gang>>,
     /// When each ended robot was ended; it is reported gone once.
@@ -83,11 +85,11 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
     /// hello.
     pub fn new(sides: Vec<RobotSide<C>>, cells: usize, stop: &'s AtomicBool) -> LocalSwarm<'s, C> {
         let n = sides.len();
-        let sent = sides.iter().map(|s| Some(s.hello())).collect();
+        let msg = sides.iter().map(|s| Some(s.hello())).collect();
         LocalSwarm {
             sides: sides.into_iter().map(Some).collect(),
-            held: vec![None; n],
-            sent,
+            held: vec![false; n],
+            msg,
             bus: LocalBus::new(cells),
             gang: None,
             ended: vec![None; n],
@@ -133,8 +135,8 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
 struct Lane<'a, C, A> {
     first: usize,
     sides: &'a mut [Option<RobotSide<C>>],
-    held: &'a mut [Option<ToWorld>],
-    sent: &'a mut [Option<ToWorld>],
+    held: &'a mut [bool],
+    msg: &'a mut [Option<ToWorld>],
     /// Answered (`answer_all`), then awaited (`collect`).
     waiting: &'a mut [bool],
     /// What `collect` took (empty in `answer_all`).
@@ -167,14 +169,16 @@ impl<C: Decide, A> Lane<'_, C, A> {
             }
             if let Some(answer) = answer {
                 self.waiting[j] = false;
-                if let Some(request) = self.held[j]
-                    && let Some(message) = answer(RobotId(i as u32), Some(&request))
+                if self.held[j]
+                    && let Some(message) = answer(RobotId(i as u32), self.msg[j].as_ref())
                 {
-                    self.held[j] = None;
+                    // The request is used up; what the robot sends next takes its place.
+                    self.held[j] = false;
+                    self.msg[j] = None;
                     self.waiting[j] = true;
                     self.answered += 1;
                     if let Some(side) = self.sides[j].as_mut()
-                        && let Err(e) = deliver(side, message, &mut self.sent[j], &mut posted, &mut set, bus)
+                        && let Err(e) = deliver(side, message, &mut self.msg[j], &mut posted, &mut set, bus)
                     {
                         self.posted = Err(e);
                         return;
@@ -191,11 +195,11 @@ impl<C: Decide, A> Lane<'_, C, A> {
     /// Take what robot `first + j` sent, if `accept` takes it; hold it either way.
     fn take<G: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(&mut self, j: usize, accept: &G) {
         let robot = RobotId((self.first + j) as u32);
-        if self.held[j].is_none()
-            && let Some(m) = self.sent[j].take()
+        if !self.held[j]
+            && let Some(m) = &self.msg[j]
         {
-            let a = accept(robot, Some(&m));
-            self.held[j] = Some(m);
+            let a = accept(robot, Some(m));
+            self.held[j] = true;
             let took = a.is_some();
             if a.is_some() {
                 self.taken[j] = a;
@@ -282,11 +286,11 @@ impl<C: Decide + Send> LocalSwarm<'_, C> {
         }
         let taken_len = if accept.is_some() { n } else { 0 };
         let (bus, stop) = (&self.bus, self.stop);
-        let lane = |first, sides, held, sent, waiting, taken| Lane {
+        let lane = |first, sides, held, msg, waiting, taken| Lane {
             first,
             sides,
             held,
-            sent,
+            msg,
             waiting,
             taken,
             answered: 0,
@@ -302,12 +306,12 @@ impl<C: Decide + Send> LocalSwarm<'_, C> {
                 let mut lanes: Vec<Lane<'_, C, A>> = self.sides[..n]
                     .chunks_mut(chunk)
                     .zip(self.held[..n].chunks_mut(chunk))
-                    .zip(self.sent[..n].chunks_mut(chunk))
+                    .zip(self.msg[..n].chunks_mut(chunk))
                     .zip(waiting[..n].chunks_mut(chunk))
                     .zip(taken_chunks)
                     .enumerate()
-                    .map(|(c, ((((sides, held), sent), waiting), taken))| {
-                        lane(c * chunk, sides, held, sent, waiting, taken.unwrap_or_default())
+                    .map(|(c, ((((sides, held), msg), waiting), taken))| {
+                        lane(c * chunk, sides, held, msg, waiting, taken.unwrap_or_default())
                     })
                     .collect();
                 gang.each(&mut lanes, |_, l| l.run(answer, accept, bus, stop));
@@ -315,7 +319,7 @@ impl<C: Decide + Send> LocalSwarm<'_, C> {
             }
             _ => {
                 let mut l =
-                    lane(0, &mut self.sides[..n], &mut self.held[..n], &mut self.sent[..n], &mut waiting[..n], &mut taken[..taken_len]);
+                    lane(0, &mut self.sides[..n], &mut self.held[..n], &mut self.msg[..n], &mut waiting[..n], &mut taken[..taken_len]);
                 l.run(answer, accept, bus, stop);
                 vec![l]
             }
@@ -390,12 +394,12 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
     }
 
     fn holds(&self, robot: RobotId) -> bool {
-        self.held.get(robot.index()).is_some_and(Option::is_some)
+        self.held.get(robot.index()).copied().unwrap_or(false)
     }
 
     fn check_silent(&mut self, robot: RobotId) {
         let i = robot.index();
-        if self.held[i].is_none()
+        if !self.held[i]
             && let Some(at) = self.ended[i].take()
         {
             self.gone.push((robot, at));

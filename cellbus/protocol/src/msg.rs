@@ -91,7 +91,20 @@ pub struct Command {
     pub u: [f64; 2],
 }
 
+/// What the world keeps of a robot's command for its tick: the control velocity and the
+/// mode (24 bytes, aligned, so that the world's array of them is cheap to write and scan).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Order {
+    pub u: [f64; 2],
+    pub mode: Mode,
+}
+
 impl Command {
+    /// The control and the mode.
+    pub fn order(&self) -> Order {
+        Order { u: self.u, mode: self.mode }
+    }
+
     /// No control: what a robot with nothing to do (quarantined, or before its first step)
     /// answers.
     pub fn quiet(robot: RobotId, tick: u64) -> Command {

@@ -17,7 +17,7 @@ use cellbus::Schedule;
 use cellbus::ipc::{RunNamespace, WorldLink};
 use cellbus::procstat::ProcStats;
 use cellbus::protocol::{PROTOCOL_VERSION, ToRobot, ToWorld, TransportError, WorldTransport};
-use cellbus::{Command, RobotId};
+use cellbus::{Order, RobotId};
 
 use scenario::Scenario;
 use scenario::record::{Lost, Recorder, RunDir, Sink, Status, Summary, log_quarantine};
@@ -168,7 +168,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let mut rec = Recorder::start(scenario, run.source, desired.to_vec(), schedule, &world, sink)?;
     let mut stats = LinkStats::default();
     // Each robot's command of this tick, None for a robot that sent none in time.
-    let mut commands: Vec<Option<Command>> = vec![None; n];
+    let mut commands: Vec<Option<Order>> = vec![None; n];
     // Robots found gone: they are not awaited, and their misses not counted.
     let mut lost = vec![false; n];
     let mut lost_count = 0usize;
@@ -345,7 +345,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     world: &mut World,
     link: &mut T,
     waiting: &mut [bool],
-    commands: &mut [Option<Command>],
+    commands: &mut [Option<Order>],
     stats: &mut LinkStats,
     live: usize,
     schedule: Option<Schedule>,
@@ -378,7 +378,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
             tracing::debug!(robot = robot.0, tick, their_tick = c.tick, "late command; ignored");
             None
         }
-        Some(ToWorld::Command(c)) if c.robot == robot && c.tick == tick => Some(*c),
+        Some(ToWorld::Command(c)) if c.robot == robot && c.tick == tick => Some(c.order()),
         other => {
             tracing::warn!(robot = robot.0, tick, message = ?other, "unexpected message from a robot; ignored");
             None

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use protocol::Schedule;
-use protocol::{Command, Mode, RobotId};
+use protocol::{Mode, Order, RobotId};
 use serde::{Deserialize, Serialize};
 
 use crate::scenario::Scenario;
@@ -183,7 +183,7 @@ pub trait Sink {
     fn row(&mut self, row: &Row) -> io::Result<()>;
     /// Every robot's position and the mode of its last command (`None`: no command yet, or
     /// it missed the tick), at time `t`.
-    fn snapshot(&mut self, _t: f64, _world: &World, _commands: &[Option<Command>]) -> io::Result<()> {
+    fn snapshot(&mut self, _t: f64, _world: &World, _commands: &[Option<Order>]) -> io::Result<()> {
         Ok(())
     }
     /// A summary of the run so far (status `running`), written now and then.
@@ -408,7 +408,7 @@ impl<'s> Recorder<'s> {
 
     /// Record the world after a control period with these commands, robot by robot (`None`
     /// for a robot that sent no command).
-    pub fn tick(&mut self, world: &World, commands: &[Option<Command>]) -> io::Result<()> {
+    pub fn tick(&mut self, world: &World, commands: &[Option<Order>]) -> io::Result<()> {
         self.leaving = commands.iter().filter(|c| c.is_some_and(|c| c.mode == Mode::Leave)).count() as u32;
         let before = std::mem::replace(&mut self.pop, self.metrics.observe(world));
         if let Some(r) = &mut self.regimes {
@@ -585,13 +585,13 @@ impl Sink for RunDir {
         self.population.flush()
     }
 
-    fn snapshot(&mut self, t: f64, world: &World, commands: &[Option<Command>]) -> io::Result<()> {
+    fn snapshot(&mut self, t: f64, world: &World, commands: &[Option<Order>]) -> io::Result<()> {
         let Some(out) = self.snapshots.as_mut() else { return Ok(()) };
         let t = (t * 1e9).round() / 1e9;
         for (i, v) in world.state().vehicles.iter().enumerate() {
             let mode = match v.status {
                 RobotStatus::Quarantined { .. } => "quarantined",
-                RobotStatus::Live => commands.get(i).copied().flatten().map_or("none", |c| c.mode.name()),
+                RobotStatus::Live => commands.get(i).copied().flatten().map_or("none", |o| o.mode.name()),
             };
             writeln!(out, "{t},{i},{},{},{mode}", v.pos[0], v.pos[1])?;
         }
