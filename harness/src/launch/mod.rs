@@ -20,9 +20,8 @@ mod inject;
 mod limits;
 mod procs;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{ChildStdin, Command, Stdio};
+use std::process::{ChildStdin, Command};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -158,19 +157,8 @@ fn write_spec(path: &Path, s: &scenario::Scenario, setup: &scenario::Setup, ns: 
 /// The world process, with its stdin (where the harness confirms the faults it carried out)
 /// and its stdout's lines, read on a thread of their own.
 fn start_world(cmd: &mut Command) -> anyhow::Result<(Proc, Option<ChildStdin>, mpsc::Receiver<String>)> {
-    cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
-    let mut child = spawn::spawn(cmd).with_context(|| format!("cannot start `{}`", Path::new(cmd.get_program()).display()))?;
-    let stdin = child.stdin.take();
-    let (tx, lines) = mpsc::channel::<String>();
-    if let Some(stdout) = child.stdout.take() {
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-    }
+    let (child, stdin, lines) =
+        procs::spawn_piped(cmd).with_context(|| format!("cannot start `{}`", Path::new(cmd.get_program()).display()))?;
     Ok((Proc::new("world", None, child), stdin, lines))
 }
 

@@ -69,22 +69,29 @@ pub(super) struct Forking {
     reported: Vec<(u32, u32)>,
 }
 
+/// Start `cmd` (`spawn::spawn`) with its stdin piped to us and its stdout's lines read on a
+/// thread of their own; its stderr is ours.
+pub(super) fn spawn_piped(cmd: &mut Command) -> std::io::Result<(Child, Option<ChildStdin>, mpsc::Receiver<String>)> {
+    cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+    let mut child = spawn::spawn(cmd)?;
+    let stdin = child.stdin.take();
+    let (tx, lines) = mpsc::channel::<String>();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+    }
+    Ok((child, stdin, lines))
+}
+
 impl Forking {
     /// Start `cmd`, a launcher of `robots` robots, with its stdin and stdout piped.
     fn start(cmd: &mut Command, robots: u32) -> std::io::Result<Forking> {
-        cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
-        let mut child = spawn::spawn(cmd)?;
-        let stdin = child.stdin.take();
-        let (tx, lines) = mpsc::channel::<String>();
-        if let Some(stdout) = child.stdout.take() {
-            std::thread::spawn(move || {
-                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                    if tx.send(line).is_err() {
-                        break;
-                    }
-                }
-            });
-        }
+        let (child, stdin, lines) = spawn_piped(cmd)?;
         Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, reported: Vec::new() })
     }
 
