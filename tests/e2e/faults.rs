@@ -161,25 +161,28 @@ fn clean_removes_what_a_killed_harness_left_and_keeps_live_runs() {
 fn restarted_robots_rejoin_and_bid_and_the_run_completes() {
     let sb = Sandbox::new();
     let ns = Namespace::new();
-    let out = run_with(&sb, &ns, "30", "t_end=200", &["--fault", "restart:at=20:robots=3,8:for=0.3"]);
+    // Robot 12 comes back after 1 ms: its new process is up before the world has found the
+    // old one dead, and waits for the link's next incarnation.
+    let faults = ["--fault", "restart:at=20:robots=3,8:for=0.3", "--fault", "restart:at=40:robots=12:for=0.001"];
+    let out = run_with(&sb, &ns, "30", "t_end=200", &faults);
     assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
     let summary = sb.json("r/summary.json");
     let lost = summary["lost"].as_array().expect("lost");
-    assert_eq!(lost.len(), 2, "{lost:?}");
+    assert_eq!(lost.len(), 3, "{lost:?}");
     for l in lost {
         let back = l["rejoined_tick"].as_u64().expect("rejoined");
         assert!(back > 200, "{l}");
     }
     // At the end they command like everyone else (the last snapshot has their mode).
     let snapshots = sb.read("r/snapshots.csv");
-    for robot in ["3", "8"] {
+    for robot in ["3", "8", "12"] {
         let last = snapshots.lines().rev().find(|l| l.split(',').nth(1) == Some(robot)).expect("in the snapshots");
         assert!(!last.ends_with(",none"), "robot {robot} is not commanding at the end: {last}");
     }
     // Two processes for each restarted robot: the killed one and the new one, which ended
     // cleanly when the run did (so it followed the run, auctions included, to the end).
     let processes = sb.json("r/processes.json");
-    for robot in [3, 8] {
+    for robot in [3, 8, 12] {
         let mut exits: Vec<String> = processes["processes"]
             .as_array()
             .expect("processes")

@@ -1,12 +1,26 @@
 //! The world <-> robot tick link.
 //!
-//! Robot i has its own request-response service `names::robot_link(i)`: the robot is its one
-//! client, the world its one server. A robot sends a request (`ToWorld`: hello, ready or its
-//! command) and counts itself on the run's tick clock (`clock`); the world holds the request
-//! (`ActiveRequest`) until it has the robot's next sample, responds with it (`ToRobot`) and,
-//! once every robot has its response, wakes them all through the clock. A robot thus maps
-//! only its own link's segments and the clock's three counters: no other robot's sample is
-//! ever in its address space.
+//! Robot i has two blackboards of its own, each one entry of one value, written in place:
+//! `names::robot_down(i)`, which the world writes (`DownWire`: its latest answer, numbered by
+//! the request it answers) and only robot i reads, and `names::robot_up(i, k)`, which robot
+//! i's k-th process writes (`UpWire`: its latest request, numbered) and only the world reads.
+//! A robot writes a request (hello, ready or its command) and counts itself on the run's tick
+//! clock (`clock`); the world takes the requests it has not taken yet (`collect`), holds each
+//! until it has the robot's next sample, writes the answers and, once every robot has its
+//! answer, wakes them all through the clock. A robot thus maps only its own two blackboards
+//! and the clock's three counters: no other robot's sample is ever in its address space.
+//!
+//! No queue, no loan, no connection: a robot has one request out at a time (the protocol
+//! answers every request before the robot sends the next), so one slot each way is enough.
+//! This layout was measured against request-response per robot (the layout before it,
+//! 1.7-2x the bare limit at N = 500) and publish-subscribe with a one-sample history both
+//! ways: see README, "Performance".
+//!
+//! A writer that is killed keeps its entry for good (iceoryx2 0.10 does not give a dead
+//! writer's entry back), so each process of a robot writes a blackboard of its own: when the
+//! world finds a robot's process gone, it drops that process's `up` blackboard, makes the
+//! next incarnation's and says its number in the robot's `down` value, where a restarted
+//! process looks before it opens its `up` blackboard.
 //!
 //! Every wait blocks in the kernel (a futex, never a spin) and is bounded by a deadline or a
 //! liveness check.
@@ -14,29 +28,28 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use iceoryx2::active_request::ActiveRequest;
-use iceoryx2::pending_response::PendingResponse;
-use iceoryx2::port::client::Client;
-use iceoryx2::port::server::Server;
+use iceoryx2::port::reader::EntryHandle;
+use iceoryx2::port::writer::EntryHandleMut;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 
 use super::clock::{TickClock, Waited};
 use super::names;
 use super::run::RunNamespace;
 use super::run::process_running;
 use super::run::{Cause, now_ns};
-use super::wire::{ToRobotWire as ToRobot, ToWorldKind, ToWorldWire as ToWorld};
+use super::wire::{DownWire, ToRobotWire as ToRobot, ToWorldKind, ToWorldWire as ToWorld, UpWire};
 use crate::ids::RobotId;
 use crate::latency::{Hop, WorldHops};
 use crate::protocol::{self, Gone, TransportError, WorldTransport};
 
 type Srv = ipc::Service;
-type LinkFactory = RrFactory<Srv, ToWorld, (), ToRobot, ()>;
-type LinkServer = Server<Srv, ToWorld, (), ToRobot, ()>;
-type Held = ActiveRequest<Srv, ToWorld, (), ToRobot, ()>;
-type LinkClient = Client<Srv, ToWorld, (), ToRobot, ()>;
-type Pending = PendingResponse<Srv, ToWorld, (), ToRobot, ()>;
+/// The one key of every link blackboard.
+type Key = u64;
+const KEY: Key = 0;
+type DownWriter = EntryHandleMut<Srv, Key, DownWire>;
+type DownReader = EntryHandle<Srv, Key, DownWire>;
+type UpWriter = EntryHandleMut<Srv, Key, UpWire>;
+type UpReader = EntryHandle<Srv, Key, UpWire>;
 
 /// What went wrong on the link; each names the robot or service it concerns.
 #[derive(Debug, thiserror::Error)]
@@ -54,24 +67,20 @@ pub enum LinkError {
         #[source]
         source: Cause,
     },
-    #[error("cannot send on `{service}`")]
-    Send {
-        service: String,
-        #[source]
-        source: Cause,
-    },
-    #[error("cannot receive on `{service}`")]
-    Receive {
-        service: String,
-        #[source]
-        source: Cause,
-    },
     #[error(transparent)]
     Cell(#[from] super::cell::CellError),
     #[error("the world did not answer robot {robot} for {waited_ms} ms and its process is gone")]
     WorldGone { robot: u32, waited_ms: u64 },
-    #[error("the world's server did not take robot {robot}'s request within {waited_ms} ms")]
-    NoServer { robot: u32, waited_ms: u64 },
+    #[error(
+        "robot {robot}'s link did not open within {waited_ms} ms: the world has not made its blackboards for a new process of \
+         this robot (is the world running, and has it found the robot's previous process gone?)"
+    )]
+    NoLink {
+        robot: u32,
+        waited_ms: u64,
+        #[source]
+        source: Cause,
+    },
     #[error("stopped by a signal")]
     Stopped,
 }
@@ -87,36 +96,73 @@ pub(crate) fn node(ns: &RunNamespace, name: &str) -> Result<Node<Srv>, LinkError
         .map_err(|e| LinkError::Setup { what: format!("cannot create node `{name}`"), source: Box::new(e) })
 }
 
-/// The one definition of a robot link's settings, used to create (world) and open (robot).
-fn link_service(node: &Node<Srv>, robot: RobotId, create: bool) -> Result<LinkFactory, LinkError> {
-    let name = names::robot_link(robot);
-    let service = names::service(&name).map_err(|e| LinkError::Setup { what: format!("service `{name}`"), source: Box::new(e) })?;
-    let builder = node
-        .service_builder(&service)
-        .request_response::<ToWorld, ToRobot>()
-        .max_clients(1)
-        .max_servers(1)
-        .max_nodes(2)
-        // One request is in flight per tick, but the robot may see its response and send the
-        // next request before the world has let go of the one it answered: room for that (and
-        // `RobotLink::send` retries should the server still be full). Every buffer is at its
-        // smallest: larger ones cost time on every send and receive (measured).
-        .max_active_requests_per_client(2)
-        .max_response_buffer_size(1)
-        .max_loaned_requests(1)
-        .max_borrowed_responses_per_pending_response(1)
-        .enable_fire_and_forget_requests(false);
-    let made: Result<LinkFactory, Cause> =
-        if create { builder.create().map_err(|e| Box::new(e) as Cause) } else { builder.open().map_err(|e| Box::new(e) as Cause) };
-    made.map_err(|source| LinkError::Service { service: name, source })
+/// A service name as iceoryx2 takes it.
+fn service_name(name: &str) -> Result<ServiceName, LinkError> {
+    names::service(name).map_err(|e| LinkError::Setup { what: format!("service `{name}`"), source: Box::new(e) })
 }
 
-/// The world's end: a server per robot, the cell services, and the tick clock.
+// The one definition of a link blackboard's settings, used to create (the world) and to open
+// (the robot). Nodes: the world, the robot's process and, for a moment, a new process of the
+// robot while the world has not yet cleaned up after the old one. Readers likewise.
+const BOARD_READERS: usize = 2;
+const BOARD_NODES: usize = 3;
+
+type Board = iceoryx2::service::port_factory::blackboard::PortFactory<Srv, Key>;
+
+fn create_board<V: ZeroCopySend + Copy + std::fmt::Debug + 'static>(node: &Node<Srv>, name: &str, value: V) -> Result<Board, LinkError> {
+    node.service_builder(&service_name(name)?)
+        .blackboard_creator::<Key>()
+        .max_readers(BOARD_READERS)
+        .max_nodes(BOARD_NODES)
+        .add::<V>(KEY, value)
+        .create()
+        .map_err(|e| LinkError::Service { service: name.to_string(), source: Box::new(e) })
+}
+
+fn open_board(node: &Node<Srv>, name: &str) -> Result<Board, LinkError> {
+    node.service_builder(&service_name(name)?)
+        .blackboard_opener::<Key>()
+        .max_readers(BOARD_READERS)
+        .max_nodes(BOARD_NODES)
+        .open()
+        .map_err(|e| LinkError::Service { service: name.to_string(), source: Box::new(e) })
+}
+
+fn port_error(name: &str) -> impl Fn(Cause) -> LinkError + '_ {
+    move |source| LinkError::Service { service: name.to_string(), source }
+}
+
+/// The world's end of robot `robot`'s `down` blackboard: its one entry, to write. The writer
+/// port itself is let go (the entry keeps the service), which saves the world an open file per
+/// robot: at N = 2000 the world's files come close to what this machine allows.
+fn world_down(node: &Node<Srv>, robot: RobotId) -> Result<DownWriter, LinkError> {
+    let name = names::robot_down(robot);
+    let board = create_board(node, &name, DownWire::empty(0))?;
+    let writer = board.writer_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
+    writer.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))
+}
+
+/// The world's end of the `up` blackboard of robot `robot`'s `incarnation`-th process.
+fn world_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<UpReader, LinkError> {
+    let name = names::robot_up(robot, incarnation);
+    let board = create_board(node, &name, UpWire::empty())?;
+    let reader = board.reader_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
+    reader.entry::<UpWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))
+}
+
+/// The world's end: every robot's two blackboards, the cell services, and the tick clock.
 pub struct WorldLink {
     _cells: super::cell::CellServices,
     node: Node<Srv>,
-    servers: Vec<LinkServer>,
-    held: Vec<Option<Held>>,
+    down: Vec<DownWriter>,
+    /// The `up` blackboard of each robot's current incarnation (None if it could not be made
+    /// again after a death; that robot cannot come back).
+    up: Vec<Option<UpReader>>,
+    incarnation: Vec<u32>,
+    /// The `seq` of the last request taken from each robot.
+    taken: Vec<u64>,
+    /// The request each robot waits to have answered.
+    held: Vec<Option<ToWorld>>,
     answers: Vec<Option<ToRobot>>,
     clock: TickClock,
     /// Each robot's process id, from its latest message (0 until it has sent one).
@@ -131,7 +177,7 @@ pub struct WorldLink {
 
 impl std::fmt::Debug for WorldLink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("WorldLink").field("robots", &self.servers.len()).finish_non_exhaustive()
+        f.debug_struct("WorldLink").field("robots", &self.down.len()).finish_non_exhaustive()
     }
 }
 
@@ -158,31 +204,29 @@ impl WorldLink {
     /// connect once this returns; the clock expects all N hellos.
     pub fn create(ns: &RunNamespace) -> Result<WorldLink, LinkError> {
         let node = node(ns, names::world_node())?;
-        let mut servers = Vec::with_capacity(ns.robots as usize);
+        let n = ns.robots as usize;
+        let mut down = Vec::with_capacity(n);
+        let mut up = Vec::with_capacity(n);
         for r in 0..ns.robots {
-            let service = link_service(&node, RobotId(r), true)?;
-            let server = service
-                .server_builder()
-                .max_loaned_responses_per_request(1)
-                .create()
-                .map_err(|e| LinkError::Service { service: names::robot_link(RobotId(r)), source: Box::new(e) })?;
-            servers.push(server);
+            down.push(world_down(&node, RobotId(r))?);
+            up.push(Some(world_up(&node, RobotId(r), 0)?));
         }
-        let held = (0..ns.robots).map(|_| None).collect();
         let cells = super::cell::CellBus::new(ns.robots).create_services(&node, ns.cells)?;
         let path = clock_path(ns);
         let clock = TickClock::create(&path)
             .map_err(|e| LinkError::Setup { what: format!("cannot create the tick clock `{}`", path.display()), source: Box::new(e) })?;
         clock.expect(ns.robots);
-        let pids = vec![0; ns.robots as usize];
         Ok(WorldLink {
             _cells: cells,
             node,
-            servers,
-            held,
+            down,
+            up,
+            incarnation: vec![0; n],
+            taken: vec![0; n],
+            held: vec![None; n],
             answers: Vec::new(),
             clock,
-            pids,
+            pids: vec![0; n],
             gone: Vec::new(),
             cleaned: 0,
             command_hop: Hop::default(),
@@ -220,7 +264,7 @@ impl WorldLink {
             let seen = self.clock.replies_now();
             let now = Instant::now();
             if seen >= target || now >= deadline {
-                self.look(waiting, &mut tally, on)?;
+                self.look(waiting, &mut tally, on);
                 looked = true;
             }
             if tally.missing == 0 || now >= deadline {
@@ -229,7 +273,7 @@ impl WorldLink {
             if now >= next_check {
                 next_check = now + LIVENESS_EVERY;
                 // Still waiting: look once more, then give up on robots whose process is gone.
-                self.look(waiting, &mut tally, on)?;
+                self.look(waiting, &mut tally, on);
                 let dead = self.sweep_dead(waiting);
                 if dead > 0 {
                     self.clean_up_dead(dead);
@@ -245,7 +289,7 @@ impl WorldLink {
             }
         }
         if !looked {
-            self.look(waiting, &mut tally, on)?;
+            self.look(waiting, &mut tally, on);
         }
         Ok(tally.missing + tally.rejected)
     }
@@ -295,30 +339,56 @@ impl WorldLink {
         std::mem::take(&mut self.gone)
     }
 
-    /// Remove what dead nodes left in the run's iceoryx2 resources. Done as soon as a
+    /// Remove what dead nodes left in the run's iceoryx2 resources, and open a new `up`
+    /// blackboard for each robot found gone since the last clean-up. Done as soon as a
     /// `collect` finds robots dead, before the phase's answers go out, so on an auction tick
     /// a dead auctioneer's slot is free before the live members bid.
     fn clean_up_dead(&mut self, found: usize) {
+        // Let go of the dead processes' blackboards first: with the dead nodes cleaned up
+        // they are then removed.
+        for &(robot, _) in &self.gone[self.cleaned..] {
+            self.up[robot.index()] = None;
+        }
         let state = self.node.try_cleanup_dead_nodes();
+        for i in self.cleaned..self.gone.len() {
+            let robot = self.gone[i].0;
+            self.renew(robot);
+        }
         self.cleaned = self.gone.len();
         tracing::info!(robots = found, cleanups = state.cleanups, failed = state.failed_cleanups, "removed the resources of dead robots");
     }
 
-    /// Take the request of every robot that has one and is not held yet.
-    fn look(
-        &mut self,
-        waiting: &mut [bool],
-        tally: &mut Tally,
-        on: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool,
-    ) -> Result<(), LinkError> {
-        for (id, server) in self.servers.iter().enumerate() {
+    /// Make the `up` blackboard of robot `robot`'s next process and say so in its `down`
+    /// blackboard, where that process looks first.
+    fn renew(&mut self, robot: RobotId) {
+        let id = robot.index();
+        let next = self.incarnation[id].wrapping_add(1);
+        match world_up(&self.node, robot, next) {
+            Ok(up) => {
+                self.up[id] = Some(up);
+                self.incarnation[id] = next;
+                self.taken[id] = 0;
+                self.down[id].update_with_copy(DownWire::empty(next));
+            }
+            Err(e) => {
+                tracing::warn!(robot = robot.0, error = %e, "cannot open a link for a new process of this robot; it cannot come back")
+            }
+        }
+    }
+
+    /// Take the request of every robot that has a new one and is not held yet.
+    fn look(&mut self, waiting: &mut [bool], tally: &mut Tally, on: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool) {
+        for (id, up) in self.up.iter().enumerate() {
             if self.held[id].is_some() {
                 continue;
             }
-            let request =
-                server.receive().map_err(|e| LinkError::Receive { service: names::robot_link(RobotId(id as u32)), source: Box::new(e) })?;
-            let Some(request) = request else { continue };
-            let message = *request.payload();
+            let Some(up) = up else { continue };
+            let value = up.get();
+            if value.seq == 0 || value.seq == self.taken[id] {
+                continue;
+            }
+            self.taken[id] = value.seq;
+            let message = value.message;
             if message.pid != 0 {
                 self.pids[id] = message.pid;
             }
@@ -326,7 +396,7 @@ impl WorldLink {
                 self.command_hop.record(now_ns().saturating_sub(message.command.sent_ns));
             }
             let accepted = on(RobotId(id as u32), message.message().as_ref());
-            self.held[id] = Some(request);
+            self.held[id] = Some(message);
             if waiting[id] {
                 waiting[id] = false;
                 tally.missing -= 1;
@@ -335,7 +405,6 @@ impl WorldLink {
                 }
             }
         }
-        Ok(())
     }
 
     /// Whether robot `robot` has a request waiting for an answer.
@@ -354,7 +423,7 @@ impl WorldLink {
         self.answers.clear();
         for (i, slot) in self.held.iter().enumerate() {
             let robot = RobotId(i as u32);
-            let message = slot.as_ref().and_then(|request| answer(robot, request.payload().message().as_ref()));
+            let message = slot.as_ref().and_then(|request| answer(robot, request.message().as_ref()));
             self.answers.push(message.map(|m| ToRobot::new(robot, &m, now_ns())));
         }
         let count = self.answers.iter().filter(|a| a.is_some()).count();
@@ -363,9 +432,10 @@ impl WorldLink {
         for (i, slot) in self.held.iter_mut().enumerate() {
             answered[i] = false;
             let Some(message) = self.answers[i] else { continue };
-            let Some(request) = slot.take() else { continue };
-            let robot = RobotId(i as u32);
-            request.send_copy(message).map_err(|e| LinkError::Send { service: names::robot_link(robot), source: Box::new(e) })?;
+            if slot.take().is_none() {
+                continue;
+            }
+            self.down[i].update_with_copy(DownWire { answers: self.taken[i], up: self.incarnation[i], _pad: 0, message });
             answered[i] = true;
         }
         self.clock.wake_all();
@@ -437,12 +507,20 @@ struct Tally {
     rejected: usize,
 }
 
-/// A robot's end: its link's client and the tick clock.
+/// How long a robot's process waits for the world to make its link (a restarted process:
+/// until the world has found the previous one gone).
+const OPEN_PATIENCE: Duration = Duration::from_secs(10);
+
+/// A robot's end: its two blackboards and the tick clock.
 pub struct RobotLink {
     robot: RobotId,
     node: Node<Srv>,
-    client: LinkClient,
-    pending: Option<Pending>,
+    down: DownReader,
+    up: UpWriter,
+    /// Kept for its port tag, which is what the world's clean-up finds when this process dies.
+    _writer: iceoryx2::port::writer::Writer<Srv, Key>,
+    /// The number of the last request written (see `UpWire::seq`).
+    seq: u64,
     clock: TickClock,
     /// The clock's generation when this robot last read an answer.
     seen: u32,
@@ -450,23 +528,57 @@ pub struct RobotLink {
 
 impl std::fmt::Debug for RobotLink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RobotLink").field("robot", &self.robot).finish_non_exhaustive()
+        f.debug_struct("RobotLink").field("robot", &self.robot).field("seq", &self.seq).finish_non_exhaustive()
     }
 }
 
+/// Robot `robot`'s end of its `down` blackboard: its entry, to read.
+fn robot_down(node: &Node<Srv>, robot: RobotId) -> Result<DownReader, LinkError> {
+    let name = names::robot_down(robot);
+    let reader = open_board(node, &name)?.reader_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
+    reader.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))
+}
+
+/// Robot `robot`'s end of its `incarnation`-th `up` blackboard: the writer port and its entry.
+fn robot_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<(iceoryx2::port::writer::Writer<Srv, Key>, UpWriter), LinkError> {
+    let name = names::robot_up(robot, incarnation);
+    let writer = open_board(node, &name)?.writer_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
+    let entry = writer.entry::<UpWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))?;
+    Ok((writer, entry))
+}
+
 impl RobotLink {
-    /// Open robot `robot`'s link and the clock, which the world has created.
+    /// Open robot `robot`'s link and the clock, which the world has created. A new process
+    /// of a robot whose previous process died waits (up to 10 s) until the world has found
+    /// that and made the link's next `up` blackboard.
     pub fn open(ns: &RunNamespace, robot: RobotId) -> Result<RobotLink, LinkError> {
         let node = node(ns, &names::robot_node(robot))?;
-        let client = link_service(&node, robot, false)?
-            .client_builder()
-            .create()
-            .map_err(|e| LinkError::Service { service: names::robot_link(robot), source: Box::new(e) })?;
         let path = clock_path(ns);
         let clock = TickClock::open(&path)
             .map_err(|e| LinkError::Setup { what: format!("cannot open the tick clock `{}`", path.display()), source: Box::new(e) })?;
+        let started = Instant::now();
+        let retry = |e: LinkError| {
+            if started.elapsed() >= OPEN_PATIENCE {
+                return Err(LinkError::NoLink { robot: robot.0, waited_ms: started.elapsed().as_millis() as u64, source: Box::new(e) });
+            }
+            std::thread::sleep(Duration::from_millis(2));
+            Ok(())
+        };
+        let down = loop {
+            match robot_down(&node, robot) {
+                Ok(down) => break down,
+                Err(e) => retry(e)?,
+            }
+        };
+        let (writer, up, incarnation) = loop {
+            let incarnation = down.get().up;
+            match robot_up(&node, robot, incarnation) {
+                Ok((writer, up)) => break (writer, up, incarnation),
+                Err(e) => retry(e)?,
+            }
+        };
         let seen = clock.now();
-        Ok(RobotLink { robot, node, client, pending: None, clock, seen })
+        Ok(RobotLink { robot, node, down, up, _writer: writer, seq: u64::from(incarnation) << 32, clock, seen })
     }
 
     /// The robot's iceoryx2 node, for its cell bus.
@@ -474,33 +586,17 @@ impl RobotLink {
         &self.node
     }
 
-    /// Send `message` to the world and count it on the clock. A request the server cannot
-    /// take yet (it has not let go of the one it just answered, or, for the hello, it is not
-    /// connected yet) is sent again until `connect` has passed.
-    pub fn send(&mut self, message: &protocol::ToWorld, connect: Duration) -> Result<(), LinkError> {
-        self.send_wire(ToWorld::new(message, now_ns()), connect)
+    /// Write `message` for the world and count it on the clock.
+    pub fn send(&mut self, message: &protocol::ToWorld) {
+        self.send_wire(ToWorld::new(message, now_ns()));
     }
 
-    /// Send a wire message as it is, also one that breaks the protocol (the world's tests
+    /// Write a wire message as it is, also one that breaks the protocol (the world's tests
     /// play a rogue robot with it).
-    pub fn send_wire(&mut self, wire: ToWorld, connect: Duration) -> Result<(), LinkError> {
-        let send_err = |source: Cause| LinkError::Send { service: names::robot_link(self.robot), source };
-        self.pending = None;
-        let started = Instant::now();
-        let pending = loop {
-            let pending = self.client.send_copy(wire).map_err(|e| send_err(Box::new(e)))?;
-            if pending.number_of_server_connections() > 0 {
-                break pending;
-            }
-            drop(pending);
-            if started.elapsed() >= connect {
-                return Err(LinkError::NoServer { robot: self.robot.0, waited_ms: started.elapsed().as_millis() as u64 });
-            }
-            std::thread::sleep(Duration::from_micros(200));
-        };
-        self.pending = Some(pending);
+    pub fn send_wire(&mut self, wire: ToWorld) {
+        self.seq += 1;
+        self.up.update_with_copy(UpWire { seq: self.seq, message: wire });
         self.clock.replied();
-        Ok(())
     }
 
     /// Wait for the world's answer to the last request: sleep on the clock until the world
@@ -512,12 +608,10 @@ impl RobotLink {
             // Short waits, so a world that died is noticed within about WORLD_CHECK.
             let waited = self.clock.wait_generation(self.seen, patience.min(WORLD_CHECK));
             let generation = self.clock.now();
-            if let Some(pending) = &self.pending
-                && let Some(response) =
-                    pending.receive().map_err(|e| LinkError::Receive { service: names::robot_link(self.robot), source: Box::new(e) })?
-            {
+            let value = self.down.get();
+            if value.answers == self.seq {
                 self.seen = generation;
-                return Ok(*response);
+                return Ok(value.message);
             }
             if stop.load(Ordering::Relaxed) {
                 return Err(LinkError::Stopped);

@@ -6,9 +6,17 @@ use iceoryx2::prelude::{NodeName, ServiceName};
 
 use crate::ids::RobotId;
 
-/// The tick link of one robot: request-response, the robot is the client.
-pub fn robot_link(robot: RobotId) -> String {
-    format!("gyreswarm/robot/{}/link", robot.0)
+/// The world's half of one robot's tick link: a blackboard the world writes (the robot's
+/// sample and the other answers) and only that robot reads.
+pub fn robot_down(robot: RobotId) -> String {
+    format!("gyreswarm/robot/{}/down", robot.0)
+}
+
+/// The robot's half of its tick link for its `incarnation`-th process: a blackboard that
+/// robot writes (its requests) and the world reads. A new one is made for each new process
+/// of a robot (`link`), since a killed writer keeps its entry.
+pub fn robot_up(robot: RobotId, incarnation: u32) -> String {
+    format!("gyreswarm/robot/{}/up/{incarnation}", robot.0)
 }
 
 /// The world's wake-up event: one notifier (the world), every robot listens.

@@ -18,9 +18,6 @@ use crate::msg::Bid;
 use crate::procstat::ProcStats;
 use crate::protocol::{Action, Decide, Event, ProtocolError, RobotSide, ToRobot, ToWorld};
 
-/// How long a request may wait for the world's server to take it.
-const SEND_PATIENCE: Duration = Duration::from_secs(2);
-
 /// How a robot's loop waits.
 #[derive(Debug, Clone, Copy)]
 pub struct Waits {
@@ -80,7 +77,7 @@ pub fn run<C: Decide>(
 ) -> Result<End, RobotError> {
     let r = side.robot().0;
     let Cells { map, bus } = cells;
-    link.send(&side.hello(), waits.patience.max(Duration::from_secs(5)))?;
+    link.send(&side.hello());
     let mut member: Option<Membership> = None;
     // A membership left at the previous tick. It is dropped only at the next tick: an
     // auctioneer's set lives in its publisher, and a member that has not read it yet would
@@ -133,7 +130,7 @@ pub fn run<C: Decide>(
                             p.hops.compute.record(now_ns().saturating_sub(received_ns));
                             sampled = false;
                         }
-                        link.send(&m, SEND_PATIENCE)?;
+                        link.send(&m);
                     }
                     Action::FetchSet { cell, round } => {
                         set.clear();

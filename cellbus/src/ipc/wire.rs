@@ -201,6 +201,49 @@ impl ToWorldWire {
     }
 }
 
+/// The value of a robot's `down` blackboard: the world's latest answer to that robot, with the
+/// request it answers, and where the robot's current process writes its requests.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Down/1")]
+pub struct DownWire {
+    /// The `seq` of the request `message` answers (0: none yet).
+    pub answers: u64,
+    /// The incarnation whose `up` blackboard is open for the robot's next process
+    /// (`names::robot_up`).
+    pub up: u32,
+    pub _pad: u32,
+    pub message: ToRobotWire,
+}
+
+impl DownWire {
+    /// No answer yet; requests go to incarnation `up`.
+    pub fn empty(up: u32) -> DownWire {
+        DownWire { answers: 0, up, _pad: 0, message: ToRobotWire { kind: 0, _pad: 0, sample: WireSample::bare(0, RobotId(0), 0) } }
+    }
+}
+
+/// The value of a robot's `up` blackboard: its latest request, numbered.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("gyreswarm::Up/1")]
+pub struct UpWire {
+    /// Counts the requests of one incarnation, starting above `incarnation << 32`, so no
+    /// number is ever used twice for one robot (0: no request yet).
+    pub seq: u64,
+    pub message: ToWorldWire,
+}
+
+impl UpWire {
+    /// No request yet.
+    pub fn empty() -> UpWire {
+        UpWire {
+            seq: 0,
+            message: ToWorldWire { kind: 0, pid: 0, version: 0, _pad: 0, command: WireCommand::new(&Command::quiet(RobotId(0), 0), 0) },
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -212,6 +255,8 @@ mod tests {
         assert_eq!(std::mem::size_of::<WireCommand>(), 40);
         assert_eq!(std::mem::size_of::<ToRobotWire>(), 72);
         assert_eq!(std::mem::size_of::<ToWorldWire>(), 56);
+        assert_eq!(std::mem::size_of::<DownWire>(), 88);
+        assert_eq!(std::mem::size_of::<UpWire>(), 64);
     }
 
     #[test]

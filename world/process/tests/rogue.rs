@@ -50,7 +50,7 @@ fn rogue(ns: &RunNamespace, stop: &AtomicBool) {
         _pad: 0,
         command,
     };
-    link.send_wire(wire(ToWorldKind::Hello, command(0, 1, [0.0; 2])), Duration::from_secs(10)).expect("hello");
+    link.send_wire(wire(ToWorldKind::Hello, command(0, 1, [0.0; 2])));
     let until = Instant::now() + Duration::from_secs(60);
     for k in 0u64.. {
         if Instant::now() > until {
@@ -66,9 +66,7 @@ fn rogue(ns: &RunNamespace, stop: &AtomicBool) {
             (_, 3) => wire(ToWorldKind::Ready, command(tick.wrapping_sub(3), 1, [0.0; 2])),
             _ => wire(ToWorldKind::Command, command(tick, 1, [f64::NAN, f64::INFINITY])),
         };
-        if link.send_wire(reply, Duration::from_secs(5)).is_err() {
-            return;
-        }
+        link.send_wire(reply);
     }
 }
 
@@ -166,7 +164,7 @@ fn a_robot_of_another_protocol_version_is_refused_naming_both_versions() {
             _pad: 0,
             command: hello,
         };
-        link.send_wire(old, Duration::from_secs(10)).expect("hello");
+        link.send_wire(old);
         world.join()
     });
     drop(cleanup);
