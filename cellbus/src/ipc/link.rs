@@ -1,14 +1,17 @@
 //! The world <-> robot tick link.
 //!
 //! Robot i has two blackboards of its own, each one entry of one value, written in place:
-//! `names::robot_down(i)`, which the world writes (`DownWire`: its latest answer, numbered by
-//! the request it answers) and only robot i reads, and `names::robot_up(i, k)`, which robot
-//! i's k-th process writes (`UpWire`: its latest request, numbered) and only the world reads.
-//! A robot writes a request (hello, ready or its command) and counts itself on the run's tick
-//! clock (`clock`); the world takes the requests it has not taken yet (`collect`), holds each
-//! until it has the robot's next sample, writes the answers and, once every robot has its
-//! answer, wakes them all through the clock. A robot thus maps only its own two blackboards
-//! and the clock's three counters: no other robot's sample is ever in its address space.
+//! `names::robot_down(i)`, which the world makes and writes (`DownWire`: its latest answer,
+//! numbered by the request it answers) and only robot i reads, and `names::robot_up(i, k)`,
+//! which robot i's k-th process makes and writes (`UpWire`: its latest request, numbered) and
+//! only the world reads. The world opens a robot's `up` once the robot's reader shows on its
+//! `down` (the robot makes its `up` first), so the world's set-up makes one blackboard per
+//! robot, not two. A robot writes a request (hello, ready or its command) and counts itself on
+//! the run's tick clock (`clock`); the world takes the requests it has not taken yet
+//! (`collect`), holds each until it has the robot's next sample, writes the answers and, once
+//! every robot has its answer, wakes them all through the clock. A robot thus maps only its
+//! own two blackboards and the clock's three counters: no other robot's sample is ever in its
+//! address space.
 //!
 //! No queue, no loan, no connection: a robot has one request out at a time (the protocol
 //! answers every request before the robot sends the next), so one slot each way is enough.
@@ -18,9 +21,10 @@
 //!
 //! A writer that is killed keeps its entry for good (iceoryx2 0.10 does not give a dead
 //! writer's entry back), so each process of a robot writes a blackboard of its own: when the
-//! world finds a robot's process gone, it drops that process's `up` blackboard, makes the
-//! next incarnation's and says its number in the robot's `down` value, where a restarted
-//! process looks before it opens its `up` blackboard.
+//! world finds a robot's process gone, it drops that process's `up` blackboard and says the
+//! next incarnation's number in the robot's `down` value, where a restarted process looks
+//! before it makes its own `up` (until the world has found the old one gone, the number is
+//! the old one's, whose blackboard still exists, and the new process waits).
 //!
 //! Every wait blocks in the kernel (a futex, never a spin) and is bounded by a deadline or a
 //! liveness check.
@@ -28,7 +32,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::reader::EntryHandle;
+use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::writer::EntryHandleMut;
 use iceoryx2::prelude::*;
 
@@ -72,8 +76,8 @@ pub enum LinkError {
     #[error("the world did not answer robot {robot} for {waited_ms} ms and its process is gone")]
     WorldGone { robot: u32, waited_ms: u64 },
     #[error(
-        "robot {robot}'s link did not open within {waited_ms} ms: the world has not made its blackboards for a new process of \
-         this robot (is the world running, and has it found the robot's previous process gone?)"
+        "robot {robot}'s link did not open within {waited_ms} ms: the world has not made its blackboards, or not named the \
+         next incarnation for a new process of this robot (is the world running, and has it found the robot's previous process gone?)"
     )]
     NoLink {
         robot: u32,
@@ -86,8 +90,22 @@ pub enum LinkError {
 }
 
 pub(crate) fn node(ns: &RunNamespace, name: &str) -> Result<Node<Srv>, LinkError> {
+    node_with(ns, name, None)
+}
+
+/// How long the world's `opener` node waits for a robot's `up` blackboard that is still being
+/// made (the run's configuration waits 10 s, which a robot killed while it makes one would
+/// cost the world): the look after is soon enough.
+const OPEN_WAIT: Option<Duration> = Some(Duration::from_millis(5));
+
+/// A node of the run; `creation_timeout` overrides how long an open waits for a service
+/// still being made.
+fn node_with(ns: &RunNamespace, name: &str, creation_timeout: Option<Duration>) -> Result<Node<Srv>, LinkError> {
     let setup = |what: String| move |e: names::NameError| LinkError::Setup { what, source: Box::new(e) };
-    let config = ns.config().map_err(setup("the run's configuration".into()))?;
+    let mut config = ns.config().map_err(setup("the run's configuration".into()))?;
+    if let Some(t) = creation_timeout {
+        config.global.creation_timeout = t;
+    }
     NodeBuilder::new()
         .name(&names::node(name).map_err(setup(format!("node `{name}`")))?)
         .config(&config)
@@ -135,18 +153,19 @@ fn port_error(name: &str) -> impl Fn(Cause) -> LinkError + '_ {
 /// The world's end of robot `robot`'s `down` blackboard: its one entry, to write. The writer
 /// port itself is let go (the entry keeps the service), which saves the world an open file per
 /// robot: at N = 2000 the world's files come close to what this machine allows.
-fn world_down(node: &Node<Srv>, robot: RobotId) -> Result<DownWriter, LinkError> {
+fn world_down(node: &Node<Srv>, robot: RobotId) -> Result<(Board, DownWriter), LinkError> {
     let name = names::robot_down(robot);
     let board = create_board(node, &name, DownWire::empty(0))?;
     let writer = board.writer_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
-    writer.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))
+    let entry = writer.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))?;
+    Ok((board, entry))
 }
 
-/// The world's end of the `up` blackboard of robot `robot`'s `incarnation`-th process.
+/// The world's end of the `up` blackboard of robot `robot`'s `incarnation`-th process, which
+/// that process has made.
 fn world_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<UpReader, LinkError> {
     let name = names::robot_up(robot, incarnation);
-    let board = create_board(node, &name, UpWire::empty())?;
-    let reader = board.reader_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
+    let reader = open_board(node, &name)?.reader_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
     reader.entry::<UpWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))
 }
 
@@ -154,11 +173,18 @@ fn world_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<UpRead
 pub struct WorldLink {
     _cells: super::cell::CellServices,
     node: Node<Srv>,
+    /// Opens the robots' `up` blackboards: its configuration waits only briefly for a
+    /// blackboard still being made (see `OPEN_WAIT`).
+    opener: Node<Srv>,
+    /// Each robot's `down` blackboard (its reader count says the robot's process is there)
+    /// and its entry.
+    boards: Vec<Board>,
     down: Vec<DownWriter>,
-    /// The `up` blackboard of each robot's current incarnation (None if it could not be made
-    /// again after a death; that robot cannot come back).
+    /// The `up` blackboard of each robot's current incarnation, once its process has made it.
     up: Vec<Option<UpReader>>,
     incarnation: Vec<u32>,
+    /// How many of `up` are open.
+    opened: usize,
     /// The `seq` of the last request taken from each robot.
     taken: Vec<u64>,
     /// The request each robot waits to have answered.
@@ -204,12 +230,14 @@ impl WorldLink {
     /// connect once this returns; the clock expects all N hellos.
     pub fn create(ns: &RunNamespace) -> Result<WorldLink, LinkError> {
         let node = node(ns, names::world_node())?;
+        let opener = node_with(ns, &format!("{}-opener", names::world_node()), OPEN_WAIT)?;
         let n = ns.robots as usize;
+        let mut boards = Vec::with_capacity(n);
         let mut down = Vec::with_capacity(n);
-        let mut up = Vec::with_capacity(n);
         for r in 0..ns.robots {
-            down.push(world_down(&node, RobotId(r))?);
-            up.push(Some(world_up(&node, RobotId(r), 0)?));
+            let (board, entry) = world_down(&node, RobotId(r))?;
+            boards.push(board);
+            down.push(entry);
         }
         let cells = super::cell::CellBus::new(ns.robots).create_services(&node, ns.cells)?;
         let path = clock_path(ns);
@@ -219,9 +247,12 @@ impl WorldLink {
         Ok(WorldLink {
             _cells: cells,
             node,
+            opener,
+            boards,
             down,
-            up,
+            up: (0..n).map(|_| None).collect(),
             incarnation: vec![0; n],
+            opened: 0,
             taken: vec![0; n],
             held: vec![None; n],
             answers: Vec::new(),
@@ -339,7 +370,7 @@ impl WorldLink {
         std::mem::take(&mut self.gone)
     }
 
-    /// Remove what dead nodes left in the run's iceoryx2 resources, and open a new `up`
+    /// Remove what dead nodes left in the run's iceoryx2 resources, and expect a new `up`
     /// blackboard for each robot found gone since the last clean-up. Done as soon as a
     /// `collect` finds robots dead, before the phase's answers go out, so on an auction tick
     /// a dead auctioneer's slot is free before the live members bid.
@@ -349,6 +380,7 @@ impl WorldLink {
         for &(robot, _) in &self.gone[self.cleaned..] {
             self.up[robot.index()] = None;
         }
+        self.opened = self.up.iter().filter(|u| u.is_some()).count();
         let state = self.node.try_cleanup_dead_nodes();
         for i in self.cleaned..self.gone.len() {
             let robot = self.gone[i].0;
@@ -358,26 +390,35 @@ impl WorldLink {
         tracing::info!(robots = found, cleanups = state.cleanups, failed = state.failed_cleanups, "removed the resources of dead robots");
     }
 
-    /// Make the `up` blackboard of robot `robot`'s next process and say so in its `down`
-    /// blackboard, where that process looks first.
+    /// Expect the `up` blackboard of robot `robot`'s next process, and say its number in the
+    /// robot's `down` blackboard, where that process looks first (`open_arrived` opens it).
     fn renew(&mut self, robot: RobotId) {
         let id = robot.index();
         let next = self.incarnation[id].wrapping_add(1);
-        match world_up(&self.node, robot, next) {
-            Ok(up) => {
-                self.up[id] = Some(up);
-                self.incarnation[id] = next;
-                self.taken[id] = 0;
-                self.down[id].update_with_copy(DownWire::empty(next));
-            }
-            Err(e) => {
-                tracing::warn!(robot = robot.0, error = %e, "cannot open a link for a new process of this robot; it cannot come back")
+        self.up[id] = None;
+        self.incarnation[id] = next;
+        self.taken[id] = 0;
+        self.down[id].update_with_copy(DownWire::empty(next));
+    }
+
+    /// Open the `up` blackboard of every robot whose process is there (it reads its `down`
+    /// blackboard) and has not been opened yet. One that is not made yet is tried again at
+    /// the next look.
+    fn open_arrived(&mut self) {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        for (id, up) in self.up.iter_mut().enumerate() {
+            if up.is_none() && self.boards[id].dynamic_config().number_of_readers() > 0 {
+                *up = world_up(&self.opener, RobotId(id as u32), self.incarnation[id]).ok();
             }
         }
     }
 
     /// Take the request of every robot that has a new one and is not held yet.
     fn look(&mut self, waiting: &mut [bool], tally: &mut Tally, on: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool) {
+        if self.opened < self.up.len() {
+            self.open_arrived();
+            self.opened = self.up.iter().filter(|u| u.is_some()).count();
+        }
         for (id, up) in self.up.iter().enumerate() {
             if self.held[id].is_some() {
                 continue;
@@ -516,6 +557,8 @@ pub struct RobotLink {
     robot: RobotId,
     node: Node<Srv>,
     down: DownReader,
+    /// Kept: while it lives, the world knows this process is there (see `WorldLink::open_arrived`).
+    _reader: Reader<Srv, Key>,
     up: UpWriter,
     /// Kept for its port tag, which is what the world's clean-up finds when this process dies.
     _writer: iceoryx2::port::writer::Writer<Srv, Key>,
@@ -533,24 +576,26 @@ impl std::fmt::Debug for RobotLink {
 }
 
 /// Robot `robot`'s end of its `down` blackboard: its entry, to read.
-fn robot_down(node: &Node<Srv>, robot: RobotId) -> Result<DownReader, LinkError> {
+fn robot_down(node: &Node<Srv>, robot: RobotId) -> Result<(Reader<Srv, Key>, DownReader), LinkError> {
     let name = names::robot_down(robot);
     let reader = open_board(node, &name)?.reader_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
-    reader.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))
+    let entry = reader.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))?;
+    Ok((reader, entry))
 }
 
 /// Robot `robot`'s end of its `incarnation`-th `up` blackboard: the writer port and its entry.
 fn robot_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<(iceoryx2::port::writer::Writer<Srv, Key>, UpWriter), LinkError> {
     let name = names::robot_up(robot, incarnation);
-    let writer = open_board(node, &name)?.writer_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
+    let writer = create_board(node, &name, UpWire::empty())?.writer_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
     let entry = writer.entry::<UpWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))?;
     Ok((writer, entry))
 }
 
 impl RobotLink {
-    /// Open robot `robot`'s link and the clock, which the world has created. A new process
-    /// of a robot whose previous process died waits (up to 10 s) until the world has found
-    /// that and made the link's next `up` blackboard.
+    /// Open robot `robot`'s link: the clock and the `down` blackboard, which the world has
+    /// made, and this process's own `up` blackboard, which it makes. A new process of a robot
+    /// whose previous process died waits (up to 10 s) until the world has found that and
+    /// named the next incarnation.
     pub fn open(ns: &RunNamespace, robot: RobotId) -> Result<RobotLink, LinkError> {
         let node = node(ns, &names::robot_node(robot))?;
         let path = clock_path(ns);
@@ -564,9 +609,9 @@ impl RobotLink {
             std::thread::sleep(Duration::from_millis(2));
             Ok(())
         };
-        let down = loop {
+        let (reader, down) = loop {
             match robot_down(&node, robot) {
-                Ok(down) => break down,
+                Ok(opened) => break opened,
                 Err(e) => retry(e)?,
             }
         };
@@ -578,7 +623,7 @@ impl RobotLink {
             }
         };
         let seen = clock.now();
-        Ok(RobotLink { robot, node, down, up, _writer: writer, seq: u64::from(incarnation) << 32, clock, seen })
+        Ok(RobotLink { robot, node, down, _reader: reader, up, _writer: writer, seq: u64::from(incarnation) << 32, clock, seen })
     }
 
     /// The robot's iceoryx2 node, for its cell bus.

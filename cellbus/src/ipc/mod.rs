@@ -6,12 +6,11 @@
 //! - `names`: every service name, from typed ids, in one place.
 //! - `wire`: the fixed-size layouts of the messages and the envelopes the world and a robot
 //!   exchange (`ToRobotWire`, `ToWorldWire`), converted from and to the protocol's types.
-//! - `link`: the world <-> robot tick link. Each robot has its own request-response service
-//!   (the robot is the client, the world the server): the robot's request carries its command,
-//!   the world's response carries the robot's next sample. Only the world and that robot map
-//!   its segments. Two shared events, which carry no data, wake the robots (`wake`, one
-//!   notifier, N listeners) and tell the world who has answered (`reply`, N notifiers, one
-//!   listener, event id = robot id).
+//! - `link`: the world <-> robot tick link. Each robot has two blackboards of its own: `down`,
+//!   which the world writes (the robot's next sample or other answer) and `up`, which the
+//!   robot writes (its command or other request), each one value written in place. Only the
+//!   world and that robot map them. The tick clock (`clock`, one futex each way) wakes the
+//!   robots and tells the world how many have answered.
 //! - `robot`: a robot's loop, carrying out its `protocol::RobotSide`'s actions on its link
 //!   and its cell's bus.
 //! - `cell`: the cell bus, where the robots of a cell exchange their bids peer to peer through

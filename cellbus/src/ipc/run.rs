@@ -129,7 +129,10 @@ pub struct Limits {
 impl Limits {
     pub fn for_robots(robots: u32) -> Limits {
         let n = u64::from(robots);
-        Limits { world_fds: 64 + 9 * n, world_maps: 256 + 8 * n, auctioneer_fds: 64 + 6 * n }
+        // Measured (`harness profile`, N = 100-2000): the world holds 9 files and 6 maps per
+        // robot (its two link blackboards: static config, dynamic config, management and data
+        // segments each, and the reader's port tag) and about 100 files besides.
+        Limits { world_fds: 128 + 9 * n, world_maps: 256 + 7 * n, auctioneer_fds: 64 + 6 * n }
     }
 }
 

@@ -3,8 +3,9 @@
 //! (`crate::msg`, `crate::protocol`). Nothing outside `ipc` sees these. Changing a layout
 //! here is a protocol change: its type name and `PROTOCOL_VERSION` change with it.
 //!
-//! Every tick is one exchange per robot: the robot's request (`ToWorldWire`) carries its
-//! command, the world's response (`ToRobotWire`) the robot's next sample. On auction ticks a
+//! Every tick is one exchange per robot: the robot's request (`ToWorldWire`, in its `up`
+//! blackboard's `UpWire`) carries its command, the world's answer (`ToRobotWire`, in the
+//! robot's `down` blackboard's `DownWire`) the robot's next sample. On auction ticks a
 //! second exchange (`Ready` / `Go`) is the barrier the cell bus needs (see `cell`). Every
 //! message carries `sent_ns`, the sender's CLOCK_MONOTONIC time at sending, for the latency
 //! profile.
