@@ -61,9 +61,8 @@ impl RunNamespace {
         config.global.creation_timeout = std::time::Duration::from_secs(10);
         // Each unit of an expired-connection buffer costs heap in every port that receives
         // (about 468 KiB per port at the default 128): 4 is plenty for a peer that left.
+        // (The run has no request-response service since the tick link became blackboards.)
         config.defaults.publish_subscribe.subscriber_expired_connection_buffer = 4;
-        config.defaults.request_response.client_expired_connection_buffer = 4;
-        config.defaults.request_response.server_expired_connection_buffer = 4;
         Ok(config)
     }
 
