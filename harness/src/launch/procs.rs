@@ -399,7 +399,9 @@ impl Swarm {
     }
 
     /// Start again the robots of `restart` faults whose delay is over; the old process
-    /// (killed, and found dead by the world) is kept in the records.
+    /// (killed, and found dead by the world) is kept in the records. A robot whose process
+    /// runs (a later restart of it came first) is not started twice: two processes of one
+    /// robot cannot share its link.
     pub fn start_due_restarts(&mut self) {
         let now = Instant::now();
         let due: Vec<usize> = self.restarts.iter().filter(|(at, _)| *at <= now).map(|(_, r)| *r).collect();
@@ -409,6 +411,12 @@ impl Swarm {
         self.restarts.retain(|(at, _)| *at > now);
         for r in due {
             let Some(launcher) = self.launcher.as_ref() else { return };
+            if let Some(running) = self.agents.get_mut(r)
+                && !running.poll()
+            {
+                tracing::warn!(robot = r, pid = running.pid(), "a restart is due but the robot runs already; not started twice");
+                continue;
+            }
             match launcher.start(r as u32) {
                 Ok(new) => {
                     if let Some(slot) = self.agents.get_mut(r) {
@@ -497,6 +505,37 @@ mod tests {
         for pid in pids {
             assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists(), "{pid} is gone");
         }
+    }
+
+    #[test]
+    fn a_due_restart_starts_a_dead_robot_again_and_never_a_second_process_of_a_live_one() {
+        let (_dir, mut swarm) = scratch_swarm("restart");
+        fake_launcher(&mut swarm, "read line; [ \"$line\" = go ]");
+        let stop = AtomicBool::new(false);
+        assert!(swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect("released"));
+        // `true --spec .. --robot 1 ..` stands in for a restarted agent.
+        swarm.launcher = Some(Launcher { bin: PathBuf::from("true"), spec: PathBuf::from("spec.json"), world_pid: 0 });
+        let before: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
+        spawn::signal(before[1], Signal::KILL);
+        assert!(wait_for(|| swarm.agents[1].poll()), "robot 1 ended");
+        swarm.restarts = vec![(Instant::now(), 0), (Instant::now(), 1)];
+        swarm.start_due_restarts();
+        assert!(swarm.restarts.is_empty());
+        assert_eq!(swarm.agents[0].pid(), before[0], "robot 0 runs: not started twice");
+        assert_ne!(swarm.agents[1].pid(), before[1], "robot 1 was dead: started again");
+        assert_eq!(swarm.retired.iter().map(Proc::pid).collect::<Vec<_>>(), [before[1]]);
+    }
+
+    /// Poll `done` for up to 10 s.
+    fn wait_for(mut done: impl FnMut() -> bool) -> bool {
+        let until = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < until {
+            if done() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        false
     }
 
     #[test]
