@@ -33,7 +33,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::reader::{EntryHandle, Reader};
-use iceoryx2::port::writer::EntryHandleMut;
+use iceoryx2::port::writer::{EntryHandleMut, Writer};
 use iceoryx2::prelude::*;
 
 use super::clock::{TickClock, Waited};
@@ -134,7 +134,7 @@ fn create_board<V: ZeroCopySend + Copy + std::fmt::Debug + 'static>(node: &Node<
         .max_nodes(BOARD_NODES)
         .add::<V>(KEY, value)
         .create()
-        .map_err(|e| LinkError::Service { service: name.to_string(), source: Box::new(e) })
+        .map_err(port_error(name))
 }
 
 fn open_board(node: &Node<Srv>, name: &str) -> Result<Board, LinkError> {
@@ -143,11 +143,12 @@ fn open_board(node: &Node<Srv>, name: &str) -> Result<Board, LinkError> {
         .max_readers(BOARD_READERS)
         .max_nodes(BOARD_NODES)
         .open()
-        .map_err(|e| LinkError::Service { service: name.to_string(), source: Box::new(e) })
+        .map_err(port_error(name))
 }
 
-fn port_error(name: &str) -> impl Fn(Cause) -> LinkError + '_ {
-    move |source| LinkError::Service { service: name.to_string(), source }
+/// What a failed call on the link service `name` becomes.
+fn port_error<E: std::error::Error + Send + Sync + 'static>(name: &str) -> impl Fn(E) -> LinkError + '_ {
+    move |e| LinkError::Service { service: name.to_string(), source: Box::new(e) }
 }
 
 /// The world's end of robot `robot`'s `down` blackboard: its one entry, to write. The writer
@@ -156,8 +157,8 @@ fn port_error(name: &str) -> impl Fn(Cause) -> LinkError + '_ {
 fn world_down(node: &Node<Srv>, robot: RobotId) -> Result<(Board, DownWriter), LinkError> {
     let name = names::robot_down(robot);
     let board = create_board(node, &name, DownWire::empty(0))?;
-    let writer = board.writer_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
-    let entry = writer.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))?;
+    let writer = board.writer_builder().create().map_err(port_error(&name))?;
+    let entry = writer.entry::<DownWire>(&KEY).map_err(port_error(&name))?;
     Ok((board, entry))
 }
 
@@ -165,8 +166,8 @@ fn world_down(node: &Node<Srv>, robot: RobotId) -> Result<(Board, DownWriter), L
 /// that process has made.
 fn world_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<UpReader, LinkError> {
     let name = names::robot_up(robot, incarnation);
-    let reader = open_board(node, &name)?.reader_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
-    reader.entry::<UpWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))
+    let reader = open_board(node, &name)?.reader_builder().create().map_err(port_error(&name))?;
+    reader.entry::<UpWire>(&KEY).map_err(port_error(&name))
 }
 
 /// The world's end: every robot's two blackboards, the cell services, and the tick clock.
@@ -183,8 +184,6 @@ pub struct WorldLink {
     /// The `up` blackboard of each robot's current incarnation, once its process has made it.
     up: Vec<Option<UpReader>>,
     incarnation: Vec<u32>,
-    /// How many of `up` are open.
-    opened: usize,
     /// The `seq` of the last request taken from each robot.
     taken: Vec<u64>,
     /// The request each robot waits to have answered.
@@ -252,7 +251,6 @@ impl WorldLink {
             down,
             up: (0..n).map(|_| None).collect(),
             incarnation: vec![0; n],
-            opened: 0,
             taken: vec![0; n],
             held: vec![None; n],
             answers: Vec::new(),
@@ -380,7 +378,6 @@ impl WorldLink {
         for &(robot, _) in &self.gone[self.cleaned..] {
             self.up[robot.index()] = None;
         }
-        self.opened = self.up.iter().filter(|u| u.is_some()).count();
         let state = self.node.try_cleanup_dead_nodes();
         for i in self.cleaned..self.gone.len() {
             let robot = self.gone[i].0;
@@ -390,12 +387,11 @@ impl WorldLink {
         tracing::info!(robots = found, cleanups = state.cleanups, failed = state.failed_cleanups, "removed the resources of dead robots");
     }
 
-    /// Expect the `up` blackboard of robot `robot`'s next process, and say its number in the
-    /// robot's `down` blackboard, where that process looks first (`open_arrived` opens it).
+    /// Expect the `up` blackboard of robot `robot`'s next process (its old one is dropped by
+    /// now), and say its number in the robot's `down` blackboard, where that process looks first (`open_arrived` opens it).
     fn renew(&mut self, robot: RobotId) {
         let id = robot.index();
         let next = self.incarnation[id].wrapping_add(1);
-        self.up[id] = None;
         self.incarnation[id] = next;
         self.taken[id] = 0;
         self.down[id].update_with_copy(DownWire::empty(next));
@@ -415,10 +411,7 @@ impl WorldLink {
 
     /// Take the request of every robot that has a new one and is not held yet.
     fn look(&mut self, waiting: &mut [bool], tally: &mut Tally, on: &mut dyn FnMut(RobotId, Option<&protocol::ToWorld>) -> bool) {
-        if self.opened < self.up.len() {
-            self.open_arrived();
-            self.opened = self.up.iter().filter(|u| u.is_some()).count();
-        }
+        self.open_arrived();
         for (id, up) in self.up.iter().enumerate() {
             if self.held[id].is_some() {
                 continue;
@@ -561,7 +554,7 @@ pub struct RobotLink {
     _reader: Reader<Srv, Key>,
     up: UpWriter,
     /// Kept for its port tag, which is what the world's clean-up finds when this process dies.
-    _writer: iceoryx2::port::writer::Writer<Srv, Key>,
+    _writer: Writer<Srv, Key>,
     /// The number of the last request written (see `UpWire::seq`).
     seq: u64,
     clock: TickClock,
@@ -578,16 +571,16 @@ impl std::fmt::Debug for RobotLink {
 /// Robot `robot`'s end of its `down` blackboard: its entry, to read.
 fn robot_down(node: &Node<Srv>, robot: RobotId) -> Result<(Reader<Srv, Key>, DownReader), LinkError> {
     let name = names::robot_down(robot);
-    let reader = open_board(node, &name)?.reader_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
-    let entry = reader.entry::<DownWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))?;
+    let reader = open_board(node, &name)?.reader_builder().create().map_err(port_error(&name))?;
+    let entry = reader.entry::<DownWire>(&KEY).map_err(port_error(&name))?;
     Ok((reader, entry))
 }
 
 /// Robot `robot`'s end of its `incarnation`-th `up` blackboard: the writer port and its entry.
-fn robot_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<(iceoryx2::port::writer::Writer<Srv, Key>, UpWriter), LinkError> {
+fn robot_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<(Writer<Srv, Key>, UpWriter), LinkError> {
     let name = names::robot_up(robot, incarnation);
-    let writer = create_board(node, &name, UpWire::empty())?.writer_builder().create().map_err(|e| port_error(&name)(Box::new(e)))?;
-    let entry = writer.entry::<UpWire>(&KEY).map_err(|e| port_error(&name)(Box::new(e)))?;
+    let writer = create_board(node, &name, UpWire::empty())?.writer_builder().create().map_err(port_error(&name))?;
+    let entry = writer.entry::<UpWire>(&KEY).map_err(port_error(&name))?;
     Ok((writer, entry))
 }
 

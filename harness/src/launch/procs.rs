@@ -473,6 +473,15 @@ mod tests {
         swarm.forking = Some(forking);
     }
 
+    /// A scratch swarm whose two stand-in robots the fake launcher forked and `release` let go.
+    fn released_swarm(tag: &str) -> (tempfile::TempDir, Swarm) {
+        let (dir, mut swarm) = scratch_swarm(tag);
+        fake_launcher(&mut swarm, "read line; [ \"$line\" = go ]");
+        let stop = AtomicBool::new(false);
+        assert!(swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect("released"));
+        (dir, swarm)
+    }
+
     fn processes(dir: &tempfile::TempDir) -> serde_json::Value {
         let text = std::fs::read_to_string(dir.path().join("out/processes.json")).expect("processes.json");
         serde_json::from_str(&text).expect("json")
@@ -480,10 +489,7 @@ mod tests {
 
     #[test]
     fn released_robots_are_adopted_by_the_harness_ended_and_reaped_by_pid() {
-        let (dir, mut swarm) = scratch_swarm("go");
-        fake_launcher(&mut swarm, "read line; [ \"$line\" = go ]");
-        let stop = AtomicBool::new(false);
-        assert!(swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect("released"));
+        let (dir, mut swarm) = released_swarm("go");
         let pids: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
         assert_eq!(swarm.agents.iter().map(|p| p.robot).collect::<Vec<_>>(), [Some(0), Some(1)]);
         // Children of this process now: running, and reapable by pid.
@@ -509,10 +515,7 @@ mod tests {
 
     #[test]
     fn a_due_restart_starts_a_dead_robot_again_and_never_a_second_process_of_a_live_one() {
-        let (_dir, mut swarm) = scratch_swarm("restart");
-        fake_launcher(&mut swarm, "read line; [ \"$line\" = go ]");
-        let stop = AtomicBool::new(false);
-        assert!(swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect("released"));
+        let (_dir, mut swarm) = released_swarm("restart");
         // `true --spec .. --robot 1 ..` stands in for a restarted agent.
         swarm.launcher = Some(Launcher { bin: PathBuf::from("true"), spec: PathBuf::from("spec.json"), world_pid: 0 });
         let before: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
