@@ -17,13 +17,15 @@ pub const HEARTBEAT_EVERY: Duration = Duration::from_millis(250);
 /// heartbeat period plus a second for a busy machine (but see `stuck_after`).
 pub const STUCK_AFTER: Duration = Duration::from_millis(1250);
 
-/// The stuck rule for a swarm of `robots`: `STUCK_AFTER`, or 1.25 ms per robot when that is
-/// longer (2.5 s at N = 2000). With thousands of robot processes runnable at once on a few
+/// The stuck rule for a swarm of `robots`: `STUCK_AFTER`, or 3 ms per robot when that is
+/// longer (6 s at N = 2000). With thousands of robot processes runnable at once on a few
 /// cores (the first auction, when every robot joins its bus), a healthy world can wait that
-/// long for the CPU to say its next heartbeat: at N = 2000, 2 of 14 profile runs here were
-/// ended as stuck under the flat 1.25 s.
+/// long for the CPU to say its next heartbeat: at N = 2000, 2 of 14 profile runs were ended
+/// as stuck under a flat 1.25 s, and with the blackboard link (whose robots reach the first
+/// auction closer together) 2 of about 35 under 1.25 ms per robot, while that tick itself
+/// took up to 3.9 s in runs that completed.
 pub fn stuck_after(robots: u32) -> Duration {
-    STUCK_AFTER.max(Duration::from_micros(1250) * robots)
+    STUCK_AFTER.max(Duration::from_millis(3) * robots)
 }
 
 /// How a run ended, as the world's `done` says.
@@ -168,10 +170,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_stuck_rule_grows_with_the_swarm_beyond_a_thousand_robots() {
+    fn the_stuck_rule_grows_with_the_swarm_beyond_about_four_hundred_robots() {
         assert_eq!(stuck_after(10), STUCK_AFTER);
-        assert_eq!(stuck_after(1000), STUCK_AFTER);
-        assert_eq!(stuck_after(2000), Duration::from_millis(2500));
+        assert_eq!(stuck_after(400), STUCK_AFTER);
+        assert_eq!(stuck_after(1000), Duration::from_secs(3));
+        assert_eq!(stuck_after(2000), Duration::from_secs(6));
     }
 
     #[test]
