@@ -54,6 +54,7 @@ impl Controller {
                     desired,
                     task: Task::Stay,
                     pending: None,
+                    cell: None,
                 })
             }
             Policy::Passive => Controller::Passive(Passive { robot }),
@@ -181,13 +182,16 @@ pub struct Auction {
     task: Task,
     /// Our own bid of the last auction tick, awaiting that round's bids.
     pending: Option<Bid>,
+    /// The cell we were in at the last tick: where `locate` looks first.
+    cell: Option<CellId>,
 }
 
 impl Auction {
     fn step(&mut self, sample: &Sample, bids: &[Bid]) -> Output {
         let pos = Point::new(sample.pos[0], sample.pos[1]);
         let flow = Point::new(sample.flow[0], sample.flow[1]);
-        let cell = self.map.locate(pos);
+        let cell = self.map.locate_from(pos, self.cell);
+        self.cell = cell;
 
         if let Some(own) = self.pending.take() {
             self.task = self.decide(&own, bids);
@@ -205,13 +209,10 @@ impl Auction {
         };
         let distance = self.map.distance_to_boundary(pos, cell);
 
-        let bid = self.schedule.is_auction(sample.tick).then(|| Bid {
-            tick: sample.tick,
-            robot: self.robot,
-            cell,
-            round: self.schedule.round(sample.tick),
-            distance,
-        });
+        // (round, tick within the round): one division for the auction, the round and the
+        // actuation window.
+        let (round, within) = self.schedule.split(sample.tick);
+        let bid = (within == 0).then_some(Bid { tick: sample.tick, robot: self.robot, cell, round, distance });
         self.pending = bid;
 
         let (mode, sign) = match self.task {
@@ -220,7 +221,7 @@ impl Auction {
             Task::Stay => (Mode::StayPassive, 0.0),
         };
         command.mode = mode;
-        if sign != 0.0 && self.schedule.is_active(sample.tick) {
+        if sign != 0.0 && within < self.schedule.active_ticks {
             let n = outward_normal(pos, flow, self.map.centroid(cell), self.flow_floor);
             let u = n * (sign * self.c);
             command.u = [u.x, u.y];

@@ -371,7 +371,7 @@ impl Period<'_> {
                 }
             }
             let live = v.status == RobotStatus::Live;
-            let now = if live { self.map.locate(Point::new(v.pos[0], v.pos[1])) } else { None };
+            let now = if live { self.map.locate_from(Point::new(v.pos[0], v.pos[1]), v.cell) } else { None };
             if now != v.cell {
                 // A quarantined vehicle leaves the count without moving: not a transition.
                 if live {
@@ -385,7 +385,59 @@ impl Period<'_> {
 
     /// One vehicle's period: `substeps` physics steps of the flow plus `cmd` plus the noise,
     /// then the walls. Why it was quarantined, if it was.
+    ///
+    /// Done first without looking at each step's numbers: a flow or position that is not
+    /// finite stays so to the period's end (NaN and infinities propagate through the steps
+    /// and the walls), so a finite end means every step was finite. Only then, which is rare,
+    /// is the period done again from its start, step by step (`vehicle_checked`), to find
+    /// the failing step. The same bits either way.
+    #[inline]
     fn vehicle(&self, v: &mut Vehicle, at: &mut FlowAt, cmd: [f64; 2]) -> Option<QuarantineReason> {
+        let u = Point::new(cmd[0], cmd[1]);
+        let speed = u.norm();
+        if !speed.is_finite() || self.substeps == 0 {
+            return self.vehicle_checked(v, at, cmd);
+        }
+        // The stream is drawn from a copy (kept in registers), the vehicle's own is moved on
+        // only when the period holds.
+        let mut noise = v.noise.clone();
+        let mut p = Point::new(v.pos[0], v.pos[1]);
+        let first = if at.tick == self.tick { at.f } else { self.flow.velocity(p, self.t0) };
+        p = self.step(p, first, u, &mut noise);
+        for s in 1..self.substeps {
+            let f = self.flow.velocity(p, self.t0 + f64::from(s) * self.dt);
+            p = self.step(p, f, u, &mut noise);
+        }
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            return self.vehicle_checked(v, at, cmd);
+        }
+        v.noise = noise;
+        v.pos = [p.x, p.y];
+        v.effort += speed * self.control_dt;
+        *at = FlowAt { tick: self.tick + 1, f: self.flow.velocity(p, self.t_next) };
+        None
+    }
+
+    /// One physics step from `p` in flow `f` with control `u`: the flow, the control and the
+    /// noise, then the walls.
+    #[inline(always)]
+    fn step(&self, p: Point, f: Point, u: Point, noise: &mut rng::Stream) -> Point {
+        let mut next = p + (f + u) * self.dt;
+        if self.k > 0.0 {
+            let nx: f64 = StandardNormal.sample(noise);
+            let ny: f64 = StandardNormal.sample(noise);
+            next += Point::new(nx, ny) * self.k;
+        }
+        if self.reflect {
+            next = physics::reflect(next, self.bounds);
+        }
+        next
+    }
+
+    /// `vehicle`, checking every step: a flow or position that is not finite stops the
+    /// period there and quarantines the vehicle.
+    #[cold]
+    fn vehicle_checked(&self, v: &mut Vehicle, at: &mut FlowAt, cmd: [f64; 2]) -> Option<QuarantineReason> {
         let u = Point::new(cmd[0], cmd[1]);
         let speed = u.norm();
         if !speed.is_finite() {
@@ -401,15 +453,7 @@ impl Period<'_> {
                 reason = Some(QuarantineReason::NonFiniteFlow);
                 break;
             }
-            let mut next = p + (f + u) * self.dt;
-            if self.k > 0.0 {
-                let nx: f64 = StandardNormal.sample(&mut v.noise);
-                let ny: f64 = StandardNormal.sample(&mut v.noise);
-                next += Point::new(nx, ny) * self.k;
-            }
-            if self.reflect {
-                next = physics::reflect(next, self.bounds);
-            }
+            let next = self.step(p, f, u, &mut v.noise);
             if !(next.x.is_finite() && next.y.is_finite()) {
                 reason = Some(QuarantineReason::NonFinitePosition);
                 break;
@@ -611,6 +655,50 @@ mod tests {
         let before = w.state().vehicles[hit[0]].pos;
         w.advance(&commands);
         assert_eq!(w.state().vehicles[hit[0]].pos, before);
+    }
+
+    /// A flow that carries everything left at speed 2 right of x = 10 and is NaN left of it.
+    #[derive(Debug)]
+    struct Drain;
+
+    impl Flow for Drain {
+        fn velocity(&self, p: Point, _t: f64) -> Point {
+            if p.x < 10.0 { Point::new(f64::NAN, 0.0) } else { Point::new(-2.0, 0.0) }
+        }
+        fn bounds(&self) -> Rect {
+            Gyres::default().bounds()
+        }
+    }
+
+    #[test]
+    fn a_robot_that_fails_within_a_period_keeps_its_last_finite_step_and_the_draws_made_before() {
+        let noise = NoiseConfig { intensity: 1e-12, ..NoiseConfig::default() };
+        let mut w = World::new(Box::new(Drain), grid(), noise, PhysicsConfig::default(), 2, 3, &Initial::default()).expect("world");
+        w.state.vehicles[0].pos = [10.05, 40.0];
+        w.state.vehicles[1].pos = [60.0, 40.0];
+        for at in &mut w.flow_at {
+            at.tick = u64::MAX; // computed afresh at the new positions
+        }
+        // Net speed 1.5 to the left at dt = 0.02: 10.02, 9.99, and the third step's flow is NaN.
+        let q = w.advance(&[[0.5, 0.0], [0.5, 0.0]]);
+        assert_eq!(q.len(), 1, "{q:?}");
+        assert_eq!((q[0].robot, q[0].reason), (RobotId(0), QuarantineReason::NonFiniteFlow));
+        let v = &w.state.vehicles[0];
+        assert!((v.pos[0] - 9.99).abs() < 1e-6 && (v.pos[1] - 40.0).abs() < 1e-6, "{:?}", v.pos);
+        assert!((v.effort - 0.5 * 0.02 * 2.0).abs() < 1e-15, "the effort of the two steps made: {}", v.effort);
+        // Two steps drew two normals each; the failing step drew none.
+        let mut expect = rng::stream(3, RobotId(0), Purpose::FlowNoise);
+        for _ in 0..4 {
+            let _: f64 = StandardNormal.sample(&mut expect);
+        }
+        assert_eq!(v.noise, expect);
+        // The other robot's period held: five steps, all its draws.
+        let mut expect = rng::stream(3, RobotId(1), Purpose::FlowNoise);
+        for _ in 0..10 {
+            let _: f64 = StandardNormal.sample(&mut expect);
+        }
+        assert_eq!(w.state.vehicles[1].noise, expect);
+        assert!((w.state.vehicles[1].pos[0] - (60.0 - 1.5 * 0.1)).abs() < 1e-6);
     }
 
     #[test]

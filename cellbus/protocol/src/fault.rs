@@ -172,6 +172,11 @@ impl Held {
         self.due.push((until, bid));
     }
 
+    /// Whether no bid is held back.
+    pub fn is_empty(&self) -> bool {
+        self.due.is_empty()
+    }
+
     /// The held bids due at `tick` or before, in the order they were held.
     pub fn take_due(&mut self, tick: u64) -> Vec<crate::msg::Bid> {
         // The hot path of a run without delay faults: nothing held, nothing to do.

@@ -17,7 +17,7 @@ use cellmap::CellId;
 
 use crate::ids::RobotId;
 use crate::msg::Bid;
-use crate::tick::{Action, Decide, Event, Gone, RobotSide, ToRobot, ToWorld, TransportError, WorldTransport};
+use crate::tick::{Action, Decide, Event, Gone, Quick, RobotSide, ToRobot, ToWorld, TransportError, WorldTransport};
 
 /// Bids posted during one tick, grouped by cell, handed out at the next tick.
 #[derive(Debug, Clone)]
@@ -239,7 +239,18 @@ fn deliver<C: Decide>(
 ) -> Result<(), TransportError> {
     let mut event = Event::World(message);
     loop {
-        let actions = side.handle(event).map_err(|e| TransportError::Failed(Box::new(e)))?;
+        let actions = match event {
+            // Most ticks: a sample, stepped with no action list.
+            Event::World(ToRobot::Sample(sample)) => match side.quick(&sample) {
+                Quick::Send(command) => {
+                    *sent = Some(ToWorld::Command(command));
+                    return Ok(());
+                }
+                Quick::Acted(actions) => actions,
+                Quick::No => side.handle(event).map_err(|e| TransportError::Failed(Box::new(e)))?,
+            },
+            _ => side.handle(event).map_err(|e| TransportError::Failed(Box::new(e)))?,
+        };
         let mut fetch = None;
         for action in actions {
             match *action {

@@ -219,6 +219,32 @@ impl<C: Decide> RobotSide<C> {
         Ok(&self.actions)
     }
 
+    /// `handle(Event::World(ToRobot::Sample(sample)))` for a transport without memberships
+    /// (it ignores `Locate`), made cheap for the common tick: when the robot waits for its
+    /// sample, fetches no bid set, is at no auction and has no message fault, nothing held
+    /// back, and its controller does not bid, it steps the controller and gives the command
+    /// to send, with no action list. Otherwise it gives the actions `handle` gives, less
+    /// `Locate`, or `Quick::No` without doing anything, when only `handle` can take the
+    /// sample. The same decisions and messages either way.
+    pub fn quick(&mut self, sample: &Sample) -> Quick<'_> {
+        let plain = matches!(self.phase, Phase::Waiting)
+            && self.pending.is_none()
+            && self.faults.is_empty()
+            && self.held.is_empty()
+            && !self.is_auction(sample.tick);
+        if !plain {
+            return Quick::No;
+        }
+        self.bids.clear();
+        let out = self.controller.decide(sample, &self.bids);
+        if out.bid.is_none() {
+            return Quick::Send(out.command);
+        }
+        self.actions.clear();
+        self.finish(sample, out);
+        Quick::Acted(&self.actions)
+    }
+
     fn take(&mut self, event: Event<'_>) -> Result<(), ProtocolError> {
         let robot = self.robot;
         match (std::mem::replace(&mut self.phase, Phase::Waiting), event) {
@@ -307,8 +333,14 @@ impl<C: Decide> RobotSide<C> {
     }
 
     fn step(&mut self, sample: Sample) {
-        let tick = sample.tick;
         let out = self.controller.decide(&sample, &self.bids);
+        self.finish(&sample, out);
+    }
+
+    /// What a step does after its controller decided `out`: the bids and the command out,
+    /// through the message faults.
+    fn finish(&mut self, sample: &Sample, out: Decision) {
+        let tick = sample.tick;
         for late in self.held.take_due(tick) {
             self.actions.push(Action::PublishLate(late));
         }
@@ -347,6 +379,17 @@ impl<C: Decide> RobotSide<C> {
         }
         self.actions.push(Action::Send(ToWorld::Command(command)));
     }
+}
+
+/// What `RobotSide::quick` did with a sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Quick<'a> {
+    /// A plain tick: send this command, nothing else to do.
+    Send(Command),
+    /// Carry out these actions (`handle`'s, less `Locate`).
+    Acted(&'a [Action]),
+    /// Not a plain tick: nothing was done; `handle` the sample.
+    No,
 }
 
 /// A robot the world found gone, and when.
@@ -443,4 +486,92 @@ pub enum TransportError {
     /// The transport itself failed.
     #[error(transparent)]
     Failed(Box<dyn std::error::Error + Send + Sync>),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::Mode;
+    use crate::testing;
+
+    /// Bids at every tick that is a multiple of 3, auction or not: a user's policy may.
+    #[derive(Debug)]
+    struct Eager(RobotId);
+
+    impl Decide for Eager {
+        fn decide(&mut self, sample: &Sample, bids: &[Bid]) -> Decision {
+            let u = [sample.pos[0] * 0.01 + bids.len() as f64, f64::from(self.0.0)];
+            let command = Command { robot: self.0, tick: sample.tick, mode: Mode::StayActive, u };
+            let bid = sample.tick.is_multiple_of(3).then_some(Bid {
+                robot: self.0,
+                cell: CellId(0),
+                tick: sample.tick,
+                round: sample.tick,
+                distance: 1.0,
+            });
+            Decision { command, bid }
+        }
+    }
+
+    fn side(robot: u32) -> RobotSide<Eager> {
+        let schedule = Schedule::of(4, 2);
+        RobotSide::new(RobotId(robot), Eager(RobotId(robot)), testing::map(), Some(schedule), Arc::new(MessageFaults::default()))
+    }
+
+    /// What the side sends and publishes for `event`, its memberships left out.
+    fn outcome(actions: &[Action]) -> Vec<Action> {
+        actions.iter().filter(|a| !matches!(a, Action::Locate { .. })).copied().collect()
+    }
+
+    #[test]
+    fn the_quick_path_sends_and_publishes_what_handle_does_and_declines_every_other_tick() {
+        let (mut slow, mut quick) = (side(1), side(1));
+        let (mut quick_ticks, mut acted, mut declined) = (0, 0, 0);
+        for tick in 0..24u64 {
+            let sample = Sample { robot: RobotId(1), tick, t: tick as f64 * 0.1, pos: [5.0 + tick as f64, 10.0], flow: [0.0, 1.0] };
+            let set = [Bid { robot: RobotId(0), cell: CellId(0), tick, round: tick, distance: 2.0 }];
+            // Each side through its tick: the bid set where one is asked for, `Go` on auction
+            // ticks; the quick side takes the sample through `quick` first.
+            let run = |side: &mut RobotSide<Eager>, first: Option<Vec<Action>>| {
+                let mut sent = Vec::new();
+                let mut next = match first {
+                    Some(actions) => actions,
+                    None => outcome(side.handle(Event::World(ToRobot::Sample(sample))).expect("a sample")),
+                };
+                loop {
+                    let mut follow = None;
+                    for a in &next {
+                        match a {
+                            Action::FetchSet { .. } => follow = Some(Event::Set(Some(&set[..]))),
+                            Action::Send(ToWorld::Ready { .. }) => follow = Some(Event::World(ToRobot::Go { tick })),
+                            _ => {}
+                        }
+                    }
+                    sent.extend(next.iter().filter(|a| !matches!(a, Action::FetchSet { .. })).copied());
+                    match follow {
+                        Some(event) => next = outcome(side.handle(event).expect("the protocol")),
+                        None => return sent,
+                    }
+                }
+            };
+            let want = run(&mut slow, None);
+            let first = match quick.quick(&sample) {
+                Quick::Send(command) => {
+                    quick_ticks += 1;
+                    vec![Action::Send(ToWorld::Command(command))]
+                }
+                Quick::Acted(actions) => {
+                    acted += 1;
+                    actions.to_vec()
+                }
+                Quick::No => {
+                    declined += 1;
+                    outcome(quick.handle(Event::World(ToRobot::Sample(sample))).expect("a sample"))
+                }
+            };
+            let got = run(&mut quick, Some(first));
+            assert_eq!(got, want, "tick {tick}");
+        }
+        assert!(quick_ticks > 0 && acted > 0 && declined > 0, "every path taken: {quick_ticks} / {acted} / {declined}");
+    }
 }

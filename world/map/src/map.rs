@@ -57,6 +57,7 @@ impl Rect {
 
     /// Signed distance to the nearest edge: positive inside, negative outside (then it is the
     /// distance to the nearest edge line, which is what ranking needs near a boundary).
+    #[inline]
     fn signed_distance(&self, p: Point) -> f64 {
         (p.x - self.x0).min(self.x1 - p.x).min(p.y - self.y0).min(self.y1 - p.y)
     }
@@ -288,8 +289,29 @@ impl CellMap {
         }
     }
 
+    /// `locate(p)` for a point that is probably still in cell `last` (where a robot was a
+    /// tick ago): the same answer, found with four comparisons when `p` is inside `last`'s
+    /// half-open rectangle (the cell `locate` gives it, as cells of a grid tile the workspace
+    /// half-open), else by `locate`. Every robot and the world locate every tick, and nearly
+    /// always nothing moved across an edge.
+    #[inline]
+    pub fn locate_from(&self, p: Point, last: Option<CellId>) -> Option<CellId> {
+        if let Some(c) = last
+            && (self.grid.is_some() || self.subset.is_some())
+            && let Some(Cell { shape: Shape::Rect(r), .. }) = self.cells.get(c.index())
+            && r.x0 <= p.x
+            && p.x < r.x1
+            && r.y0 <= p.y
+            && p.y < r.y1
+        {
+            return Some(c);
+        }
+        self.locate(p)
+    }
+
     /// The distance from `p` to the boundary of cell `id`: positive inside the cell, zero on
     /// it, negative outside. The paper's d(q_k, dV_i), used to rank bids and for d_min.
+    #[inline]
     pub fn distance_to_boundary(&self, p: Point, id: CellId) -> f64 {
         match &self.cells[id.index()].shape {
             Shape::Rect(rect) => rect.signed_distance(p),
@@ -358,6 +380,10 @@ mod tests {
                     let located = map.locate(p);
                     assert_eq!(located, truth, "{p:?}");
                     assert_eq!(slow.locate(p), located, "{p:?}: the dividing path agrees");
+                    let hints = map.cells.iter().map(|c| Some(c.id)).chain([None, Some(CellId(u32::MAX))]);
+                    for hint in hints {
+                        assert_eq!(map.locate_from(p, hint), located, "{p:?} from {hint:?}");
+                    }
                 }
             }
         }
@@ -434,6 +460,12 @@ mod tests {
         assert_eq!(map.locate(Point::new(0.1, 0.2)), None, "an outer cell is outside");
         assert_eq!(map.locate(Point::new(0.7, 0.2)), None);
         assert!((map.distance_to_boundary(Point::new(0.3, 0.2), CellId(0)) - 0.05).abs() < 1e-12);
+        for (x, y) in [(0.3, 0.2), (0.3, 0.4), (0.3, 0.3), (0.1, 0.2), (0.7, 0.2), (0.2, 0.15), (0.4, 0.45)] {
+            let p = Point::new(x, y);
+            for hint in [None, Some(CellId(0)), Some(CellId(1)), Some(CellId(2))] {
+                assert_eq!(map.locate_from(p, hint), map.locate(p), "{p:?} from {hint:?}");
+            }
+        }
         assert_eq!(map.grid_dims(), None, "not a whole grid: patterns do not apply");
         for bad in [&[][..], &[4, 4], &[12]] {
             assert!(matches!(CellMap::grid_subset(3, 4, bounds, bad), Err(MapError::BadSubset { .. })), "{bad:?}");
