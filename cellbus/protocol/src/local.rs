@@ -193,6 +193,7 @@ impl<C: Decide, A> Lane<'_, C, A> {
     }
 
     /// Take what robot `first + j` sent, if `accept` takes it; hold it either way.
+    #[inline(always)]
     fn take<G: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(&mut self, j: usize, accept: &G) {
         let robot = RobotId((self.first + j) as u32);
         if !self.held[j]
@@ -229,6 +230,7 @@ struct Done {
 }
 
 /// Hand `message` to `side` and carry out what it does.
+#[inline(always)]
 fn deliver<C: Decide>(
     side: &mut RobotSide<C>,
     message: ToRobot,
