@@ -32,6 +32,11 @@ const LEN: usize = 4096;
 const GENERATION: usize = 0;
 const REPLIES: usize = 64;
 const TARGET: usize = 128;
+/// From here to the page's end, one word per `BATCH` robots: non-zero once the world has made
+/// their `down` blackboards (`made`, `wait_made`). Robots beyond the last word's batch share it.
+const MADE: usize = 192;
+const BATCH: u32 = 64;
+const LAST_BATCH: u32 = ((LEN - MADE) / 4 - 1) as u32;
 
 /// The shared clock of one run.
 pub struct TickClock {
@@ -125,6 +130,37 @@ impl TickClock {
         self.target().store(target.max(1), Ordering::Release);
     }
 
+    fn batch(&self, robot: u32) -> &AtomicU32 {
+        self.counter(MADE + 4 * (robot / BATCH).min(LAST_BATCH) as usize)
+    }
+
+    /// World: the `down` blackboards of robots `0..made` of `robots` exist. Wakes the robots
+    /// of every batch this completes (robots start while the world still makes the
+    /// blackboards, and each waits for its own with `wait_made`).
+    pub fn made(&self, made: u32, robots: u32) {
+        let done = |b: u32| if b == LAST_BATCH { made >= robots } else { made >= ((b + 1) * BATCH).min(robots) };
+        let last = robots.saturating_sub(1) / BATCH;
+        for b in 0..=last.min(LAST_BATCH) {
+            let word = self.counter(MADE + 4 * b as usize);
+            if word.load(Ordering::Acquire) == 0 && done(b) {
+                word.store(1, Ordering::Release);
+                let _ = futex::wake(word, futex::Flags::empty(), i32::MAX as u32);
+            }
+        }
+    }
+
+    /// Robot: sleep until the world has made robot `robot`'s `down` blackboard (`made`), or
+    /// `timeout` passes; whether it has.
+    pub fn wait_made(&self, robot: u32, timeout: Duration) -> bool {
+        let word = self.batch(robot);
+        let started = std::time::Instant::now();
+        while word.load(Ordering::Acquire) == 0 {
+            let Some(left) = timeout.checked_sub(started.elapsed()) else { return false };
+            let _ = wait(word, 0, left);
+        }
+        true
+    }
+
     /// World: the answers are out; wake every robot.
     pub fn wake_all(&self) {
         let word = self.generation();
@@ -215,5 +251,39 @@ mod tests {
         assert_eq!(world.replies_now(), 1);
         assert_eq!(world.wait_generation(world.now(), Duration::from_millis(5)), Waited::TimedOut);
         assert!(TickClock::create(&path).is_err(), "a clock is created once");
+    }
+
+    #[test]
+    fn robots_wait_for_their_own_batch_of_links_and_no_longer() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("clock");
+        let world = TickClock::create(&path).expect("create");
+        let robots = 3 * BATCH + 5;
+        let short = Duration::from_millis(5);
+        world.made(BATCH - 1, robots);
+        assert!(!world.wait_made(0, short), "the first batch is not complete");
+        world.made(BATCH, robots);
+        assert!(world.wait_made(0, short) && world.wait_made(BATCH - 1, short));
+        assert!(!world.wait_made(BATCH, short), "the second batch is not made");
+        // A robot asleep on its batch wakes when the world completes it.
+        let waiter = std::thread::spawn({
+            let path = path.clone();
+            move || TickClock::open(&path).expect("open").wait_made(3 * BATCH + 4, Duration::from_secs(10))
+        });
+        std::thread::sleep(Duration::from_millis(20));
+        world.made(3 * BATCH + 4, robots);
+        assert!(!world.wait_made(3 * BATCH, short), "the last, short batch waits for its last robot");
+        world.made(robots, robots);
+        assert!(waiter.join().expect("waiter"));
+        assert!((0..robots).all(|r| world.wait_made(r, short)));
+        // Beyond the page's last word, robots share it: it is set once all are made.
+        let many = (LAST_BATCH + 2) * BATCH;
+        let path = dir.path().join("clock-many");
+        let world = TickClock::create(&path).expect("create");
+        world.made(many - 1, many);
+        assert!(world.wait_made(LAST_BATCH * BATCH - 1, short));
+        assert!(!world.wait_made(LAST_BATCH * BATCH, short) && !world.wait_made(many - 1, short));
+        world.made(many, many);
+        assert!(world.wait_made(many - 1, short));
     }
 }

@@ -211,6 +211,12 @@ impl std::fmt::Debug for WorldLink {
 /// robots a second time in many ticks (CPU per tick 98 ms against 66-76 ms at 100-200 ms).
 /// At 100 ms, robots leave 0.12-0.14 s after their world's death.
 const WORLD_CHECK: Duration = Duration::from_millis(100);
+/// A wait that outlasts several checks (the robots wait while the others connect, or for the
+/// first auction's bids) checks less and less often, doubling up to this: at N = 2000 the
+/// robots that connected first wait about 2 s, and checking every 100 ms took about a fifth
+/// of all the robots' CPU while the world still made the others' links. A robot that gets an
+/// answer checks every 100 ms again.
+const WORLD_CHECK_LONG: Duration = Duration::from_secs(1);
 
 /// A bounded wait slice, so a stop request is seen within this long.
 const SLICE: Duration = Duration::from_millis(50);
@@ -225,11 +231,19 @@ fn clock_path(ns: &RunNamespace) -> std::path::PathBuf {
 }
 
 impl WorldLink {
-    /// Create every robot's link, every cell's bus services and the tick clock. Robots may
-    /// connect once this returns; the clock expects all N hellos.
-    pub fn create(ns: &RunNamespace) -> Result<WorldLink, LinkError> {
+    /// Create the tick clock, every robot's link and every cell's bus services. Robots may
+    /// start once the clock exists, which `started` is told: each then waits on the clock
+    /// for its own `down` blackboard (`TickClock::wait_made`), so the robots make their own
+    /// nodes and `up` blackboards while the world still makes the rest. The clock expects all
+    /// N hellos.
+    pub fn create(ns: &RunNamespace, started: impl FnOnce()) -> Result<WorldLink, LinkError> {
+        let path = clock_path(ns);
+        let clock = TickClock::create(&path)
+            .map_err(|e| LinkError::Setup { what: format!("cannot create the tick clock `{}`", path.display()), source: Box::new(e) })?;
+        clock.expect(ns.robots);
         let node = node(ns, names::world_node())?;
         let opener = node_with(ns, &format!("{}-opener", names::world_node()), OPEN_WAIT)?;
+        started();
         let n = ns.robots as usize;
         let mut boards = Vec::with_capacity(n);
         let mut down = Vec::with_capacity(n);
@@ -237,12 +251,9 @@ impl WorldLink {
             let (board, entry) = world_down(&node, RobotId(r))?;
             boards.push(board);
             down.push(entry);
+            clock.made(r + 1, ns.robots);
         }
         let cells = super::cell::CellBus::new(ns.robots).create_services(&node, ns.cells)?;
-        let path = clock_path(ns);
-        let clock = TickClock::create(&path)
-            .map_err(|e| LinkError::Setup { what: format!("cannot create the tick clock `{}`", path.display()), source: Box::new(e) })?;
-        clock.expect(ns.robots);
         Ok(WorldLink {
             _cells: cells,
             node,
@@ -595,6 +606,14 @@ impl RobotLink {
         let clock = TickClock::open(&path)
             .map_err(|e| LinkError::Setup { what: format!("cannot open the tick clock `{}`", path.display()), source: Box::new(e) })?;
         let started = Instant::now();
+        // The world makes the `down` blackboards in robot order while the robots start.
+        if !clock.wait_made(robot.0, OPEN_PATIENCE) {
+            return Err(LinkError::NoLink {
+                robot: robot.0,
+                waited_ms: started.elapsed().as_millis() as u64,
+                source: "the world did not make this robot's blackboard".into(),
+            });
+        }
         let retry = |e: LinkError| {
             if started.elapsed() >= OPEN_PATIENCE {
                 return Err(LinkError::NoLink { robot: robot.0, waited_ms: started.elapsed().as_millis() as u64, source: Box::new(e) });
@@ -642,9 +661,11 @@ impl RobotLink {
     /// `world_alive`, and gives up when the world is gone or `stop` is set.
     pub fn recv(&mut self, patience: Duration, stop: &AtomicBool, mut world_alive: impl FnMut() -> bool) -> Result<ToRobot, LinkError> {
         let started = Instant::now();
+        let mut check = WORLD_CHECK;
         loop {
-            // Short waits, so a world that died is noticed within about WORLD_CHECK.
-            let waited = self.clock.wait_generation(self.seen, patience.min(WORLD_CHECK));
+            // Short waits, so a world that died is noticed within about WORLD_CHECK (within
+            // WORLD_CHECK_LONG in a long wait).
+            let waited = self.clock.wait_generation(self.seen, patience.min(check));
             let generation = self.clock.now();
             let value = self.down.get();
             if value.answers == self.seq {
@@ -661,6 +682,7 @@ impl RobotLink {
                     if !world_alive() {
                         return Err(LinkError::WorldGone { robot: self.robot.0, waited_ms: started.elapsed().as_millis() as u64 });
                     }
+                    check = (check * 2).min(WORLD_CHECK_LONG);
                 }
                 Waited::Interrupted => {}
             }

@@ -230,7 +230,7 @@ mod tests {
     fn the_iceoryx2_transport_passes_the_conformance_suite() {
         let scratch = scratch("conf", ROBOTS, 2);
         let ns = &scratch.0;
-        let mut world = WorldLink::create(ns).expect("the world's link");
+        let mut world = WorldLink::create(ns, || {}).expect("the world's link");
         let log = Log::default();
         let stop = AtomicBool::new(false);
         let (played, ends) = std::thread::scope(|scope| {

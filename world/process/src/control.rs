@@ -38,9 +38,11 @@ pub enum Ended {
 /// World -> harness.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Report {
-    /// The services exist: robots may start.
+    /// The tick clock exists: robots may start (each waits on it until the world has made its
+    /// link, `cellbus::ipc::link`).
     Ready,
-    /// Every robot has said hello, `ms` after `Ready`.
+    /// Every robot has said hello, `ms` after the world made the last robot's link and the
+    /// cells' services.
     Connected { ms: u64 },
     /// Robot `robot`'s process was found dead in tick `tick`.
     Lost { robot: u32, tick: u64 },

@@ -141,7 +141,6 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
     let n = scenario.robots as usize;
-    host.report(Report::Ready);
 
     let started = Instant::now();
     let mut waiting = vec![true; n];
@@ -333,7 +332,9 @@ pub fn run_world<H: Host<WorldLink>>(
 ) -> Result<(Summary, LinkStats), SwarmError> {
     let scenario::Setup { map, desired, world } = scenario.setup()?;
     let mut sink = RunDir::create(out, scenario, map.len())?;
-    let mut link = WorldLink::create(ns).map_err(|e| SwarmError::Transport(TransportError::Failed(Box::new(e))))?;
+    // Ready once the tick clock exists: the robots start while the world makes their links.
+    let mut link =
+        WorldLink::create(ns, || host.report(Report::Ready)).map_err(|e| SwarmError::Transport(TransportError::Failed(Box::new(e))))?;
     let run_of = Run { scenario, source, deadlines, profile_dir: Some(out) };
     run(&run_of, world, &desired, &mut link, &mut sink, stop, host)
 }
