@@ -12,8 +12,7 @@ fn main() {
         }
     };
     let threads = harness::inproc::all_cores();
-    let measured = harness::bench::time_runs(&resolved, 5, threads).and_then(|runs| {
-        let bare = harness::bench::bare_limit(&resolved, 5, threads)?;
+    let measured = harness::bench::run_and_limit(&resolved, 5, threads).and_then(|(runs, bare)| {
         let velocity = harness::bench::velocity_ns(&resolved, 3)?;
         Ok(harness::bench::report_with_limit(&resolved, &runs, &bare, velocity, threads))
     });

@@ -43,6 +43,18 @@ pub fn time_runs(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec
         .collect()
 }
 
+/// `time_runs` and `bare_limit`, one of each in turn `repeat` times (run, limit, run, ...),
+/// so that the two see the same machine: on a shared machine both drift by 10-20% from one
+/// minute to the next, which two separate series turn into a wrong ratio.
+pub fn run_and_limit(resolved: &Resolved, repeat: u32, threads: usize) -> Result<(Vec<Timing>, Vec<Timing>), RunError> {
+    let (mut runs, mut bare) = (Vec::new(), Vec::new());
+    for _ in 0..repeat.max(1) {
+        runs.extend(time_runs(resolved, 1, threads)?);
+        bare.extend(bare_limit(resolved, 1, threads)?);
+    }
+    Ok((runs, bare))
+}
+
 /// The arithmetic limit of a run: every robot-substep of `resolved` evaluates the run's own
 /// flow (`Flow::velocity`, eq. (2) for the multi-gyre) and draws the noise of the run's own
 /// streams, integrated with one Euler step, on `threads` threads (robots split evenly, no
@@ -135,8 +147,15 @@ pub fn report_with_limit(resolved: &Resolved, runs: &[Timing], bare: &[Timing], 
     };
     let (run, limit) = (median(runs), median(bare));
     let rate = |t: &[Timing], wall: f64| t[0].robot_substeps as f64 / wall / 1e6;
+    // Run k beside limit k, measured one after the other.
+    let mut pairs: Vec<f64> = runs.iter().zip(bare).map(|(r, b)| r.wall_s / b.wall_s).collect();
+    pairs.sort_by(f64::total_cmp);
+    let paired = match pairs.as_slice() {
+        [] => String::new(),
+        p => format!(" (run by run: median {:.2}x, {:.2}-{:.2}x)", p[p.len() / 2], p[0], p[p.len() - 1]),
+    };
     format!(
-        "{}bare limit (eq. (2) + noise only, {threads} threads): wall median {limit:.3} s, {:.1} M robot-substeps/s; the run takes {:.2}x the limit\nvelocity code alone: {velocity_ns:.1} ns per call (one thread)\n",
+        "{}bare limit (eq. (2) + noise only, {threads} threads): wall median {limit:.3} s, {:.1} M robot-substeps/s; the run takes {:.2}x the limit{paired}\nvelocity code alone: {velocity_ns:.1} ns per call (one thread)\n",
         report(resolved, runs, threads),
         rate(bare, limit),
         run / limit,
