@@ -213,9 +213,9 @@ impl std::fmt::Debug for WorldLink {
 const WORLD_CHECK: Duration = Duration::from_millis(100);
 /// A wait that outlasts several checks (the robots wait while the others connect, or for the
 /// first auction's bids) checks less and less often, doubling up to this: at N = 2000 the
-/// robots that connected first wait about 2 s, and checking every 100 ms took about a fifth
-/// of all the robots' CPU while the world still made the others' links. A robot that gets an
-/// answer checks every 100 ms again.
+/// robots that connected first wait about 2 s, which at 100 ms was some 40,000 wake-ups and
+/// checks while the world still made the others' links and needed the CPU. A robot that gets
+/// an answer checks every 100 ms again, so mid-run a dead world is still noticed as soon.
 const WORLD_CHECK_LONG: Duration = Duration::from_secs(1);
 
 /// A bounded wait slice, so a stop request is seen within this long.
