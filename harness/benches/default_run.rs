@@ -12,9 +12,9 @@ fn main() {
         }
     };
     let threads = harness::inproc::all_cores();
-    let measured = harness::bench::run_and_limit(&resolved, 5, threads).and_then(|(runs, bare)| {
+    let measured = harness::bench::measure(&resolved, 5, threads).and_then(|m| {
         let velocity = harness::bench::velocity_ns(&resolved, 3)?;
-        Ok(harness::bench::report_with_limit(&resolved, &runs, &bare, velocity, threads))
+        Ok(harness::bench::report_with_limit(&resolved, &m, velocity, threads))
     });
     match measured {
         Ok(report) => print!("{report}"),

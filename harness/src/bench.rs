@@ -10,9 +10,17 @@ use cellmap::Point;
 use rand_distr::{Distribution, StandardNormal};
 use world::rng::{self, Purpose};
 
+use std::sync::Arc;
+
+use agent::Controller;
+use cellbus::protocol::Decide;
+use cellbus::{Order, RobotId};
+use world::PeriodLane;
+use world_process::driver::SwarmError;
+
 use crate::inproc::{self, RunError};
 use scenario::Resolved;
-use scenario::record::NullSink;
+use scenario::record::{NullSink, Recorder};
 
 /// One timed run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,16 +51,88 @@ pub fn time_runs(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec
         .collect()
 }
 
-/// `time_runs` and `bare_limit`, one of each in turn `repeat` times (run, limit, run, ...),
-/// so that the two see the same machine: on a shared machine both drift by 10-20% from one
-/// minute to the next, which two separate series turn into a wrong ratio.
-pub fn run_and_limit(resolved: &Resolved, repeat: u32, threads: usize) -> Result<(Vec<Timing>, Vec<Timing>), RunError> {
-    let (mut runs, mut bare) = (Vec::new(), Vec::new());
+/// What `measure` timed: the runs, the arithmetic limit and the protocol-free floor, run k
+/// of each measured one after the other.
+#[derive(Debug, Clone, Default)]
+pub struct Measured {
+    pub runs: Vec<Timing>,
+    pub bare: Vec<Timing>,
+    pub floor: Vec<Timing>,
+}
+
+/// `time_runs`, `bare_limit` and `floor`, one of each in turn `repeat` times (run, limit,
+/// floor, run, ...), so that the three see the same machine: on a shared machine each drifts
+/// by 10-20% from one minute to the next, which separate series turn into wrong ratios.
+pub fn measure(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Measured, RunError> {
+    let mut m = Measured::default();
     for _ in 0..repeat.max(1) {
-        runs.extend(time_runs(resolved, 1, threads)?);
-        bare.extend(bare_limit(resolved, 1, threads)?);
+        m.runs.extend(time_runs(resolved, 1, threads)?);
+        m.bare.extend(bare_limit(resolved, 1, threads)?);
+        m.floor.extend(floor(resolved, 1, threads)?);
     }
-    Ok((runs, bare))
+    Ok(m)
+}
+
+/// The protocol-free floor of a run: the run's own world, controllers and recorder (into no
+/// files) stepped directly, each robot's sample, decision and period in one pass on
+/// `threads` threads, with no messages, no `RobotSide`, no driver and no auctions (every
+/// robot decides with no bids, so its trajectory is not the run's: only the cost per tick is
+/// comparable). What a run costs beyond it is the tick protocol and the cell bus; what the
+/// floor costs beyond `bare_limit` is the work the paper's run needs besides eq. (2) and the
+/// noise (the controller, the walls, the control term, the effort, the cells, the record).
+pub fn floor(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec<Timing>, RunError> {
+    let s = &resolved.scenario;
+    let control_dt = s.physics.control_dt();
+    let schedule = s.controller.auction_schedule(control_dt)?;
+    let gang = inproc::gang(threads)?;
+    let n = s.robots as usize;
+    let lane_len = gang.as_ref().and_then(|g| g.chunk_len(n));
+    let mut timings = Vec::new();
+    for _ in 0..repeat.max(1) {
+        let scenario::Setup { map, desired, mut world } = s.setup()?;
+        world.set_gang(gang.clone());
+        let targets = scenario::plan::targets(s.controller.policy, &world, &desired)?;
+        let mut controllers = (0..s.robots)
+            .map(|r| {
+                let target = targets.get(r as usize).copied();
+                Controller::new(RobotId(r), &s.controller, control_dt, Arc::clone(&map), Arc::clone(&desired), target)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut commands: Vec<Option<Order>> = vec![None; n];
+        let mut sink = NullSink;
+        let mut rec = Recorder::start(s, &resolved.source, desired.to_vec(), schedule, &world, &mut sink).map_err(SwarmError::from)?;
+        let began = Instant::now();
+        while world.tick() < s.ticks() {
+            let chunk = lane_len.unwrap_or(n).max(1);
+            let mut robots: Vec<_> = controllers.chunks_mut(chunk).zip(commands.chunks_mut(chunk)).collect();
+            world.period(lane_len, |lanes| {
+                let mut work: Vec<_> = lanes.iter_mut().zip(robots.iter_mut()).collect();
+                let step = |_: usize, (lane, (controllers, commands)): &mut (&mut PeriodLane<'_>, &mut (&mut [Controller], &mut [Option<Order>]))| {
+                    let first = lane.robots().start;
+                    for i in lane.robots() {
+                        let robot = RobotId(i as u32);
+                        let Some(sample) = lane.sample(robot) else {
+                            commands[i - first] = None;
+                            lane.advance(robot, [0.0; 2]);
+                            continue;
+                        };
+                        let decision = controllers[i - first].decide(&sample, &[]);
+                        commands[i - first] = Some(decision.command.order());
+                        lane.advance(robot, decision.command.u);
+                    }
+                };
+                match &gang {
+                    Some(g) => g.each(&mut work, step),
+                    None => work.iter_mut().enumerate().for_each(|(c, w)| step(c, w)),
+                }
+            });
+            rec.tick(&world, &commands).map_err(SwarmError::from)?;
+        }
+        let wall_s = began.elapsed().as_secs_f64();
+        let robot_substeps = u64::from(s.robots) * world.tick() * u64::from(s.physics.substeps);
+        timings.push(Timing { wall_s, robot_substeps, rmse_final: rec.rmse() });
+    }
+    Ok(timings)
 }
 
 /// The arithmetic limit of a run: every robot-substep of `resolved` evaluates the run's own
@@ -82,7 +162,7 @@ pub fn bare_limit(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Ve
                         scope.spawn(move || {
                             let mut sum = 0.0;
                             for (j, &pos) in chunk.iter().enumerate() {
-                                let id = cellbus::RobotId((c * per + j) as u32);
+                                let id = RobotId((c * per + j) as u32);
                                 let mut noise = rng::stream(s.seed, id, Purpose::FlowNoise);
                                 let mut p = Point::new(pos[0], pos[1]);
                                 for tick in 0..ticks {
@@ -138,27 +218,36 @@ pub fn velocity_ns(resolved: &Resolved, repeat: u32) -> Result<f64, RunError> {
     Ok(best)
 }
 
-/// The report of the in-process runs beside the arithmetic limit on the same threads.
-pub fn report_with_limit(resolved: &Resolved, runs: &[Timing], bare: &[Timing], velocity_ns: f64, threads: usize) -> String {
+/// The report of the in-process runs beside the arithmetic limit and the protocol-free floor
+/// on the same threads.
+pub fn report_with_limit(resolved: &Resolved, m: &Measured, velocity_ns: f64, threads: usize) -> String {
     let median = |t: &[Timing]| {
         let mut w: Vec<f64> = t.iter().map(|t| t.wall_s).collect();
         w.sort_by(f64::total_cmp);
-        w[w.len() / 2]
+        w.get(w.len() / 2).copied().unwrap_or(f64::NAN)
     };
-    let (run, limit) = (median(runs), median(bare));
-    let rate = |t: &[Timing], wall: f64| t[0].robot_substeps as f64 / wall / 1e6;
+    let (run, limit, floor) = (median(&m.runs), median(&m.bare), median(&m.floor));
+    let rate = |t: &[Timing], wall: f64| t.first().map_or(0.0, |t| t.robot_substeps as f64 / wall / 1e6);
     // Run k beside limit k, measured one after the other.
-    let mut pairs: Vec<f64> = runs.iter().zip(bare).map(|(r, b)| r.wall_s / b.wall_s).collect();
-    pairs.sort_by(f64::total_cmp);
-    let paired = match pairs.as_slice() {
-        [] => String::new(),
-        p => format!(" (run by run: median {:.2}x, {:.2}-{:.2}x)", p[p.len() / 2], p[0], p[p.len() - 1]),
+    let paired = |a: &[Timing], b: &[Timing]| {
+        let mut pairs: Vec<f64> = a.iter().zip(b).map(|(a, b)| a.wall_s / b.wall_s).collect();
+        pairs.sort_by(f64::total_cmp);
+        match pairs.as_slice() {
+            [] => String::new(),
+            p => format!(" (run by run: median {:.2}x, {:.2}-{:.2}x)", p[p.len() / 2], p[0], p[p.len() - 1]),
+        }
     };
     format!(
-        "{}bare limit (eq. (2) + noise only, {threads} threads): wall median {limit:.3} s, {:.1} M robot-substeps/s; the run takes {:.2}x the limit{paired}\nvelocity code alone: {velocity_ns:.1} ns per call (one thread)\n",
-        report(resolved, runs, threads),
-        rate(bare, limit),
+        "{}bare limit (eq. (2) + noise only, {threads} threads): wall median {limit:.3} s, {:.1} M robot-substeps/s; the run takes {:.2}x the limit{}\n\
+         protocol-free floor (world, controllers and record stepped directly; no messages, no auctions): wall median {floor:.3} s, {:.2}x the limit{}; the run takes {:.2}x the floor\n\
+         velocity code alone: {velocity_ns:.1} ns per call (one thread)\n",
+        report(resolved, &m.runs, threads),
+        rate(&m.bare, limit),
         run / limit,
+        paired(&m.runs, &m.bare),
+        floor / limit,
+        paired(&m.floor, &m.bare),
+        run / floor,
     )
 }
 
@@ -181,4 +270,25 @@ pub fn report(resolved: &Resolved, timings: &[Timing], threads: usize) -> String
         best / 1e6,
         timings[0].rmse_final,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use scenario::{Overrides, resolve};
+
+    #[test]
+    fn the_floor_steps_every_robot_every_tick_with_the_same_bits_on_any_number_of_threads() {
+        let overrides = Overrides { robots: Some(300), set: vec!["t_end=5".to_string()], ..Overrides::default() };
+        let r = resolve(None, &overrides).expect("valid scenario");
+        let one = floor(&r, 1, 1).expect("floor on one thread");
+        let three = floor(&r, 1, 3).expect("floor on three threads");
+        assert_eq!(one[0].robot_substeps, 300 * 50 * 5);
+        assert_eq!(one[0].robot_substeps, three[0].robot_substeps);
+        assert_eq!(one[0].rmse_final.to_bits(), three[0].rmse_final.to_bits());
+        // The controllers act: with control off the swarm ends elsewhere.
+        let passive = Overrides { set: vec!["t_end=5".to_string(), "controller.policy=passive".to_string()], ..overrides };
+        let passive = floor(&resolve(None, &passive).expect("valid scenario"), 1, 1).expect("passive floor");
+        assert_ne!(one[0].rmse_final.to_bits(), passive[0].rmse_final.to_bits());
+    }
 }

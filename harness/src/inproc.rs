@@ -151,7 +151,7 @@ pub fn run_in_process(
 }
 
 /// The threads of one run (None for one: then the caller's thread does everything).
-fn gang(threads: usize) -> Result<Option<Arc<gang::Gang>>, RunError> {
+pub(crate) fn gang(threads: usize) -> Result<Option<Arc<gang::Gang>>, RunError> {
     if threads <= 1 {
         return Ok(None);
     }

@@ -25,4 +25,4 @@ pub use flow::{Flow, Gyres, MultiGyre};
 pub use ftle::{Direction, FtleError, FtleField, FtleParams, ftle};
 pub use metrics::{Population, RunMetrics, Transition, effort_stats, percentile, rmse, transitions};
 pub use physics::{Boundary, NoiseConfig, NoiseScheme, PhysicsConfig};
-pub use world::{BuildWorldError, Initial, InitialKind, Quarantine, QuarantineReason, RobotStatus, Vehicle, World, WorldState};
+pub use world::{BuildWorldError, Initial, InitialKind, PeriodLane, Quarantine, QuarantineReason, RobotStatus, Vehicle, World, WorldState};

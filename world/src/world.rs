@@ -232,24 +232,16 @@ impl World {
     /// from the robot's stream for this tick, so asking twice gives the same sample and a
     /// robot not asked at some tick changes nothing later.
     pub fn sample(&self, robot: RobotId) -> Option<Sample> {
-        let t = self.time();
-        let tick = self.state.tick;
         let i = robot.index();
         let v = self.state.vehicles.get(i)?;
-        if v.status != RobotStatus::Live {
-            return None;
-        }
-        // The flow here and now is also the first physics step's: `advance` left it behind
-        // (`World::new` for tick 0).
-        let at = self.flow_at[i];
-        let mut flow = if at.tick == tick { at.f } else { self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t) };
-        if self.noise.measurement_std > 0.0 {
-            let mut noise = rng::stream_at(self.state.seed, robot, Purpose::Measurement, tick);
-            let nx: f64 = StandardNormal.sample(&mut noise);
-            let ny: f64 = StandardNormal.sample(&mut noise);
-            flow += Point::new(nx, ny) * self.noise.measurement_std;
-        }
-        Some(Sample { robot, tick, t, pos: v.pos, flow: [flow.x, flow.y] })
+        let seen = Seen {
+            flow: &*self.flow,
+            seed: self.state.seed,
+            measurement_std: self.noise.measurement_std,
+            tick: self.state.tick,
+            t: self.time(),
+        };
+        seen.sample(robot, v, self.flow_at[i])
     }
 
     /// Advance one control period with `commands[robot]` held by each robot (quarantined
@@ -262,6 +254,29 @@ impl World {
     /// `advance` with robot i's command `command(i)` (called once for each live robot, from
     /// the gang's threads when there is a gang).
     pub fn advance_by<U: Fn(usize) -> [f64; 2] + Sync>(&mut self, command: U) -> Vec<Quarantine> {
+        let n = self.state.vehicles.len();
+        let split = self.gang.clone().and_then(|g| {
+            let chunk = g.chunk_len(n)?;
+            Some((g, chunk))
+        });
+        let chunk = split.as_ref().map(|&(_, chunk)| chunk);
+        let ((), quarantined) = self.period(chunk, |lanes| match &split {
+            Some((gang, _)) => gang.each(lanes, |_, lane| lane.advance_all(&command)),
+            None => lanes.iter_mut().for_each(|lane| lane.advance_all(&command)),
+        });
+        quarantined
+    }
+
+    /// One control period done robot by robot by `pass`, which gets the vehicles in lanes of
+    /// `lane_len` consecutive robots (None: one lane of all) and must call
+    /// `PeriodLane::advance` for every robot of every lane, in robot order within a lane; it
+    /// may ask each robot's `PeriodLane::sample` first, which is this tick's (the same as
+    /// `World::sample` before the period). This is how the in-memory transport does a tick
+    /// in one pass: each robot is answered, stepped and integrated before the next one's
+    /// turn. The same bits as `sample` for every robot, then `advance_by`, for any split.
+    /// Returns what `pass` returned and the vehicles quarantined; if `pass` fails midway the
+    /// world is left partly advanced, so the caller gives the run up.
+    pub fn period<R>(&mut self, lane_len: Option<usize>, pass: impl FnOnce(&mut [PeriodLane<'_>]) -> R) -> (R, Vec<Quarantine>) {
         let dt = self.physics.dt_s;
         let tick = self.state.tick;
         let step = Period {
@@ -276,35 +291,31 @@ impl World {
             reflect: self.physics.boundary == Boundary::Reflect,
             substeps: self.physics.substeps,
             tick,
+            seen: Seen { flow: &*self.flow, seed: self.state.seed, measurement_std: self.noise.measurement_std, tick, t: self.time() },
         };
         let n = self.state.vehicles.len();
         let vehicles = &mut self.state.vehicles;
         let (flow_at, located) = (&mut self.flow_at, &mut self.located);
-        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
-        let mut parts: Vec<Part<'_>> = match split {
-            // The split never changes a result.
-            Some((gang, chunk)) => {
-                let mut parts: Vec<Part<'_>> = vehicles
-                    .chunks_mut(chunk)
-                    .zip(flow_at.chunks_mut(chunk))
-                    .zip(located.chunks_mut(chunk))
-                    .enumerate()
-                    .map(|(c, ((vehicles, flow_at), located))| Part::new(c * chunk, vehicles, flow_at, located))
-                    .collect();
-                gang.each(&mut parts, |_, part| step.chunk(part, &command));
-                parts
-            }
-            _ => {
-                let mut part = Part::new(0, vehicles, flow_at, located);
-                step.chunk(&mut part, &command);
-                vec![part]
-            }
+        let mut lanes: Vec<PeriodLane<'_>> = match lane_len {
+            Some(chunk) if chunk > 0 && chunk < n => vehicles
+                .chunks_mut(chunk)
+                .zip(flow_at.chunks_mut(chunk))
+                .zip(located.chunks_mut(chunk))
+                .enumerate()
+                .map(|(c, ((vehicles, flow_at), located))| PeriodLane {
+                    period: &step,
+                    part: Part::new(c * chunk, vehicles, flow_at, located),
+                })
+                .collect(),
+            _ => vec![PeriodLane { period: &step, part: Part::new(0, vehicles, flow_at, located) }],
         };
+        let out = pass(&mut lanes);
 
         self.state.tick += 1;
         let mut quarantined = Vec::new();
         self.last_moves.clear();
-        for part in &mut parts {
+        for lane in &mut lanes {
+            let part = &mut lane.part;
             quarantined.append(&mut part.quarantined);
             for &edge in &part.moves {
                 *self.state.transitions.entry(edge).or_insert(0) += 1;
@@ -312,7 +323,86 @@ impl World {
             self.last_moves.extend_from_slice(&part.moves);
         }
         self.state.quarantines.extend_from_slice(&quarantined);
-        quarantined
+        (out, quarantined)
+    }
+}
+
+/// The vehicles of one lane of `World::period`: their samples for this tick, and their
+/// period.
+pub struct PeriodLane<'a> {
+    period: &'a Period<'a>,
+    part: Part<'a>,
+}
+
+impl std::fmt::Debug for PeriodLane<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PeriodLane").field("robots", &self.robots()).field("tick", &self.period.tick).finish()
+    }
+}
+
+impl PeriodLane<'_> {
+    /// The robots of this lane.
+    pub fn robots(&self) -> std::ops::Range<usize> {
+        self.part.first..self.part.first + self.part.vehicles.len()
+    }
+
+    /// Robot `robot`'s sample for this tick, as `World::sample`; None for a quarantined
+    /// vehicle or a robot not of this lane. Only before the robot's `advance`.
+    #[inline]
+    pub fn sample(&self, robot: RobotId) -> Option<Sample> {
+        let j = robot.index().checked_sub(self.part.first)?;
+        let v = self.part.vehicles.get(j)?;
+        self.period.seen.sample(robot, v, self.part.flow_at[j])
+    }
+
+    /// Robot `robot`'s period with command `cmd` (ignored for a quarantined vehicle). Every
+    /// robot of the lane once, in robot order; a robot not of this lane is ignored.
+    #[inline]
+    pub fn advance(&mut self, robot: RobotId, cmd: [f64; 2]) {
+        if let Some(j) = robot.index().checked_sub(self.part.first)
+            && j < self.part.vehicles.len()
+        {
+            self.period.one(&mut self.part, j, cmd);
+        }
+    }
+
+    /// Every robot's period, robot `i` with `command(i)`.
+    fn advance_all<U: Fn(usize) -> [f64; 2]>(&mut self, command: &U) {
+        for j in 0..self.part.vehicles.len() {
+            let cmd = if self.part.vehicles[j].status == RobotStatus::Live { command(self.part.first + j) } else { [0.0; 2] };
+            self.period.one(&mut self.part, j, cmd);
+        }
+    }
+}
+
+/// What a robot's sample is made of this tick, besides its vehicle.
+struct Seen<'a> {
+    flow: &'a dyn Flow,
+    seed: u64,
+    measurement_std: f64,
+    tick: u64,
+    t: f64,
+}
+
+impl Seen<'_> {
+    /// The sample of `robot`, whose vehicle is `v` and whose flow the last period left at
+    /// `at`.
+    #[inline(always)]
+    fn sample(&self, robot: RobotId, v: &Vehicle, at: FlowAt) -> Option<Sample> {
+        if v.status != RobotStatus::Live {
+            return None;
+        }
+        let (tick, t) = (self.tick, self.t);
+        // The flow here and now is also the first physics step's: `advance` left it behind
+        // (`World::new` for tick 0).
+        let mut flow = if at.tick == tick { at.f } else { self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t) };
+        if self.measurement_std > 0.0 {
+            let mut noise = rng::stream_at(self.seed, robot, Purpose::Measurement, tick);
+            let nx: f64 = StandardNormal.sample(&mut noise);
+            let ny: f64 = StandardNormal.sample(&mut noise);
+            flow += Point::new(nx, ny) * self.measurement_std;
+        }
+        Some(Sample { robot, tick, t, pos: v.pos, flow: [flow.x, flow.y] })
     }
 }
 
@@ -355,32 +445,31 @@ struct Period<'a> {
     reflect: bool,
     substeps: u32,
     tick: u64,
+    seen: Seen<'a>,
 }
 
 impl Period<'_> {
-    /// The period of one part's vehicles: each one's flow for the next tick, its cell after
-    /// the period and its move, if it changed cell, land in the part.
-    fn chunk<U: Fn(usize) -> [f64; 2]>(&self, part: &mut Part<'_>, command: &U) {
-        for (j, ((v, at), cell)) in part.vehicles.iter_mut().zip(part.flow_at.iter_mut()).zip(part.located.iter_mut()).enumerate() {
-            let i = part.first + j;
-            if v.status == RobotStatus::Live {
-                let cmd = command(i);
-                if let Some(reason) = self.vehicle(v, at, cmd) {
-                    v.status = RobotStatus::Quarantined { tick: self.tick, reason };
-                    part.quarantined.push(Quarantine { robot: RobotId(i as u32), tick: self.tick, t: self.t0, reason });
-                }
-            }
-            let live = v.status == RobotStatus::Live;
-            let now = if live { self.map.locate_from(Point::new(v.pos[0], v.pos[1]), v.cell) } else { None };
-            if now != v.cell {
-                // A quarantined vehicle leaves the count without moving: not a transition.
-                if live {
-                    part.moves.push((v.cell, now));
-                }
-                v.cell = now;
-            }
-            *cell = now;
+    /// The period of vehicle `j` of `part` with command `cmd`: its flow for the next tick,
+    /// its cell after the period and its move, if it changed cell, land in the part.
+    #[inline(always)]
+    fn one(&self, part: &mut Part<'_>, j: usize, cmd: [f64; 2]) {
+        let (v, at) = (&mut part.vehicles[j], &mut part.flow_at[j]);
+        if v.status == RobotStatus::Live
+            && let Some(reason) = self.vehicle(v, at, cmd)
+        {
+            v.status = RobotStatus::Quarantined { tick: self.tick, reason };
+            part.quarantined.push(Quarantine { robot: RobotId((part.first + j) as u32), tick: self.tick, t: self.t0, reason });
         }
+        let live = v.status == RobotStatus::Live;
+        let now = if live { self.map.locate_from(Point::new(v.pos[0], v.pos[1]), v.cell) } else { None };
+        if now != v.cell {
+            // A quarantined vehicle leaves the count without moving: not a transition.
+            if live {
+                part.moves.push((v.cell, now));
+            }
+            v.cell = now;
+        }
+        part.located[j] = now;
     }
 
     /// One vehicle's period: `substeps` physics steps of the flow plus `cmd` plus the noise,
@@ -699,6 +788,54 @@ mod tests {
         }
         assert_eq!(w.state.vehicles[1].noise, expect);
         assert!((w.state.vehicles[1].pos[0] - (60.0 - 1.5 * 0.1)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_period_in_lanes_gives_the_samples_and_the_steps_of_sample_then_advance() {
+        // Measurement noise, a flow that poisons robots left of x = 10 (quarantines mid-run)
+        // and a command that depends on the sample: each robot's sample and period in its
+        // lane must be what `sample` for all and then `advance_by` give, for any lane length.
+        let noise = NoiseConfig { measurement_std: 0.3, ..NoiseConfig::default() };
+        let make =
+            || World::new(Box::new(Poisoned), grid(), noise.clone(), PhysicsConfig::default(), 37, 9, &Initial::default()).expect("world");
+        let command = |s: &Sample| [0.01 * s.flow[0] - 0.5, 0.2 * (s.pos[1] / 80.0)];
+        let mut reference = make();
+        let mut log = Vec::new();
+        for _ in 0..30 {
+            let samples: Vec<Option<Sample>> = (0..37).map(|r| reference.sample(RobotId(r))).collect();
+            let q = reference.advance_by(|i| samples[i].as_ref().map_or([0.0; 2], command));
+            log.push((samples, q));
+        }
+        assert!(log.iter().any(|(_, q)| !q.is_empty()), "some robot is quarantined on the way");
+        for lane_len in [None, Some(1), Some(7), Some(36), Some(37), Some(64)] {
+            let mut w = make();
+            for (tick, (samples, q)) in log.iter().enumerate() {
+                let mut seen = vec![None; 37];
+                let ((), got) = w.period(lane_len, |lanes| {
+                    let mut next = 0;
+                    for lane in lanes.iter_mut() {
+                        assert_eq!(lane.robots().start, next, "lanes cover the robots in order");
+                        next = lane.robots().end;
+                        for i in lane.robots() {
+                            let s = lane.sample(RobotId(i as u32));
+                            lane.advance(RobotId(i as u32), s.as_ref().map_or([0.0; 2], command));
+                            seen[i] = s;
+                        }
+                    }
+                    assert_eq!(next, 37);
+                });
+                // Compared by their bits: the poisoned flow's NaN is no equal of itself.
+                let bits = |s: &[Option<Sample>]| -> Vec<Option<(RobotId, u64, [u64; 5])>> {
+                    s.iter()
+                        .map(|s| s.map(|s| (s.robot, s.tick, [s.t, s.pos[0], s.pos[1], s.flow[0], s.flow[1]].map(f64::to_bits))))
+                        .collect()
+                };
+                assert_eq!(bits(&seen), bits(samples), "lanes of {lane_len:?}, tick {tick}");
+                assert_eq!(&got, q, "lanes of {lane_len:?}, tick {tick}");
+            }
+            assert_eq!(w.state, reference.state, "lanes of {lane_len:?}");
+            assert_eq!(w.last_moves, reference.last_moves);
+        }
     }
 
     #[test]

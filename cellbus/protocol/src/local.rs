@@ -129,10 +129,101 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
     }
 }
 
+/// What a lane does for each robot around its step: the world's answer, the judging of its
+/// reply, and the caller's own work once the robot's turn is over (`answer_collect_then`).
+trait Hooks<A> {
+    /// Whether robots are answered (`answer_all`, `answer_collect`).
+    fn answers(&self) -> bool;
+    /// Whether replies are judged (`collect`, `answer_collect`).
+    fn accepts(&self) -> bool;
+    fn answer(&self, robot: RobotId, request: Option<&ToWorld>) -> Option<ToRobot>;
+    fn accept(&self, robot: RobotId, reply: Option<&ToWorld>) -> Option<A>;
+    /// After robot `robot`'s turn, with what was taken from it (this phase's or earlier).
+    fn then(&mut self, _robot: RobotId, _taken: Option<&A>) {}
+    /// Whether a lane may stop midway on a signal (not when `then` does work that must be
+    /// done for every robot or none).
+    fn stoppable(&self) -> bool {
+        true
+    }
+}
+
+/// The plain phases: `answer` and `accept` where given, nothing after.
+struct Plain<'f, F, G> {
+    answer: Option<&'f F>,
+    accept: Option<&'f G>,
+}
+
+impl<F, G> Clone for Plain<'_, F, G> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<F, G> Copy for Plain<'_, F, G> {}
+
+impl<A, F, G> Hooks<A> for Plain<'_, F, G>
+where
+    F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot>,
+    G: Fn(RobotId, Option<&ToWorld>) -> Option<A>,
+{
+    fn answers(&self) -> bool {
+        self.answer.is_some()
+    }
+    fn accepts(&self) -> bool {
+        self.accept.is_some()
+    }
+    #[inline(always)]
+    fn answer(&self, robot: RobotId, request: Option<&ToWorld>) -> Option<ToRobot> {
+        self.answer.and_then(|f| f(robot, request))
+    }
+    #[inline(always)]
+    fn accept(&self, robot: RobotId, reply: Option<&ToWorld>) -> Option<A> {
+        self.accept.and_then(|f| f(robot, reply))
+    }
+}
+
+/// `answer_collect_then`'s lane: answers from its part of the caller's work, and that work
+/// done after each robot.
+struct Fused<'f, P, F, G, H> {
+    part: &'f mut P,
+    answer: &'f F,
+    accept: &'f G,
+    then: &'f H,
+}
+
+impl<A, P, F, G, H> Hooks<A> for Fused<'_, P, F, G, H>
+where
+    F: Fn(&P, RobotId, Option<&ToWorld>) -> Option<ToRobot>,
+    G: Fn(RobotId, Option<&ToWorld>) -> Option<A>,
+    H: Fn(&mut P, RobotId, Option<&A>),
+{
+    fn answers(&self) -> bool {
+        true
+    }
+    fn accepts(&self) -> bool {
+        true
+    }
+    #[inline(always)]
+    fn answer(&self, robot: RobotId, request: Option<&ToWorld>) -> Option<ToRobot> {
+        (self.answer)(self.part, robot, request)
+    }
+    #[inline(always)]
+    fn accept(&self, robot: RobotId, reply: Option<&ToWorld>) -> Option<A> {
+        (self.accept)(robot, reply)
+    }
+    #[inline(always)]
+    fn then(&mut self, robot: RobotId, taken: Option<&A>) {
+        (self.then)(self.part, robot, taken)
+    }
+    fn stoppable(&self) -> bool {
+        false
+    }
+}
+
 /// Consecutive robots, from robot `first` on: one thread's unit of work in `answer_all`,
 /// `collect` and `answer_collect`. The parts always split the robots the same way
 /// (`Gang::chunk_len`), so a robot's messages stay in the cache of the thread that steps it.
-struct Lane<'a, C, A> {
+struct Lane<'a, C, A, K> {
     first: usize,
     sides: &'a mut [Option<RobotSide<C>>],
     held: &'a mut [bool],
@@ -141,6 +232,7 @@ struct Lane<'a, C, A> {
     waiting: &'a mut [bool],
     /// What `collect` took (empty in `answer_all`).
     taken: &'a mut [Option<A>],
+    hooks: K,
     /// Robots answered.
     answered: usize,
     /// Awaited robots that gave no taken message.
@@ -151,26 +243,23 @@ struct Lane<'a, C, A> {
     posted: Result<Vec<Bid>, TransportError>,
 }
 
-impl<C: Decide, A> Lane<'_, C, A> {
-    /// Every robot of the lane: answered if `answer` answers its held request, and its
-    /// messages taken if `accept` is given.
-    fn run<F, G>(&mut self, answer: Option<&F>, accept: Option<&G>, bus: &LocalBus, stop: &AtomicBool)
-    where
-        F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot>,
-        G: Fn(RobotId, Option<&ToWorld>) -> Option<A>,
-    {
+impl<C: Decide, A, K: Hooks<A>> Lane<'_, C, A, K> {
+    /// Every robot of the lane: answered if the hooks answer its held request, its messages
+    /// taken if they judge replies, then the hooks' work after it.
+    fn run(&mut self, bus: &LocalBus, stop: &AtomicBool) {
         let mut posted = Vec::new();
         let mut set = Vec::new();
+        let (answers, accepts, stoppable) = (self.hooks.answers(), self.hooks.accepts(), self.hooks.stoppable());
         for j in 0..self.held.len() {
             let i = self.first + j;
-            if i % 1024 == 1023 && stop.load(Ordering::Relaxed) {
+            if stoppable && i % 1024 == 1023 && stop.load(Ordering::Relaxed) {
                 self.posted = Err(TransportError::Stopped);
                 return;
             }
-            if let Some(answer) = answer {
+            if answers {
                 self.waiting[j] = false;
                 if self.held[j]
-                    && let Some(message) = answer(RobotId(i as u32), self.msg[j].as_ref())
+                    && let Some(message) = self.hooks.answer(RobotId(i as u32), self.msg[j].as_ref())
                 {
                     // The request is used up; what the robot sends next takes its place.
                     self.held[j] = false;
@@ -185,21 +274,23 @@ impl<C: Decide, A> Lane<'_, C, A> {
                     }
                 }
             }
-            if let Some(accept) = accept {
-                self.take(j, accept);
+            if accepts {
+                self.take(j);
             }
+            let taken = self.taken.get(j).and_then(Option::as_ref);
+            self.hooks.then(RobotId(i as u32), taken);
         }
         self.posted = Ok(posted);
     }
 
-    /// Take what robot `first + j` sent, if `accept` takes it; hold it either way.
+    /// Take what robot `first + j` sent, if the hooks take it; hold it either way.
     #[inline(always)]
-    fn take<G: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(&mut self, j: usize, accept: &G) {
+    fn take(&mut self, j: usize) {
         let robot = RobotId((self.first + j) as u32);
         if !self.held[j]
             && let Some(m) = &self.msg[j]
         {
-            let a = accept(robot, Some(m));
+            let a = self.hooks.accept(robot, Some(m));
             self.held[j] = true;
             let took = a.is_some();
             if a.is_some() {
@@ -221,7 +312,21 @@ impl<C: Decide, A> Lane<'_, C, A> {
     }
 }
 
+/// The gang and how many consecutive robots each lane has, for `n` robots (None: one lane).
+fn split(gang: Option<&gang::Gang>, n: usize) -> Option<(&gang::Gang, usize)> {
+    gang.and_then(|g| Some((g, g.chunk_len(n)?)))
+}
+
+/// The world's work came in another number of parts than the swarm has lanes.
+#[derive(Debug, thiserror::Error)]
+#[error("the world's work for the tick came in {parts} parts for {lanes} lanes of robots: split it by `lane_len`")]
+pub struct LaneMismatch {
+    parts: usize,
+    lanes: usize,
+}
+
 /// What one `answer_all`, `collect` or `answer_collect` did, over all lanes.
+#[derive(Default)]
 struct Done {
     answered: usize,
     missing: usize,
@@ -279,10 +384,92 @@ fn deliver<C: Decide>(
 }
 
 impl<C: Decide + Send> LocalSwarm<'_, C> {
-    /// Run the lanes: answer with `answer` if given, then take with `accept` if given, robot
-    /// by robot, on the gang's threads when there is a gang; `taken` may be empty when there
-    /// is no `accept`. Bids posted go to the bus, ended robots are checked.
-    fn lanes<A: Send, F, G>(
+    /// Run the lanes, lane c with `hooks[c]` (one entry per lane), robot by robot, on the
+    /// gang's threads when there is a gang; `taken` may be empty when the hooks judge no
+    /// replies. Bids posted go to the bus, ended robots are checked.
+    fn lanes<A: Send, K: Hooks<A> + Send>(
+        &mut self,
+        waiting: &mut [bool],
+        taken: &mut [Option<A>],
+        hooks: Vec<K>,
+    ) -> Result<Done, TransportError> {
+        let accepts = hooks.first().is_some_and(Hooks::accepts);
+        let mut n = self.held.len().min(waiting.len());
+        if accepts {
+            n = n.min(taken.len());
+        }
+        let taken_len = if accepts { n } else { 0 };
+        let (bus, stop) = (&self.bus, self.stop);
+        let lane = |first, sides, held, msg, waiting, taken, hooks| Lane {
+            first,
+            sides,
+            held,
+            msg,
+            waiting,
+            taken,
+            hooks,
+            answered: 0,
+            missing: 0,
+            ended: Vec::new(),
+            posted: Ok(Vec::new()),
+        };
+        let split = split(self.gang.as_deref(), n);
+        let lanes_wanted = split.map_or(1, |(_, chunk)| n.div_ceil(chunk).max(1));
+        if hooks.len() != lanes_wanted {
+            return Err(TransportError::Failed(Box::new(LaneMismatch { parts: hooks.len(), lanes: lanes_wanted })));
+        }
+        let lanes: Vec<Lane<'_, C, A, K>> = match split {
+            // The same split as the world's (`Gang::chunk_len`); it never changes a result.
+            Some((gang, chunk)) => {
+                let taken_chunks = taken[..taken_len].chunks_mut(chunk).map(Some).chain(std::iter::repeat_with(|| None));
+                let mut lanes: Vec<Lane<'_, C, A, K>> = self.sides[..n]
+                    .chunks_mut(chunk)
+                    .zip(self.held[..n].chunks_mut(chunk))
+                    .zip(self.msg[..n].chunks_mut(chunk))
+                    .zip(waiting[..n].chunks_mut(chunk))
+                    .zip(taken_chunks)
+                    .zip(hooks)
+                    .enumerate()
+                    .map(|(c, (((((sides, held), msg), waiting), taken), hooks))| {
+                        lane(c * chunk, sides, held, msg, waiting, taken.unwrap_or_default(), hooks)
+                    })
+                    .collect();
+                gang.each(&mut lanes, |_, l| l.run(bus, stop));
+                lanes
+            }
+            _ => {
+                let Some(hooks) = hooks.into_iter().next() else { return Ok(Done::default()) };
+                let mut l = lane(
+                    0,
+                    &mut self.sides[..n],
+                    &mut self.held[..n],
+                    &mut self.msg[..n],
+                    &mut waiting[..n],
+                    &mut taken[..taken_len],
+                    hooks,
+                );
+                l.run(bus, stop);
+                vec![l]
+            }
+        };
+        let mut done = Done::default();
+        for l in lanes {
+            done.answered += l.answered;
+            done.missing += l.missing;
+            done.ended.extend(l.ended);
+            done.posted.extend(l.posted?);
+        }
+        for bid in std::mem::take(&mut done.posted) {
+            self.bus.post(bid);
+        }
+        for &robot in &done.ended {
+            self.check_silent(robot);
+        }
+        Ok(done)
+    }
+
+    /// `lanes` with the same plain hooks in every lane.
+    fn plain<A: Send, F, G>(
         &mut self,
         waiting: &mut [bool],
         taken: &mut [Option<A>],
@@ -297,60 +484,8 @@ impl<C: Decide + Send> LocalSwarm<'_, C> {
         if accept.is_some() {
             n = n.min(taken.len());
         }
-        let taken_len = if accept.is_some() { n } else { 0 };
-        let (bus, stop) = (&self.bus, self.stop);
-        let lane = |first, sides, held, msg, waiting, taken| Lane {
-            first,
-            sides,
-            held,
-            msg,
-            waiting,
-            taken,
-            answered: 0,
-            missing: 0,
-            ended: Vec::new(),
-            posted: Ok(Vec::new()),
-        };
-        let split = self.gang.as_deref().and_then(|g| Some((g, g.chunk_len(n)?)));
-        let lanes: Vec<Lane<'_, C, A>> = match split {
-            // The same split as the world's (`Gang::chunk_len`); it never changes a result.
-            Some((gang, chunk)) => {
-                let taken_chunks = taken[..taken_len].chunks_mut(chunk).map(Some).chain(std::iter::repeat_with(|| None));
-                let mut lanes: Vec<Lane<'_, C, A>> = self.sides[..n]
-                    .chunks_mut(chunk)
-                    .zip(self.held[..n].chunks_mut(chunk))
-                    .zip(self.msg[..n].chunks_mut(chunk))
-                    .zip(waiting[..n].chunks_mut(chunk))
-                    .zip(taken_chunks)
-                    .enumerate()
-                    .map(|(c, ((((sides, held), msg), waiting), taken))| {
-                        lane(c * chunk, sides, held, msg, waiting, taken.unwrap_or_default())
-                    })
-                    .collect();
-                gang.each(&mut lanes, |_, l| l.run(answer, accept, bus, stop));
-                lanes
-            }
-            _ => {
-                let mut l =
-                    lane(0, &mut self.sides[..n], &mut self.held[..n], &mut self.msg[..n], &mut waiting[..n], &mut taken[..taken_len]);
-                l.run(answer, accept, bus, stop);
-                vec![l]
-            }
-        };
-        let mut done = Done { answered: 0, missing: 0, ended: Vec::new(), posted: Vec::new() };
-        for l in lanes {
-            done.answered += l.answered;
-            done.missing += l.missing;
-            done.ended.extend(l.ended);
-            done.posted.extend(l.posted?);
-        }
-        for bid in std::mem::take(&mut done.posted) {
-            self.bus.post(bid);
-        }
-        for &robot in &done.ended {
-            self.check_silent(robot);
-        }
-        Ok(done)
+        let count = split(self.gang.as_deref(), n).map_or(1, |(_, chunk)| n.div_ceil(chunk).max(1));
+        self.lanes(waiting, taken, vec![Plain { answer, accept }; count])
     }
 }
 
@@ -367,7 +502,7 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
         answered: &mut [bool],
         answer: F,
     ) -> Result<usize, TransportError> {
-        Ok(self.lanes::<(), F, TakeNothing>(answered, &mut [], Some(&answer), None)?.answered)
+        Ok(self.plain::<(), F, TakeNothing>(answered, &mut [], Some(&answer), None)?.answered)
     }
 
     fn collect<A: Send, F: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync>(
@@ -382,7 +517,7 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
     ) -> Result<usize, TransportError> {
         // Every robot has answered by now (each was stepped when it was answered): take what
         // they sent, then give up on awaited robots that are gone.
-        Ok(self.lanes::<A, AnswerNothing, F>(waiting, taken, None, Some(&accept))?.missing)
+        Ok(self.plain::<A, AnswerNothing, F>(waiting, taken, None, Some(&accept))?.missing)
     }
 
     fn answer_collect<A: Send, F, G>(
@@ -402,7 +537,35 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
         // Each robot is answered, stepped and its reply taken before the next one's turn:
         // one pass, the same as answering them all and then taking all their replies, since
         // what a robot does this tick depends on it and on the bus's delivered bids alone.
-        let done = self.lanes(waiting, taken, Some(&answer), Some(&accept))?;
+        let done = self.plain(waiting, taken, Some(&answer), Some(&accept))?;
+        Ok((done.answered, done.missing))
+    }
+
+    fn lane_len(&self, robots: usize) -> Option<usize> {
+        split(self.gang.as_deref(), robots).map(|(_, chunk)| chunk)
+    }
+
+    fn answer_collect_then<A: Send, P: Send + Sync, F, G, H>(
+        &mut self,
+        waiting: &mut [bool],
+        parts: &mut [P],
+        answer: F,
+        _deadline: Instant,
+        _stop: &AtomicBool,
+        _waiting_still: &mut dyn FnMut(),
+        taken: &mut [Option<A>],
+        accept: G,
+        then: H,
+    ) -> Result<(usize, usize), TransportError>
+    where
+        F: Fn(&P, RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync,
+        G: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync,
+        H: Fn(&mut P, RobotId, Option<&A>) + Sync,
+    {
+        // Each robot is answered, stepped, its reply taken and the caller's work for it done
+        // before the next one's turn.
+        let hooks = parts.iter_mut().map(|part| Fused { part, answer: &answer, accept: &accept, then: &then }).collect();
+        let done = self.lanes(waiting, taken, hooks)?;
         Ok((done.answered, done.missing))
     }
 

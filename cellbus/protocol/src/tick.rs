@@ -456,6 +456,55 @@ pub trait WorldTransport {
         Ok((answered, missing))
     }
 
+    /// How `answer_collect_then` splits `robots` robots into lanes: this many consecutive
+    /// robots each, the last maybe fewer (None: one lane of all).
+    fn lane_len(&self, _robots: usize) -> Option<usize> {
+        None
+    }
+
+    /// `answer_collect` with the caller's own work for each robot done in the same pass:
+    /// `parts` holds that work, one part per lane of `lane_len`. A robot of lane c is
+    /// answered with `answer(&parts[c], robot, request)`; once its reply is judged,
+    /// `then(&mut parts[c], robot, taken)` is called with what `taken[robot]` holds, for
+    /// every robot of the lane in robot order, answered or not. It does not stop midway on
+    /// `stop`, so that `then` runs for every robot or, on an error, the run is given up.
+    /// A transport whose robots answer at once does it robot by robot, each lane on one
+    /// thread; this default answers all, collects, then calls `then` robot by robot.
+    #[allow(clippy::too_many_arguments)]
+    fn answer_collect_then<A: Send, P: Send + Sync, F, G, H>(
+        &mut self,
+        waiting: &mut [bool],
+        parts: &mut [P],
+        answer: F,
+        deadline: Instant,
+        stop: &std::sync::atomic::AtomicBool,
+        waiting_still: &mut dyn FnMut(),
+        taken: &mut [Option<A>],
+        accept: G,
+        then: H,
+    ) -> Result<(usize, usize), TransportError>
+    where
+        F: Fn(&P, RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync,
+        G: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync,
+        H: Fn(&mut P, RobotId, Option<&A>) + Sync,
+    {
+        let len = self.lane_len(taken.len()).unwrap_or(usize::MAX).max(1);
+        let lanes = taken.len().div_ceil(len).max(1);
+        if parts.len() != lanes {
+            return Err(TransportError::Failed(format!("the caller's work came in {} parts for {lanes} lanes", parts.len()).into()));
+        }
+        let shared = &*parts;
+        let answered =
+            self.answer_all(waiting, |robot, request| shared.get(robot.index() / len).and_then(|p| answer(p, robot, request)))?;
+        let missing = self.collect(waiting, answered, deadline, stop, waiting_still, taken, accept)?;
+        for (i, t) in taken.iter().enumerate() {
+            if let Some(part) = parts.get_mut(i / len) {
+                then(part, RobotId(i as u32), t.as_ref());
+            }
+        }
+        Ok((answered, missing))
+    }
+
     /// Whether robot `robot` has a message held.
     fn holds(&self, robot: RobotId) -> bool;
 

@@ -1,6 +1,7 @@
 //! `harness bench`: time the in-process run (default: the Case I Ring run, N=500, t=450)
-//! beside its arithmetic limit (`bench::bare_limit`) on the same threads, one run of each in
-//! turn (`bench::run_and_limit`), then the multi-process swarm at several N for a fixed
+//! beside its arithmetic limit (`bench::bare_limit`) and its protocol-free floor
+//! (`bench::floor`) on the same threads, one run of each in turn (`bench::measure`), then
+//! the multi-process swarm at several N for a fixed
 //! number of ticks, each beside the machine's bare wake-up limit for the same N (`fanout`).
 
 use std::process::ExitCode;
@@ -33,9 +34,9 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let resolved = scenario::resolve(args.scenario.scenario.as_deref(), &args.scenario.overrides())?;
     let threads = args.threads.unwrap_or_else(crate::inproc::all_cores);
-    let (timings, bare) = bench::run_and_limit(&resolved, args.repeat, threads)?;
+    let measured = bench::measure(&resolved, args.repeat, threads)?;
     let velocity = bench::velocity_ns(&resolved, 3)?;
-    print!("{}", bench::report_with_limit(&resolved, &timings, &bare, velocity, threads));
+    print!("{}", bench::report_with_limit(&resolved, &measured, velocity, threads));
 
     let sizes: Vec<u32> = if args.swarm == "none" {
         Vec::new()

@@ -209,6 +209,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
             first_tick = Some(ProcStats::own());
         }
         let tick_started = Instant::now();
+        let tick_t = world.time();
         let live = n - lost_count;
         let exchanged =
             world_tick(&mut world, transport, &mut waiting, &mut commands, &mut stats, live, schedule, run.deadlines.command, stop, host);
@@ -216,7 +217,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         stats.tick_us.push(exchange.as_micros().min(u128::from(u32::MAX)) as u32);
         stats.hops.tick.record(exchange.as_nanos().min(u128::from(u64::MAX)) as u64);
         match exchanged {
-            Ok(phases) => {
+            Ok((phases, advanced)) => {
                 // Most ticks every robot answered: then the passes over the robots below have
                 // nothing to do.
                 let silent = commands.contains(&None);
@@ -238,7 +239,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                             .rev()
                             .find(|(_, _, robots)| robots.contains(&robot))
                             .map(|(f, at, _)| (*f, found.saturating_duration_since(*at).as_secs_f64() * 1000.0));
-                        rec.lost(Lost { robot: robot.0, tick, t: world.time(), detected_ms, rejoined_tick: None }, cause);
+                        rec.lost(Lost { robot: robot.0, tick, t: tick_t, detected_ms, rejoined_tick: None }, cause);
                         host.report(Report::Lost { robot: robot.0, tick });
                     }
                 }
@@ -264,7 +265,9 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 transport.end_tick();
                 let integrating = Instant::now();
                 let commands = &commands;
-                for q in world.advance_by(|i| commands[i].map_or([0.0; 2], |c| c.u)) {
+                // In memory the exchange has integrated the vehicles already.
+                let quarantined = advanced.unwrap_or_else(|| world.advance_by(|i| commands[i].map_or([0.0; 2], |c| c.u)));
+                for q in quarantined {
                     log_quarantine(&q);
                 }
                 let integrated = integrating.elapsed();
@@ -353,7 +356,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     deadline: Duration,
     stop: &AtomicBool,
     host: &mut H,
-) -> Result<Phases, TransportError> {
+) -> Result<(Phases, Option<Vec<world::Quarantine>>), TransportError> {
     if stop.load(Ordering::Relaxed) {
         return Err(TransportError::Stopped);
     }
@@ -363,13 +366,6 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     let tick = world.tick();
     // Every held request gets this tick's sample, also one left over from a tick the robot
     // missed: that brings it back into step.
-    let sampled: &World = world;
-    let sample = |robot, _: Option<&ToWorld>| {
-        Some(match sampled.sample(robot) {
-            Some(s) => ToRobot::Sample(s),
-            None => ToRobot::Idle { tick },
-        })
-    };
     let take = |robot: RobotId, m: Option<&ToWorld>| match m {
         // A new process for the robot (a restart): held, answered at the next tick.
         Some(ToWorld::Hello { .. }) => None,
@@ -387,16 +383,48 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     };
     commands.fill(None);
     let auction = schedule.is_some_and(|s| s.is_auction(tick));
+    let mut advanced = None;
     let missing = if T::ANSWERS_AT_ONCE && !auction {
-        // Robots in memory with no barrier this tick: each is answered and its command taken
-        // in one pass.
-        let (awaited, missing) =
-            link.answer_collect(waiting, sample, Instant::now() + deadline, stop, &mut || host.waiting(), commands, take)?;
+        // Robots in memory with no barrier this tick: each is answered, stepped, its command
+        // taken and its vehicle integrated in one pass, lane by lane as the transport splits
+        // the robots.
+        let n = commands.len();
+        let (exchanged, quarantined) = world.period(link.lane_len(n), |lanes| {
+            let sample = |lane: &world::PeriodLane<'_>, robot, _: Option<&ToWorld>| {
+                Some(match lane.sample(robot) {
+                    Some(s) => ToRobot::Sample(s),
+                    None => ToRobot::Idle { tick },
+                })
+            };
+            let integrate = |lane: &mut world::PeriodLane<'_>, robot, command: Option<&Order>| {
+                lane.advance(robot, command.map_or([0.0; 2], |c| c.u));
+            };
+            link.answer_collect_then(
+                waiting,
+                lanes,
+                sample,
+                Instant::now() + deadline,
+                stop,
+                &mut || host.waiting(),
+                commands,
+                take,
+                integrate,
+            )
+        });
+        let (awaited, missing) = exchanged?;
+        advanced = Some(quarantined);
         stats.misses += live.saturating_sub(awaited) as u64;
         phases.answer = started.elapsed();
         phases.awaited = awaited;
         missing
     } else {
+        let sampled: &World = world;
+        let sample = |robot, _: Option<&ToWorld>| {
+            Some(match sampled.sample(robot) {
+                Some(s) => ToRobot::Sample(s),
+                None => ToRobot::Idle { tick },
+            })
+        };
         let mut awaited = link.answer_all(waiting, sample)?;
         stats.misses += live.saturating_sub(awaited) as u64;
         phases.answer = started.elapsed();
@@ -428,7 +456,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
         stats.misses += missing as u64;
     }
     phases.misses = stats.misses - misses_before;
-    Ok(phases)
+    Ok((phases, advanced))
 }
 
 /// Where one tick's exchange spent its time (`timeline.csv`).
