@@ -256,6 +256,41 @@ impl<C: Decide, A, K: Hooks<A>> Lane<'_, C, A, K> {
                 self.posted = Err(TransportError::Stopped);
                 return;
             }
+            if answers
+                && accepts
+                && self.held[j]
+                && let Some(side) = self.sides[j].as_mut()
+            {
+                // One pass over a running robot whose request is held (most robot-ticks): as
+                // below, with its reply judged on the spot.
+                self.waiting[j] = false;
+                let robot = RobotId(i as u32);
+                if let Some(message) = self.hooks.answer(robot, self.msg[j].as_ref()) {
+                    self.answered += 1;
+                    let sent = &mut self.msg[j];
+                    *sent = None;
+                    if let Err(e) = deliver(side, message, sent, &mut posted, &mut set, bus) {
+                        self.posted = Err(e);
+                        return;
+                    }
+                    match sent {
+                        Some(m) => {
+                            let a = self.hooks.accept(robot, Some(m));
+                            self.missing += usize::from(a.is_none());
+                            if a.is_some() {
+                                self.taken[j] = a;
+                            }
+                        }
+                        None => {
+                            self.held[j] = false;
+                            self.missing += 1;
+                        }
+                    }
+                }
+                let taken = self.taken.get(j).and_then(Option::as_ref);
+                self.hooks.then(robot, taken);
+                continue;
+            }
             if answers {
                 self.waiting[j] = false;
                 if self.held[j]

@@ -17,8 +17,9 @@
 //! - `Stop`: every robot ends.
 //!
 //! Auction ticks go through `answer_all` and `collect`, the ticks between them through
-//! `answer_collect` (one pass for a transport whose robots answer at once), so a transport
-//! passes with both.
+//! `answer_collect` and, from `STALE_TICK` on, `answer_collect_then` with work per robot in
+//! the transport's lanes (one pass for a transport whose robots answer at once), so a
+//! transport passes with all three.
 
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
@@ -111,6 +112,9 @@ fn sample(robot: RobotId, tick: u64) -> Sample {
     Sample { robot, tick, t: tick as f64 * 0.1, pos: [x, 10.0], flow: [0.0, 1.0] }
 }
 
+/// A lane's robots, and what its robots' turns told it: (robot, whether a command was taken).
+type ToldLane = (std::ops::Range<usize>, Vec<(usize, bool)>);
+
 /// Play the world's script over `world`, whose robots are `side`s logging into `log`;
 /// `deadline` bounds every wait (a watchdog: every robot should answer at once). Returns what
 /// went wrong, if anything. The caller then checks that every robot ended.
@@ -158,7 +162,7 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
                 return Err(format!("tick {tick}: {go} robots got Go, not {n}"));
             }
             world.collect(&mut waiting, n, Instant::now() + deadline, &stop, &mut || {}, &mut commands, take).map_err(fail)?
-        } else {
+        } else if tick < STALE_TICK {
             // Between auctions, the answers and the replies in one call (one pass for a
             // transport whose robots answer at once).
             let (answered, missing) = world
@@ -166,6 +170,40 @@ pub fn play<W: WorldTransport>(world: &mut W, log: &Log, deadline: Duration) -> 
                 .map_err(fail)?;
             if answered != n {
                 return Err(format!("tick {tick}: {answered} robots answered, not {n}"));
+            }
+            missing
+        } else {
+            // From the stale tick on, with the caller's work for each robot in its lane:
+            // answered from the robot's own lane, then told, in robot order, what was taken.
+            let len = world.lane_len(n).unwrap_or(n).max(1);
+            let mut lanes: Vec<ToldLane> = (0..n.div_ceil(len)).map(|c| (c * len..((c + 1) * len).min(n), Vec::new())).collect();
+            let in_lane = |lane: &ToldLane, robot: RobotId, m: Option<&ToWorld>| {
+                if lane.0.contains(&robot.index()) { answer(robot, m) } else { None }
+            };
+            let then = |lane: &mut ToldLane, robot: RobotId, taken: Option<&()>| {
+                lane.1.push((robot.index(), taken.is_some()));
+            };
+            let (answered, missing) = world
+                .answer_collect_then(
+                    &mut waiting,
+                    &mut lanes,
+                    in_lane,
+                    Instant::now() + deadline,
+                    &stop,
+                    &mut || {},
+                    &mut commands,
+                    take,
+                    then,
+                )
+                .map_err(fail)?;
+            if answered != n {
+                return Err(format!("tick {tick}: {answered} robots answered from their lanes, not {n}"));
+            }
+            for (range, told) in &lanes {
+                let expected: Vec<(usize, bool)> = range.clone().map(|r| (r, commands[r].is_some())).collect();
+                if *told != expected {
+                    return Err(format!("tick {tick}: the lane of robots {range:?} was told {told:?}, not {expected:?}"));
+                }
             }
             missing
         };
