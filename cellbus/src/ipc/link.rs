@@ -384,16 +384,16 @@ impl WorldLink {
     /// `collect` finds robots dead, before the phase's answers go out, so on an auction tick
     /// a dead auctioneer's slot is free before the live members bid.
     fn clean_up_dead(&mut self, found: usize) {
-        // Let go of the dead processes' blackboards first: with the dead nodes cleaned up
-        // they are then removed.
-        for &(robot, _) in &self.gone[self.cleaned..] {
-            self.up[robot.index()] = None;
-        }
-        let state = self.node.try_cleanup_dead_nodes();
+        // Let go of the dead processes' blackboards first, and name each robot's next
+        // incarnation: only then are the old boards removed with the dead nodes, so a new
+        // process that makes the old number's board once it is gone reads the new number
+        // after it (`current_incarnation`).
         for i in self.cleaned..self.gone.len() {
             let robot = self.gone[i].0;
+            self.up[robot.index()] = None;
             self.renew(robot);
         }
+        let state = self.node.try_cleanup_dead_nodes();
         self.cleaned = self.gone.len();
         tracing::info!(robots = found, cleanups = state.cleanups, failed = state.failed_cleanups, "removed the resources of dead robots");
     }
@@ -595,6 +595,28 @@ fn robot_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<(Write
     Ok((writer, entry))
 }
 
+/// Make what the world's current incarnation number for a robot (`read`, from its `down`
+/// value) names, with `make`; `retry` says whether to try again after a failure (and
+/// waits). Something made for a number the world replaced meanwhile is dropped and made
+/// again: the world names the next incarnation before it removes the dead process's `up`
+/// blackboard, so a process that read the old number just before could otherwise make that
+/// board once it is removed, and wait on a board the world never reads.
+fn current_incarnation<T>(
+    read: impl Fn() -> u32,
+    mut make: impl FnMut(u32) -> Result<T, LinkError>,
+    retry: impl Fn(LinkError) -> Result<(), LinkError>,
+) -> Result<(T, u32), LinkError> {
+    loop {
+        let incarnation = read();
+        match make(incarnation) {
+            Ok(made) if read() == incarnation => return Ok((made, incarnation)),
+            // Replaced while it was made: dropped, and the new number's made.
+            Ok(_) => {}
+            Err(e) => retry(e)?,
+        }
+    }
+}
+
 impl RobotLink {
     /// Open robot `robot`'s link: the clock and the `down` blackboard, which the world has
     /// made, and this process's own `up` blackboard, which it makes. A new process of a robot
@@ -627,13 +649,7 @@ impl RobotLink {
                 Err(e) => retry(e)?,
             }
         };
-        let (writer, up, incarnation) = loop {
-            let incarnation = down.get().up;
-            match robot_up(&node, robot, incarnation) {
-                Ok((writer, up)) => break (writer, up, incarnation),
-                Err(e) => retry(e)?,
-            }
-        };
+        let ((writer, up), incarnation) = current_incarnation(|| down.get().up, |k| robot_up(&node, robot, k), retry)?;
         let seen = clock.now();
         Ok(RobotLink { robot, node, down, _reader: reader, up, _writer: writer, seq: u64::from(incarnation) << 32, clock, seen })
     }
@@ -687,5 +703,53 @@ impl RobotLink {
                 Waited::Interrupted => {}
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::{Cell, RefCell};
+
+    fn not_yet() -> LinkError {
+        LinkError::NoLink { robot: 7, waited_ms: 0, source: "the old board is still there".into() }
+    }
+
+    #[test]
+    fn a_board_made_for_an_incarnation_the_world_replaced_meanwhile_is_made_again_for_the_new_one() {
+        // The world names incarnation 4 while the process makes 3's board (it read 3 just
+        // before): 3's board is dropped and 4's made.
+        let named = Cell::new(3u32);
+        let made = RefCell::new(Vec::new());
+        let make = |k: u32| {
+            made.borrow_mut().push(k);
+            if k == 3 {
+                named.set(4);
+            }
+            Ok(k * 10)
+        };
+        let got = current_incarnation(|| named.get(), make, Err).expect("made");
+        assert_eq!(got, (40, 4));
+        assert_eq!(*made.borrow(), vec![3, 4]);
+    }
+
+    #[test]
+    fn a_board_that_cannot_be_made_yet_is_tried_again_until_retry_gives_up() {
+        // The dead process's board is still there until the world names 1: then 1's is made.
+        let named = Cell::new(0u32);
+        let tries = Cell::new(0);
+        let make = |k: u32| if k == 1 { Ok(k) } else { Err(not_yet()) };
+        let retry = |_: LinkError| {
+            tries.set(tries.get() + 1);
+            if tries.get() == 3 {
+                named.set(1);
+            }
+            Ok(())
+        };
+        assert_eq!(current_incarnation(|| named.get(), make, retry).expect("made"), (1, 1));
+        assert_eq!(tries.get(), 3);
+        // A retry that gives up ends it with its error.
+        let e = current_incarnation(|| 0, |_| Err::<u32, _>(not_yet()), Err).expect_err("gave up");
+        assert!(matches!(e, LinkError::NoLink { robot: 7, .. }), "{e}");
     }
 }
