@@ -93,7 +93,7 @@ const LAYERS: &[&[&str]] = &[
     &["cellmap", "gang"],
     &["protocol"],
     &["cellbus"],
-    &["world", "agent"],
+    &["world", "agent", "hosts"],
     &["flowdata"],
     &["scenario"],
     &["world-process"],
