@@ -234,14 +234,8 @@ impl World {
     pub fn sample(&self, robot: RobotId) -> Option<Sample> {
         let i = robot.index();
         let v = self.state.vehicles.get(i)?;
-        let seen = Seen {
-            flow: &*self.flow,
-            seed: self.state.seed,
-            measurement_std: self.noise.measurement_std,
-            tick: self.state.tick,
-            t: self.time(),
-        };
-        seen.sample(robot, v, self.flow_at[i])
+        let seen = Seen { flow: &*self.flow, seed: self.state.seed, measurement_std: self.noise.measurement_std };
+        seen.sample(robot, v, self.flow_at[i], self.state.tick, self.time())
     }
 
     /// Advance one control period with `commands[robot]` held by each robot (quarantined
@@ -291,7 +285,7 @@ impl World {
             reflect: self.physics.boundary == Boundary::Reflect,
             substeps: self.physics.substeps,
             tick,
-            seen: Seen { flow: &*self.flow, seed: self.state.seed, measurement_std: self.noise.measurement_std, tick, t: self.time() },
+            seen: Seen { flow: &*self.flow, seed: self.state.seed, measurement_std: self.noise.measurement_std },
         };
         let n = self.state.vehicles.len();
         let vehicles = &mut self.state.vehicles;
@@ -352,7 +346,7 @@ impl PeriodLane<'_> {
     pub fn sample(&self, robot: RobotId) -> Option<Sample> {
         let j = robot.index().checked_sub(self.part.first)?;
         let v = self.part.vehicles.get(j)?;
-        self.period.seen.sample(robot, v, self.part.flow_at[j])
+        self.period.seen.sample(robot, v, self.part.flow_at[j], self.period.tick, self.period.t0)
     }
 
     /// Robot `robot`'s period with command `cmd` (ignored for a quarantined vehicle). Every
@@ -380,19 +374,16 @@ struct Seen<'a> {
     flow: &'a dyn Flow,
     seed: u64,
     measurement_std: f64,
-    tick: u64,
-    t: f64,
 }
 
 impl Seen<'_> {
-    /// The sample of `robot`, whose vehicle is `v` and whose flow the last period left at
-    /// `at`.
+    /// The sample of `robot` at tick `tick` (time `t`), whose vehicle is `v` and whose flow
+    /// the last period left at `at`.
     #[inline(always)]
-    fn sample(&self, robot: RobotId, v: &Vehicle, at: FlowAt) -> Option<Sample> {
+    fn sample(&self, robot: RobotId, v: &Vehicle, at: FlowAt, tick: u64, t: f64) -> Option<Sample> {
         if v.status != RobotStatus::Live {
             return None;
         }
-        let (tick, t) = (self.tick, self.t);
         // The flow here and now is also the first physics step's: `advance` left it behind
         // (`World::new` for tick 0).
         let mut flow = if at.tick == tick { at.f } else { self.flow.velocity(Point::new(v.pos[0], v.pos[1]), t) };

@@ -17,7 +17,7 @@ use cellmap::CellId;
 
 use crate::ids::RobotId;
 use crate::msg::Bid;
-use crate::tick::{Action, Decide, Event, Gone, Quick, RobotSide, ToRobot, ToWorld, TransportError, WorldTransport};
+use crate::tick::{Action, Decide, Event, Gone, LaneMismatch, Quick, RobotSide, ToRobot, ToWorld, TransportError, WorldTransport};
 
 /// Bids posted during one tick, grouped by cell, handed out at the next tick.
 #[derive(Debug, Clone)]
@@ -350,14 +350,6 @@ impl<C: Decide, A, K: Hooks<A>> Lane<'_, C, A, K> {
 /// The gang and how many consecutive robots each lane has, for `n` robots (None: one lane).
 fn split(gang: Option<&gang::Gang>, n: usize) -> Option<(&gang::Gang, usize)> {
     gang.and_then(|g| Some((g, g.chunk_len(n)?)))
-}
-
-/// The world's work came in another number of parts than the swarm has lanes.
-#[derive(Debug, thiserror::Error)]
-#[error("the world's work for the tick came in {parts} parts for {lanes} lanes of robots: split it by `lane_len`")]
-pub struct LaneMismatch {
-    parts: usize,
-    lanes: usize,
 }
 
 /// What one `answer_all`, `collect` or `answer_collect` did, over all lanes.

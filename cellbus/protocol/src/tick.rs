@@ -491,7 +491,7 @@ pub trait WorldTransport {
         let len = self.lane_len(taken.len()).unwrap_or(usize::MAX).max(1);
         let lanes = taken.len().div_ceil(len).max(1);
         if parts.len() != lanes {
-            return Err(TransportError::Failed(format!("the caller's work came in {} parts for {lanes} lanes", parts.len()).into()));
+            return Err(TransportError::Failed(Box::new(LaneMismatch { parts: parts.len(), lanes })));
         }
         let shared = &*parts;
         let answered =
@@ -535,6 +535,15 @@ pub enum TransportError {
     /// The transport itself failed.
     #[error(transparent)]
     Failed(Box<dyn std::error::Error + Send + Sync>),
+}
+
+/// The caller's work for a tick came in another number of parts than the transport has
+/// lanes of robots (`WorldTransport::answer_collect_then`).
+#[derive(Debug, thiserror::Error)]
+#[error("the world's work for the tick came in {parts} parts for {lanes} lanes of robots: split it by `lane_len`")]
+pub struct LaneMismatch {
+    pub parts: usize,
+    pub lanes: usize,
 }
 
 #[cfg(test)]
