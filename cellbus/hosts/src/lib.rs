@@ -1,12 +1,18 @@
-//! Swarms across machines: where each robot of a run runs (`placement`), and the network
+//! Swarms across machines: where each robot of a run runs (`placement`), the network
 //! endpoints a host daemon listens on and a harness connects to, with the rule that keeps a
-//! daemon without credentials on loopback (`endpoint`).
+//! daemon without credentials on loopback (`endpoint`), and the run's traffic between them:
+//! the world's side over every host (`split::Split`, a `WorldTransport`), each host's gateway
+//! (`serve`), what they say (`wire`) and what carries it (`carrier`).
 //!
 //! Deployment only: nothing here is part of a scenario, and nothing here changes what a robot
 //! computes.
 
+pub mod carrier;
 pub mod endpoint;
 pub mod placement;
+pub mod serve;
+pub mod split;
+pub mod wire;
 
 pub use endpoint::{Endpoint, EndpointError, ListenError, Transport, check_listen};
 pub use placement::{HostShare, Placement, PlacementError};

@@ -2,7 +2,7 @@
 //! types (`msg`), the auction schedule both sides share (`schedule`), message faults (`fault`),
 //! the tick itself (`tick`: the robot's side as one state machine, the world's side as a
 //! transport trait), the in-memory transport (`local`) and the conformance suite every
-//! transport passes (`testing`), with the latency histograms (`latency`) and process figures
+//! transport passes (`testing`), the cell buses across hosts (`relay`), with the latency histograms (`latency`) and process figures
 //! (`procstat`) the transports report. The pure core (`world`) depends on this crate and on
 //! nothing that touches iceoryx2; `cellbus` adds the iceoryx2 transport and re-exports all of
 //! it.
@@ -13,6 +13,7 @@ pub mod latency;
 pub mod local;
 pub mod msg;
 pub mod procstat;
+pub mod relay;
 pub mod schedule;
 #[doc(hidden)]
 pub mod testing;

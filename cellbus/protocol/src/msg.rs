@@ -10,7 +10,7 @@ use crate::ids::RobotId;
 
 /// World -> one robot, once per control tick: the robot's own localisation and the fluid
 /// velocity it measures at its own position. Nothing about any other robot.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Sample {
     pub robot: RobotId,
     /// The control tick it belongs to.
@@ -24,7 +24,7 @@ pub struct Sample {
 }
 
 /// Robot -> the peers of its cell, once per auction round: its claim in the ranking.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Bid {
     pub robot: RobotId,
     /// The cell the robot is in when it bids; the bid is for this cell's auction.
@@ -40,7 +40,7 @@ pub struct Bid {
 /// What a robot's controller is doing; carried in each command for the record and plots.
 /// The discriminants are the wire values (`ipc::wire`).
 #[repr(u32)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
 pub enum Mode {
     /// A passive drifter: never actuates.
     Passive = 0,
@@ -81,7 +81,7 @@ impl Mode {
 
 /// Robot -> world, once per control tick: the control velocity to hold over the next control
 /// period.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Command {
     pub robot: RobotId,
     /// The control tick it answers.

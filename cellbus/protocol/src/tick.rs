@@ -33,7 +33,7 @@ use crate::schedule::Schedule;
 pub const PROTOCOL_VERSION: u32 = 3;
 
 /// World -> robot.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum ToRobot {
     /// Your sample for its tick: step and answer with a command.
     Sample(Sample),
@@ -46,7 +46,7 @@ pub enum ToRobot {
 }
 
 /// Robot -> world.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum ToWorld {
     /// The robot is connected and waits for its first sample.
     Hello { robot: RobotId, version: u32 },

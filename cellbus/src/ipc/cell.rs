@@ -99,6 +99,81 @@ fn set_publisher(set: &SetFactory, robots: usize) -> Result<Publisher<Srv, [Bid]
         .create()
 }
 
+/// Publish `out` as round `round`'s set of `cell` through the role in `role`, and notify the
+/// members. Should members still hold every set of the pool (see `SET_SAMPLES`), the role's
+/// publisher is renewed: a new one has a new pool and connects to every member as it is made,
+/// and the sets members hold stay mapped for them. The old publisher goes first (the service
+/// admits one); `role` is None afterwards only if the new one cannot be made.
+fn send_set(role: &mut Option<Auctioneer>, set: &SetFactory, cell: CellId, round: u64, out: &[Bid]) -> Result<(), CellError> {
+    let svc = names::cell_set(cell);
+    let lost = || CellError { service: svc.clone(), action: "the role was lost while renewing the set publisher".into(), source: None };
+    let a = role.as_mut().ok_or_else(lost)?;
+    let sample = match a.set_out.loan_slice_uninit(out.len()) {
+        Ok(sample) => sample,
+        Err(LoanError::OutOfMemory) => {
+            tracing::warn!(cell = cell.0, round, "members hold every set of the pool; renewing the set publisher");
+            if let Some(Auctioneer { set_out, set_ready, bids_in, set_len }) = role.take() {
+                drop(set_out);
+                let set_out = set_publisher(set, set_len).map_err(fail(&svc, "cannot create the publisher"))?;
+                *role = Some(Auctioneer { set_out, set_ready, bids_in, set_len });
+            }
+            let a = role.as_mut().ok_or_else(lost)?;
+            a.set_out.loan_slice_uninit(out.len()).map_err(fail(&svc, format!("cannot loan {} bids", out.len())))?
+        }
+        Err(x) => return Err(fail(&svc, format!("cannot loan {} bids", out.len()))(x)),
+    };
+    sample.write_from_slice(out).send().map_err(fail(&svc, "cannot send"))?;
+    if let Some(a) = role.as_ref() {
+        a.set_ready.notify().map_err(fail(&names::cell_set_ready(cell), "cannot notify"))?;
+    }
+    Ok(())
+}
+
+/// Every cell's auctioneer role, held for the run by a host's gateway in a run across
+/// machines, where a cell's members may be on several hosts. The robots on this host find
+/// the role taken, as they would a cell-mate's, and publish their bids to it; the gateway
+/// gathers them (`drain`), the world's side merges every host's bids into each cell's set,
+/// and each host's gateway publishes that same set to its members (`publish`). Made before
+/// any robot joins a bus, so no robot ever holds a role.
+pub struct CellGateway {
+    cells: Vec<(SetFactory, Option<Auctioneer>)>,
+}
+
+impl std::fmt::Debug for CellGateway {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CellGateway").field("cells", &self.cells.len()).finish()
+    }
+}
+
+impl CellGateway {
+    /// Every bid published to this host's roles since the last call, cell by cell, each
+    /// cell's in the order they came.
+    pub fn drain(&mut self, out: &mut Vec<crate::msg::Bid>) -> Result<(), CellError> {
+        for (c, (_, role)) in self.cells.iter_mut().enumerate() {
+            let Some(a) = role.as_mut() else { continue };
+            while let Some(sample) = a.bids_in.receive().map_err(fail(&names::cell_bids(CellId(c as u32)), "cannot receive"))? {
+                let bid = *sample.payload();
+                // A robot id beyond the swarm (only a rogue sends one) would not fit a set.
+                if bid.cell == c as u32 && (bid.robot as usize) < a.set_len {
+                    out.push(bid.bid());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Publish `bids` (round `round`'s set of `cell`, sorted by robot id) to this host's
+    /// members of `cell`.
+    pub fn publish(&mut self, cell: CellId, round: u64, bids: &[crate::msg::Bid]) -> Result<(), CellError> {
+        let Some((set, role)) = self.cells.get_mut(cell.index()) else {
+            return Err(CellError { service: names::cell_set(cell), action: "no such cell".into(), source: None });
+        };
+        let sent_ns = super::run::now_ns();
+        let wire: Vec<Bid> = bids.iter().map(|b| Bid::new(b, sent_ns)).collect();
+        send_set(role, set, cell, round, &wire)
+    }
+}
+
 /// How to reach a cell's bus; sized for a swarm of `robots`, since every robot may crowd into
 /// one cell.
 #[derive(Debug, Clone, Copy)]
@@ -227,6 +302,38 @@ impl CellBus {
         Ok(CellServices { _held: held })
     }
 
+    /// Take every cell's auctioneer role for a host's gateway (`CellGateway`). Fails, naming
+    /// the cell, where a role is taken already.
+    pub fn gateway(&self, node: &Node<Srv>, cells: u32) -> Result<CellGateway, CellError> {
+        let mut held = Vec::with_capacity(cells as usize);
+        for c in 0..cells {
+            let cell = CellId(c);
+            let taken = |what: &str| CellError {
+                service: what.to_string(),
+                action: "another process holds the cell's auctioneer role: a gateway must take every role before any robot joins".into(),
+                source: None,
+            };
+            let bids_in = match self.bids(node, cell)?.subscriber_builder().create() {
+                Ok(s) => s,
+                Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers) => return Err(taken(&names::cell_bids(cell))),
+                Err(x) => return Err(fail(&names::cell_bids(cell), "cannot create the subscriber")(x)),
+            };
+            let set = self.set(node, cell)?;
+            let set_out = match set_publisher(&set, self.robots) {
+                Ok(p) => p,
+                Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => return Err(taken(&names::cell_set(cell))),
+                Err(e) => return Err(fail(&names::cell_set(cell), "cannot create the publisher")(e)),
+            };
+            let set_ready = self
+                .set_ready(node, cell)?
+                .notifier_builder()
+                .create()
+                .map_err(fail(&names::cell_set_ready(cell), "cannot create the notifier"))?;
+            held.push((set, Some(Auctioneer { set_out, set_ready, bids_in, set_len: self.robots })));
+        }
+        Ok(CellGateway { cells: held })
+    }
+
     /// Join `cell`'s bus as a member: subscriber of sets and listener of set-ready. Its bid
     /// publisher comes with `claim` (or the first `publish`), once the role is settled.
     pub fn join(&self, node: &Node<Srv>, cell: CellId) -> Result<Membership, CellError> {
@@ -301,17 +408,6 @@ impl Membership {
         Ok(self.bids_out.get_or_init(|| p))
     }
 
-    /// Replace the auctioneer's set publisher by a new one, with a new pool. The old one goes
-    /// first: the service admits one publisher.
-    fn renew_set_publisher(&mut self) -> Result<(), CellError> {
-        if let Some(Auctioneer { set_out, set_ready, bids_in, set_len }) = self.auctioneer.take() {
-            drop(set_out);
-            let set_out = set_publisher(&self.set, set_len).map_err(fail(&names::cell_set(self.cell), "cannot create the publisher"))?;
-            self.auctioneer = Some(Auctioneer { set_out, set_ready, bids_in, set_len });
-        }
-        Ok(())
-    }
-
     /// Publish this robot's bid; returns how many auctioneers it reached (1 when all is well).
     pub fn publish(&self, bid: &Bid) -> Result<usize, CellError> {
         self.bids_out()?.send_copy(*bid).map_err(fail(&names::cell_bids(self.cell), "cannot send"))
@@ -333,29 +429,7 @@ impl Membership {
             }
             out.sort_by_key(|b| b.robot);
             out.dedup_by_key(|b| b.robot);
-            let svc = names::cell_set(cell);
-            let sample = match a.set_out.loan_slice_uninit(out.len()) {
-                Ok(sample) => sample,
-                // Members still hold every set of the pool (see `SET_SAMPLES`). A new publisher
-                // has a new pool and connects to every member as it is made; the sets members
-                // hold stay mapped for them.
-                Err(LoanError::OutOfMemory) => {
-                    tracing::warn!(cell = cell.0, round, "members hold every set of the pool; renewing the set publisher");
-                    self.renew_set_publisher()?;
-                    let lost = || CellError {
-                        service: svc.clone(),
-                        action: "the role was lost while renewing the set publisher".into(),
-                        source: None,
-                    };
-                    let a = self.auctioneer.as_ref().ok_or_else(lost)?;
-                    a.set_out.loan_slice_uninit(out.len()).map_err(fail(&svc, format!("cannot loan {} bids", out.len())))?
-                }
-                Err(x) => return Err(fail(&svc, format!("cannot loan {} bids", out.len()))(x)),
-            };
-            sample.write_from_slice(out).send().map_err(fail(&svc, "cannot send"))?;
-            if let Some(a) = &self.auctioneer {
-                a.set_ready.notify().map_err(fail(&names::cell_set_ready(cell), "cannot notify"))?;
-            }
+            send_set(&mut self.auctioneer, &self.set, cell, round, out)?;
             return Ok(true);
         }
         let svc = names::cell_set(cell);
@@ -500,6 +574,34 @@ mod tests {
         assert!(!a.is_auctioneer());
         drop(leftover);
         assert!(bus.claim(&mut a).expect("claim"), "the role is free once the publisher is gone");
+    }
+
+    #[test]
+    fn a_gateway_holds_every_role_takes_every_bid_and_publishes_the_sets_it_is_given() {
+        let ns = scratch("gate", 8, 2);
+        let node = crate::ipc::link::node(&ns.0, "n").expect("node");
+        let bus = CellBus::new(8);
+        let _services = bus.create_services(&node, 2).expect("services");
+        let mut gateway = bus.gateway(&node, 2).expect("every role");
+        let e = bus.gateway(&node, 2).expect_err("the roles are taken");
+        assert!(e.to_string().contains("auctioneer role"), "{e}");
+        let mut a = bus.join(&node, CellId(1)).expect("join");
+        assert!(!bus.claim(&mut a).expect("claim"), "a member never holds a role the gateway holds");
+        assert_eq!(a.publish(&bid(3, 5)).expect("bid"), 1, "the bid reaches the gateway");
+        let mut drained = Vec::new();
+        gateway.drain(&mut drained).expect("drain");
+        // `bid` says cell 0; a bid for another cell than its bus's is no bid of that cell.
+        assert!(drained.is_empty(), "{drained:?}");
+        let mut own = bid(3, 5);
+        own.cell = 1;
+        a.publish(&own).expect("bid");
+        gateway.drain(&mut drained).expect("drain");
+        assert_eq!(drained, vec![own.bid()]);
+        let set = [own.bid(), Bid { robot: 6, ..own }.bid()];
+        gateway.publish(CellId(1), 5, &set).expect("publish");
+        let mut got = Vec::new();
+        assert!(a.round_set(5, Instant::now() + Duration::from_secs(5), &mut got).expect("set"));
+        assert_eq!(got.iter().map(Bid::bid).collect::<Vec<_>>(), set.to_vec(), "the member gets the set as given");
     }
 
     #[test]

@@ -45,6 +45,7 @@ use super::wire::{DownWire, ToRobotWire as ToRobot, ToWorldKind, ToWorldWire as 
 use crate::ids::RobotId;
 use crate::latency::{Hop, WorldHops};
 use crate::protocol::{self, Gone, TransportError, WorldTransport};
+use crate::relay::{BidRelay, RoundSet};
 
 type Srv = ipc::Service;
 /// The one key of every link blackboard.
@@ -171,8 +172,15 @@ fn world_up(node: &Node<Srv>, robot: RobotId, incarnation: u32) -> Result<UpRead
 }
 
 /// The world's end: every robot's two blackboards, the cell services, and the tick clock.
+/// It serves robots `first..first + count` (all robots of the run, or on a machine of a run
+/// across several, that host's share); its slices (`waiting`, `answered`, `taken`) have one
+/// entry per robot it serves, robot `first + i` at `i`.
 pub struct WorldLink {
     _cells: super::cell::CellServices,
+    /// The first robot served.
+    first: u32,
+    /// Holds every cell's auctioneer role, where the cells' bids cross to other hosts.
+    gateway: Option<super::cell::CellGateway>,
     node: Node<Srv>,
     /// Opens the robots' `up` blackboards: its configuration waits only briefly for a
     /// blackboard still being made (see `OPEN_WAIT`).
@@ -237,25 +245,45 @@ impl WorldLink {
     /// nodes and `up` blackboards while the world still makes the rest. The clock expects all
     /// N hellos.
     pub fn create(ns: &RunNamespace, started: impl FnOnce()) -> Result<WorldLink, LinkError> {
+        WorldLink::create_for(ns, 0..ns.robots, false, started)
+    }
+
+    /// `create` for robots `robots` of the run only (a host's share of a run across
+    /// machines). With `gateway`, the link also holds every cell's auctioneer role
+    /// (`CellGateway`), before any robot can bid: the robots' bids come to it and it
+    /// publishes the sets it is given (`BidRelay`), so that a cell whose members are on
+    /// several hosts has one bid set.
+    pub fn create_for(
+        ns: &RunNamespace,
+        robots: std::ops::Range<u32>,
+        gateway: bool,
+        started: impl FnOnce(),
+    ) -> Result<WorldLink, LinkError> {
+        let robots = robots.start.min(robots.end)..robots.end;
         let path = clock_path(ns);
         let clock = TickClock::create(&path)
             .map_err(|e| LinkError::Setup { what: format!("cannot create the tick clock `{}`", path.display()), source: Box::new(e) })?;
-        clock.expect(ns.robots);
+        clock.expect(robots.len() as u32);
         let node = node(ns, names::world_node())?;
         let opener = node_with(ns, &format!("{}-opener", names::world_node()), OPEN_WAIT)?;
         started();
-        let n = ns.robots as usize;
+        let n = robots.len();
         let mut boards = Vec::with_capacity(n);
         let mut down = Vec::with_capacity(n);
-        for r in 0..ns.robots {
+        for r in robots.clone() {
             let (board, entry) = world_down(&node, RobotId(r))?;
             boards.push(board);
             down.push(entry);
-            clock.made(r + 1, ns.robots);
+            clock.made(r + 1, robots.end);
         }
-        let cells = super::cell::CellBus::new(ns.robots).create_services(&node, ns.cells)?;
+        // No robot joins a bus before its first sample, which comes after this returns.
+        let bus = super::cell::CellBus::new(ns.robots);
+        let cells = bus.create_services(&node, ns.cells)?;
+        let gateway = if gateway { Some(bus.gateway(&node, ns.cells)?) } else { None };
         Ok(WorldLink {
             _cells: cells,
+            first: robots.start,
+            gateway,
             node,
             opener,
             boards,
@@ -343,7 +371,7 @@ impl WorldLink {
                 *w = false;
                 dead += 1;
                 self.pids[id] = 0;
-                self.gone.push((RobotId(id as u32), Instant::now()));
+                self.gone.push((self.id(id), Instant::now()));
             }
         }
         dead
@@ -353,7 +381,7 @@ impl WorldLink {
     /// if its process is gone it is kept for `take_gone`. (A robot is only awaited once it
     /// has asked; this finds one that vanished without asking again.)
     pub fn check_silent(&mut self, robot: RobotId) {
-        let id = robot.index();
+        let Some(id) = self.slot(robot) else { return };
         if self.held[id].is_none() && self.pids[id] != 0 && !process_running(self.pids[id]) {
             self.pids[id] = 0;
             self.gone.push((robot, Instant::now()));
@@ -389,9 +417,9 @@ impl WorldLink {
         // process that makes the old number's board once it is gone reads the new number
         // after it (`current_incarnation`).
         for i in self.cleaned..self.gone.len() {
-            let robot = self.gone[i].0;
-            self.up[robot.index()] = None;
-            self.renew(robot);
+            let Some(id) = self.slot(self.gone[i].0) else { continue };
+            self.up[id] = None;
+            self.renew(id);
         }
         let state = self.node.try_cleanup_dead_nodes();
         self.cleaned = self.gone.len();
@@ -400,8 +428,7 @@ impl WorldLink {
 
     /// Expect the `up` blackboard of robot `robot`'s next process (its old one is dropped by
     /// now), and say its number in the robot's `down` blackboard, where that process looks first (`open_arrived` opens it).
-    fn renew(&mut self, robot: RobotId) {
-        let id = robot.index();
+    fn renew(&mut self, id: usize) {
         let next = self.incarnation[id].wrapping_add(1);
         self.incarnation[id] = next;
         self.taken[id] = 0;
@@ -415,7 +442,7 @@ impl WorldLink {
         use iceoryx2::service::port_factory::PortFactory as _;
         for (id, up) in self.up.iter_mut().enumerate() {
             if up.is_none() && self.boards[id].dynamic_config().number_of_readers() > 0 {
-                *up = world_up(&self.opener, RobotId(id as u32), self.incarnation[id]).ok();
+                *up = world_up(&self.opener, RobotId(self.first + id as u32), self.incarnation[id]).ok();
             }
         }
     }
@@ -440,7 +467,7 @@ impl WorldLink {
             if message.kind() == Some(ToWorldKind::Command) {
                 self.command_hop.record(now_ns().saturating_sub(message.command.sent_ns));
             }
-            let accepted = on(RobotId(id as u32), message.message().as_ref());
+            let accepted = on(RobotId(self.first + id as u32), message.message().as_ref());
             self.held[id] = Some(message);
             if waiting[id] {
                 waiting[id] = false;
@@ -454,7 +481,22 @@ impl WorldLink {
 
     /// Whether robot `robot` has a request waiting for an answer.
     pub fn holds(&self, robot: RobotId) -> bool {
-        self.held.get(robot.index()).is_some_and(Option::is_some)
+        self.slot(robot).is_some_and(|i| self.held[i].is_some())
+    }
+
+    /// The robots this link serves.
+    pub fn robots(&self) -> std::ops::Range<u32> {
+        self.first..self.first + self.down.len() as u32
+    }
+
+    /// Where robot `robot` is in this link's slices, if it serves it.
+    fn slot(&self, robot: RobotId) -> Option<usize> {
+        robot.0.checked_sub(self.first).map(|i| i as usize).filter(|&i| i < self.down.len())
+    }
+
+    /// The robot at `i` of this link's slices.
+    fn id(&self, i: usize) -> RobotId {
+        RobotId(self.first + i as u32)
     }
 
     /// Answer held requests, then wake every robot: `answer(robot, request)` gives the answer,
@@ -467,7 +509,7 @@ impl WorldLink {
     ) -> Result<usize, LinkError> {
         self.answers.clear();
         for (i, slot) in self.held.iter().enumerate() {
-            let robot = RobotId(i as u32);
+            let robot = RobotId(self.first + i as u32);
             let message = slot.as_ref().and_then(|request| answer(robot, request.message().as_ref()));
             self.answers.push(message.map(|m| ToRobot::new(robot, &m, now_ns())));
         }
@@ -514,13 +556,16 @@ impl WorldTransport for WorldLink {
         taken: &mut [Option<A>],
         accept: F,
     ) -> Result<usize, TransportError> {
-        let on = &mut |robot: RobotId, m: Option<&protocol::ToWorld>| match (accept(robot, m), taken.get_mut(robot.index())) {
-            (Some(a), Some(slot)) => {
-                *slot = Some(a);
-                true
-            }
-            (a, _) => a.is_some(),
-        };
+        let first = self.first as usize;
+        let on =
+            &mut |robot: RobotId, m: Option<&protocol::ToWorld>| match (accept(robot, m), taken.get_mut(robot.index().wrapping_sub(first)))
+            {
+                (Some(a), Some(slot)) => {
+                    *slot = Some(a);
+                    true
+                }
+                (a, _) => a.is_some(),
+            };
         WorldLink::collect(self, waiting, missing, deadline, stop, waiting_still, on).map_err(failed)
     }
 
@@ -543,6 +588,27 @@ impl WorldTransport for WorldLink {
     fn measured(&mut self, hops: &mut WorldHops) {
         hops.command.merge(&self.command_hop);
         self.command_hop = Hop::default();
+    }
+}
+
+/// The link's gateway: what its robots bid, and the sets for them (a link made with
+/// `gateway`; without one it has nothing to drain and refuses to publish).
+impl BidRelay for WorldLink {
+    fn drain_bids(&mut self, out: &mut Vec<crate::msg::Bid>) -> Result<(), TransportError> {
+        match self.gateway.as_mut() {
+            Some(g) => g.drain(out).map_err(|e| TransportError::Failed(Box::new(e))),
+            None => Ok(()),
+        }
+    }
+
+    fn publish_sets(&mut self, sets: &[RoundSet]) -> Result<(), TransportError> {
+        let Some(g) = self.gateway.as_mut() else {
+            return Err(TransportError::Failed("this world link holds no cell roles: make it with a gateway to publish sets".into()));
+        };
+        for set in sets {
+            g.publish(set.cell, set.round, &set.bids).map_err(|e| TransportError::Failed(Box::new(e)))?;
+        }
+        Ok(())
     }
 }
 

@@ -1,0 +1,378 @@
+//! The world's side of a run across machines: one `WorldTransport` over the robots of this
+//! machine (a local transport, with its own gateway for the cell buses) and those of the
+//! extra hosts (reached through a `WorldCarrier`), so the one world driver runs a swarm that
+//! spans machines as it runs one on a single machine.
+//!
+//! For an extra host the world's side keeps what its gateway holds: each robot's request, as
+//! the host's last `Up::Collected` said. A phase's answers go to a host in one
+//! `Down::Answer`; a `collect` sends each host with awaited robots one `Down::Collect` with
+//! the time left to the deadline, waits for this machine's robots, then for each host's
+//! `Up::Collected` (up to the deadline and `grace` beyond, for the way back). A reply that
+//! comes later still counts: its messages are held and judged at the next `collect`, as a
+//! late message on one machine is. After a tick (`end_tick`) the bids of every host make
+//! each cell's set (`relay::round_sets`); this machine's gateway publishes them at once, the
+//! extra hosts' get them with the next tick's answers.
+
+use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use protocol::RobotId;
+use protocol::msg::Bid;
+use protocol::relay::{BidRelay, RoundSet, round_sets};
+use protocol::tick::{Gone, ToRobot, ToWorld, TransportError, WorldTransport};
+
+use crate::carrier::WorldCarrier;
+use crate::placement::Placement;
+use crate::wire::{self, Down, Up};
+
+/// How long past a phase's deadline the world's side still waits for a host's reply by
+/// default (`Split::grace`): the way back over the network.
+pub const GRACE: Duration = Duration::from_millis(200);
+
+/// How often a wait for the hosts looks up (stop flag, heartbeat).
+const SLICE: Duration = Duration::from_millis(50);
+
+/// The world's side of a run over several hosts.
+#[derive(Debug)]
+pub struct Split<L, C> {
+    local: L,
+    /// This machine's robots: `0..local_len`.
+    local_len: usize,
+    /// Each extra host's robots, host k at k - 1.
+    hosts: Vec<Range<u32>>,
+    carrier: C,
+    /// Each robot's request as its host's gateway holds it (extra hosts' robots only; None
+    /// when not held, `Some(None)` for a message that is none of the protocol).
+    held: Vec<Option<Option<ToWorld>>>,
+    /// Extra hosts' robots found gone, not yet taken.
+    gone: Vec<Gone>,
+    /// The extra hosts' bids since the last tick's end.
+    bids: Vec<Bid>,
+    /// The sets for the extra hosts, sent with the next answers.
+    sets: Vec<RoundSet>,
+    /// The number of the latest `Down::Collect`.
+    phase: u64,
+    grace: Duration,
+    /// A failure in `end_tick` (which cannot return one), returned by the next call.
+    failed: Option<TransportError>,
+    ended: bool,
+}
+
+fn carried(e: impl std::error::Error + Send + Sync + 'static) -> TransportError {
+    TransportError::Failed(Box::new(e))
+}
+
+impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
+    /// The transport for the robots of `placement`: `local` serves this machine's (robots
+    /// `placement.robots_on(0)`, which start at 0), `carrier` reaches the others.
+    pub fn new(local: L, placement: &Placement, carrier: C) -> Split<L, C> {
+        let n = (0..placement.hosts()).map(|h| placement.robots_on(h).end).max().unwrap_or(0) as usize;
+        Split {
+            local,
+            local_len: placement.robots_on(0).len(),
+            hosts: (1..placement.hosts()).map(|h| placement.robots_on(h)).collect(),
+            carrier,
+            held: vec![None; n],
+            gone: Vec::new(),
+            bids: Vec::new(),
+            sets: Vec::new(),
+            phase: 0,
+            grace: GRACE,
+            failed: None,
+            ended: false,
+        }
+    }
+
+    /// Wait this long past a deadline for a host's reply.
+    pub fn grace(mut self, grace: Duration) -> Self {
+        self.grace = grace;
+        self
+    }
+
+    /// The transport of this machine's robots.
+    pub fn local(&mut self) -> &mut L {
+        &mut self.local
+    }
+
+    /// Tell every extra host the run is over. (A host whose world's side vanished without
+    /// it ends too: its control session says so.)
+    pub fn finish(&mut self) -> Result<(), TransportError> {
+        if self.ended {
+            return Ok(());
+        }
+        self.ended = true;
+        let bytes = wire::encode(&Down::End);
+        for host in 1..=self.hosts.len() {
+            self.carrier.send(host, bytes.clone()).map_err(carried)?;
+        }
+        Ok(())
+    }
+
+    fn check(&mut self) -> Result<(), TransportError> {
+        self.failed.take().map_or(Ok(()), Err)
+    }
+
+    /// Take one host's reply: its messages judged by `accept` (held either way), its gone
+    /// robots and its bids. Returns the reply's phase.
+    fn take<A, G: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(
+        &mut self,
+        up: Up,
+        waiting: &mut [bool],
+        taken: &mut [Option<A>],
+        tally: &mut (usize, usize),
+        accept: &G,
+        came: Instant,
+    ) -> u64 {
+        let Up::Collected { phase, messages, gone, bids } = up;
+        for (r, message) in messages {
+            let i = r as usize;
+            if i < self.local_len || i >= self.held.len() {
+                tracing::warn!(robot = r, "a host sent a message for a robot it does not run; ignored");
+                continue;
+            }
+            let a = accept(RobotId(r), message.as_ref());
+            let took = a.is_some();
+            if let (Some(a), Some(slot)) = (a, taken.get_mut(i)) {
+                *slot = Some(a);
+            }
+            self.held[i] = Some(message);
+            if waiting[i] {
+                waiting[i] = false;
+                tally.0 -= 1;
+                tally.1 += usize::from(!took);
+            }
+        }
+        for (r, ago_us) in gone {
+            let i = r as usize;
+            if i >= self.local_len && i < self.held.len() {
+                if waiting[i] {
+                    waiting[i] = false;
+                    tally.0 -= 1;
+                }
+                self.held[i] = None;
+                self.gone.push((RobotId(r), came.checked_sub(Duration::from_micros(ago_us)).unwrap_or(came)));
+            }
+        }
+        self.bids.extend(bids);
+        phase
+    }
+}
+
+impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, C> {
+    fn answer_all<F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync>(
+        &mut self,
+        answered: &mut [bool],
+        answer: F,
+    ) -> Result<usize, TransportError> {
+        self.check()?;
+        let mut count = self.local.answer_all(&mut answered[..self.local_len], &answer)?;
+        for h in 0..self.hosts.len() {
+            let mut answers = Vec::new();
+            for r in self.hosts[h].clone() {
+                let i = r as usize;
+                answered[i] = false;
+                let Some(request) = &self.held[i] else { continue };
+                if let Some(a) = answer(RobotId(r), request.as_ref()) {
+                    answers.push((r, a));
+                    self.held[i] = None;
+                    answered[i] = true;
+                }
+            }
+            count += answers.len();
+            let sets = self.sets.clone();
+            self.carrier.send(h + 1, wire::encode(&Down::Answer { sets, answers })).map_err(carried)?;
+        }
+        self.sets.clear();
+        Ok(count)
+    }
+
+    fn collect<A: Send, F: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync>(
+        &mut self,
+        waiting: &mut [bool],
+        _missing: usize,
+        deadline: Instant,
+        stop: &AtomicBool,
+        waiting_still: &mut dyn FnMut(),
+        taken: &mut [Option<A>],
+        accept: F,
+    ) -> Result<usize, TransportError> {
+        self.check()?;
+        self.phase += 1;
+        let phase = self.phase;
+        let within_us = deadline.saturating_duration_since(Instant::now()).as_micros().min(u128::from(u64::MAX)) as u64;
+        // (awaited and not yet heard from, heard from but not taken) among the extra hosts'.
+        let mut tally = (0usize, 0usize);
+        let mut pending = vec![false; self.hosts.len()];
+        for (h, robots) in self.hosts.iter().enumerate() {
+            let awaited: Vec<u32> = robots.clone().filter(|&r| waiting[r as usize]).collect();
+            if awaited.is_empty() {
+                continue;
+            }
+            tally.0 += awaited.len();
+            pending[h] = true;
+            self.carrier.send(h + 1, wire::encode(&Down::Collect { phase, waiting: awaited, within_us })).map_err(carried)?;
+        }
+        let local_missing = waiting[..self.local_len].iter().filter(|w| **w).count();
+        let local = self.local.collect(
+            &mut waiting[..self.local_len],
+            local_missing,
+            deadline,
+            stop,
+            waiting_still,
+            &mut taken[..self.local_len],
+            &accept,
+        )?;
+        let until = deadline + self.grace;
+        loop {
+            // Replies that are in already are taken, also once every host has answered.
+            let now = Instant::now();
+            let wait = if pending.contains(&true) && now < until { (until - now).min(SLICE) } else { Duration::ZERO };
+            match self.carrier.recv(wait).map_err(carried)? {
+                Some((host, bytes)) => {
+                    let up: Up = wire::decode(&bytes).map_err(carried)?;
+                    let replied = self.take(up, waiting, taken, &mut tally, &accept, Instant::now());
+                    if replied == phase
+                        && let Some(p) = host.checked_sub(1).and_then(|h| pending.get_mut(h))
+                    {
+                        *p = false;
+                    }
+                }
+                None if wait.is_zero() => break,
+                None => {}
+            }
+            if stop.load(Ordering::Relaxed) {
+                return Err(TransportError::Stopped);
+            }
+            waiting_still();
+        }
+        Ok(local + tally.0 + tally.1)
+    }
+
+    fn holds(&self, robot: RobotId) -> bool {
+        let i = robot.index();
+        if i < self.local_len { self.local.holds(robot) } else { self.held.get(i).is_some_and(Option::is_some) }
+    }
+
+    fn check_silent(&mut self, robot: RobotId) {
+        // An extra host's gateway checks its silent robots itself, at the end of each phase.
+        if robot.index() < self.local_len {
+            self.local.check_silent(robot);
+        }
+    }
+
+    fn gone_pending(&self) -> usize {
+        self.local.gone_pending() + self.gone.len()
+    }
+
+    fn take_gone(&mut self) -> Vec<Gone> {
+        let mut gone = self.local.take_gone();
+        gone.append(&mut self.gone);
+        gone.sort_by_key(|g| g.1);
+        gone
+    }
+
+    fn end_tick(&mut self) {
+        self.local.end_tick();
+        let mut bids = Vec::new();
+        if let Err(e) = self.local.drain_bids(&mut bids) {
+            self.failed = Some(e);
+            return;
+        }
+        bids.append(&mut self.bids);
+        if bids.is_empty() {
+            return;
+        }
+        let sets = round_sets(&bids);
+        if let Err(e) = self.local.publish_sets(&sets) {
+            self.failed = Some(e);
+        }
+        self.sets = sets;
+    }
+
+    fn measured(&mut self, hops: &mut protocol::latency::WorldHops) {
+        self.local.measured(hops);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::AtomicBool;
+    use std::time::Duration;
+
+    use cellbus::ipc::robot::{Cells, End, Waits, run};
+    use cellbus::ipc::{CellBus, RobotLink, RunNamespace, WorldLink};
+    use cellbus::testing::{self, Log, ROBOTS};
+
+    use super::*;
+    use crate::carrier::memory;
+    use crate::placement::HostShare;
+    use crate::serve::{Served, serve};
+
+    /// A host's namespace, removed on drop (also when the test fails).
+    struct Scratch(RunNamespace);
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let _ = self.0.remove();
+        }
+    }
+
+    fn scratch(tag: &str) -> Scratch {
+        let ns = RunNamespace::new(&format!("hst{}{tag}", std::process::id()), ROBOTS, 2);
+        let _ = ns.remove();
+        ns.create_root().expect("root");
+        Scratch(ns)
+    }
+
+    #[test]
+    fn a_swarm_split_over_two_hosts_passes_the_conformance_suite_with_cells_spanning_both() {
+        // Robots 0..3 here and 3..6 on the other host: each cell (even ids, odd ids) has
+        // members on both, so every bid set is made of both hosts' bids.
+        let placement = Placement::of(ROBOTS, &["tcp/127.0.0.1:7447=3".parse::<HostShare>().expect("share")]).expect("placement");
+        let (here, there) = (scratch("a"), scratch("b"));
+        let (world_end, mut host_ends) = memory(1);
+        let mut host_end = host_ends.remove(0);
+        let local = WorldLink::create_for(&here.0, placement.robots_on(0), true, || {}).expect("this machine's link");
+        let log = Log::default();
+        let stop = AtomicBool::new(false);
+        let (played, served, ends) = std::thread::scope(|scope| {
+            let other = placement.robots_on(1);
+            let (stop_ref, there_ns) = (&stop, &there.0);
+            // The robots start once both links exist, as a host daemon starts them.
+            let (made, ready) = std::sync::mpsc::channel();
+            let gateway = scope.spawn(move || {
+                let mut link = WorldLink::create_for(there_ns, other.clone(), true, || {}).expect("the other host's link");
+                let _ = made.send(());
+                serve(&mut link, other, &mut host_end, stop_ref, &mut || !stop_ref.load(Ordering::Relaxed)).map_err(|e| e.to_string())
+            });
+            ready.recv_timeout(Duration::from_secs(20)).expect("the other host's link is made");
+            let robots: Vec<_> = (0..ROBOTS)
+                .map(|r| {
+                    let ns = if placement.host_of(RobotId(r)) == Some(0) { &here.0 } else { &there.0 };
+                    let (log, stop) = (&log, &stop);
+                    scope.spawn(move || {
+                        let mut link = RobotLink::open(ns, RobotId(r))?;
+                        let bus = CellBus::new(ROBOTS);
+                        let mut side = testing::side(r, log);
+                        let waits = Waits { patience: Duration::from_millis(200), set_wait: Duration::from_secs(10) };
+                        let map = testing::map();
+                        run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &|| true, None)
+                    })
+                })
+                .collect();
+            let mut world = Split::new(local, &placement, world_end);
+            let played = testing::play(&mut world, &log, Duration::from_secs(20));
+            let finished = world.finish();
+            if played.is_err() || finished.is_err() {
+                stop.store(true, Ordering::Relaxed);
+            }
+            let ends: Vec<_> = robots.into_iter().map(|t| t.join().expect("robot thread").map_err(|e| e.to_string())).collect();
+            let served = gateway.join().expect("gateway thread");
+            (played, served, ends)
+        });
+        played.unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(served, Ok(Served::Ended), "the other host's gateway ends when the run does");
+        assert!(ends.iter().all(|e| matches!(e, Ok(End::Stopped))), "every robot ends at Stop: {ends:?}");
+    }
+}
