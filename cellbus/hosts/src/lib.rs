@@ -9,10 +9,16 @@
 
 pub mod carrier;
 pub mod endpoint;
+#[cfg(feature = "multi-host")]
+pub mod offer;
 pub mod placement;
 pub mod serve;
+#[cfg(feature = "multi-host")]
+pub mod session;
 pub mod split;
 pub mod wire;
+#[cfg(feature = "multi-host")]
+pub mod zenoh_carrier;
 
 pub use endpoint::{Endpoint, EndpointError, ListenError, Transport, check_listen};
 pub use placement::{HostShare, Placement, PlacementError};
