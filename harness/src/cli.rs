@@ -45,6 +45,9 @@ pub enum Command {
     /// Remove what dead runs (a harness that was SIGKILLed) left in /dev/shm; live runs are
     /// never touched.
     Clean(command::clean::Args),
+    /// The daemon of an extra machine in a run across machines (`harness run --host` on the
+    /// main one); needs the cargo feature `multi-host`.
+    Host(command::host::Args),
     /// Flow records: `synth-tank OUT` writes the synthetic stand-in for the paper's tank PIV
     /// record (SYNTHETIC, not measured) with a scenario that runs on it.
     Flow(command::flow::Args),

@@ -55,6 +55,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Clean(args) => command::clean::run(&args),
         cli::Command::Ftle(args) => command::ftle::run(&args),
         cli::Command::Flow(args) => command::flow::run(&args),
+        cli::Command::Host(args) => command::host::run(&args),
         cli::Command::Soak(args) => command::soak::run(&args),
         cli::Command::Profile(args) => command::profile::run(&args),
         cli::Command::Reproduce(args) => command::reproduce::run(&args),

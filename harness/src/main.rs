@@ -7,8 +7,7 @@ use clap::Parser;
 fn main() -> ExitCode {
     let cli = harness::Cli::parse();
     // Logs go to stderr; the level comes from GYRESWARM_LOG (default: warnings and errors).
-    let filter =
-        tracing_subscriber::EnvFilter::try_from_env("GYRESWARM_LOG").unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let filter = tracing_subscriber::EnvFilter::new(world_process::cli::log_filter());
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     match harness::run(cli) {
         Ok(code) => code,

@@ -113,6 +113,7 @@ pub fn measure(
             progress: launch::ProgressMode::Quiet,
             namespace: None,
             profile: true,
+            hosts: Vec::new(),
         };
         let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {

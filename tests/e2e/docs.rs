@@ -112,6 +112,7 @@ fn the_crates_are_layered_top_to_bottom_and_only_cellbus_uses_iceoryx2() {
             assert!(theirs < own, "`{name}` depends on `{dep}`, which is not below it");
         }
         assert!(name == "cellbus" || !deps.iter().any(|d| d == "iceoryx2"), "`{name}` uses iceoryx2 directly; only cellbus may");
+        assert!(name == "hosts" || !deps.iter().any(|d| d == "zenoh"), "`{name}` uses Zenoh directly; only hosts may");
     }
     assert!(graph["cellbus"].iter().any(|d| d == "iceoryx2"));
     // The robots never reach the flow model, and the world knows no robot code: nothing below

@@ -6,6 +6,8 @@ mod faults;
 mod ftle;
 mod golden;
 mod gridded;
+#[cfg(feature = "multi-host")]
+mod hosts;
 mod in_process;
 mod plot;
 mod profile;

@@ -13,7 +13,7 @@ use crate::session::OFFER_KEY;
 /// `Offer` or `Answer`.
 pub const HOST_PROTOCOL_VERSION: u32 = 1;
 
-/// What a harness offers a daemon.
+/// What a harness offers a daemon: a share of a run, and everything its robots need.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Offer {
     /// `HOST_PROTOCOL_VERSION` of the harness's build.
@@ -22,14 +22,39 @@ pub struct Offer {
     pub tick_protocol: u32,
     /// The run's id: every key of its traffic carries it.
     pub run: String,
-    /// How many robots the daemon is to run.
+    /// Which extra host the daemon is in the run (1..), as `Placement` numbers them.
+    pub host: usize,
+    /// The robots the daemon is to run: `first .. first + count`.
+    pub first: u32,
+    pub count: u32,
+    /// The run's robots N and cells (every cell bus is sized for N).
     pub robots: u32,
+    pub cells: u32,
+    /// What every robot process knows before the run (the agent's spec, JSON), as the
+    /// harness wrote it for its own robots; the daemon puts in its own namespace.
+    pub spec: String,
 }
 
 impl Offer {
-    /// An offer of run `run` with `robots` robots, from this build.
-    pub fn new(run: &str, robots: u32) -> Offer {
-        Offer { host_protocol: HOST_PROTOCOL_VERSION, tick_protocol: protocol::PROTOCOL_VERSION, run: run.to_string(), robots }
+    /// An offer from this build of robots `first .. first + count` of run `run` (N =
+    /// `robots` in `cells` cells) to extra host `host`, with the robots' spec `spec`.
+    pub fn new(run: &str, host: usize, robots: std::ops::Range<u32>, total: u32, cells: u32, spec: String) -> Offer {
+        Offer {
+            host_protocol: HOST_PROTOCOL_VERSION,
+            tick_protocol: protocol::PROTOCOL_VERSION,
+            run: run.to_string(),
+            host,
+            first: robots.start,
+            count: robots.len() as u32,
+            robots: total,
+            cells,
+            spec,
+        }
+    }
+
+    /// The robots offered.
+    pub fn share(&self) -> std::ops::Range<u32> {
+        self.first..self.first.saturating_add(self.count)
     }
 }
 
@@ -77,7 +102,7 @@ pub enum OfferError {
 /// Take offers on `session` from now on (until the returned queryable is dropped): each is
 /// answered with `decide(offer)`, after the version check (a mismatch is refused without
 /// asking `decide`); an offer this build cannot read is refused saying so.
-pub fn serve<F>(session: &Session, decide: F) -> Result<zenoh::query::Queryable<()>, zenoh::Error>
+pub fn serve<F>(session: &Session, decide: F) -> Result<Serving, zenoh::Error>
 where
     F: Fn(&Offer) -> Answer + Send + Sync + 'static,
 {
@@ -101,7 +126,12 @@ where
             }
         })
         .wait()
+        .map(Serving)
 }
+
+/// A daemon taking offers, until dropped.
+#[derive(Debug)]
+pub struct Serving(#[allow(dead_code)] zenoh::query::Queryable<()>);
 
 /// Offer `offer` to the daemon `session` is connected to and wait up to `patience` for its
 /// answer. A daemon that is just starting is asked again every 100 ms until then.
@@ -147,20 +177,21 @@ mod tests {
     fn a_daemon_answers_offers_of_its_own_build_and_refuses_other_versions_naming_both() {
         let (daemon, harness) = pair();
         let _serving = serve(&daemon, |offer| {
-            if offer.robots <= 100 {
+            if offer.count <= 100 {
                 Answer::Accepted
             } else {
-                Answer::Refused { reason: format!("{} robots is more than 100", offer.robots) }
+                Answer::Refused { reason: format!("{} robots is more than 100", offer.count) }
             }
         })
         .expect("serve");
         let patience = Duration::from_secs(10);
-        make(&harness, &Offer::new("run-a", 40), patience).expect("accepted");
-        match make(&harness, &Offer::new("run-a", 400), patience) {
+        let offer = |count: u32| Offer::new("run-a", 1, 10..10 + count, 500, 16, "{}".into());
+        make(&harness, &offer(40), patience).expect("accepted");
+        match make(&harness, &offer(400), patience) {
             Err(OfferError::Refused { reason }) => assert!(reason.contains("400 robots"), "{reason}"),
             other => panic!("expected a refusal, got {other:?}"),
         }
-        let other_build = Offer { host_protocol: HOST_PROTOCOL_VERSION + 1, ..Offer::new("run-a", 40) };
+        let other_build = Offer { host_protocol: HOST_PROTOCOL_VERSION + 1, ..offer(40) };
         match make(&harness, &other_build, patience) {
             Err(OfferError::Refused { reason }) => {
                 let both = format!(
@@ -177,7 +208,7 @@ mod tests {
     #[test]
     fn an_offer_nobody_takes_ends_after_its_patience_saying_where_to_look() {
         let lonely = session::open(&[], &[]).expect("a session of its own");
-        let e = make(&lonely, &Offer::new("run-b", 1), Duration::from_millis(300)).expect_err("nobody serves");
+        let e = make(&lonely, &Offer::new("run-b", 1, 0..1, 1, 1, String::new()), Duration::from_millis(300)).expect_err("nobody serves");
         assert!(matches!(e, OfferError::NoAnswer { .. }), "{e}");
         assert!(e.to_string().contains("harness host"), "{e}");
     }

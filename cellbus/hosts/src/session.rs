@@ -6,9 +6,12 @@
 //! a run's own traffic will carry the run's id (`run_key`), so one run's messages never
 //! reach another run.
 
-use std::time::Duration;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
-use zenoh::{Config, Session, Wait};
+pub use zenoh::Session;
+use zenoh::{Config, Wait};
 
 use crate::endpoint::Endpoint;
 
@@ -69,6 +72,50 @@ pub fn run_key(run: &str, what: &str) -> String {
     format!("gyreswarm/run/{run}/{what}")
 }
 
+/// A harness's presence in run `run`, held while it runs the run: its daemons watch it
+/// (`Presence`) and end the run's robots once it is gone.
+#[derive(Debug)]
+pub struct Announced(#[allow(dead_code)] zenoh::liveliness::LivelinessToken);
+
+/// Announce the harness of run `run` on `session`.
+pub fn announce(session: &Session, run: &str) -> Result<Announced, zenoh::Error> {
+    session.liveliness().declare_token(run_key(run, "harness")).wait().map(Announced)
+}
+
+/// Whether the harness of a run is there, as a daemon sees it: there once its announcement
+/// was seen, gone when it goes (its process ended, or its session fell silent for `LEASE`).
+#[derive(Debug)]
+pub struct Presence {
+    seen: Arc<AtomicBool>,
+    gone: Arc<AtomicBool>,
+    since: Instant,
+    _watch: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Presence {
+    /// Watch run `run`'s harness on `session`.
+    pub fn watch(session: &Session, run: &str) -> Result<Presence, zenoh::Error> {
+        let (seen, gone) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
+        let (s, g) = (Arc::clone(&seen), Arc::clone(&gone));
+        let watch = session
+            .liveliness()
+            .declare_subscriber(run_key(run, "harness"))
+            .history(true)
+            .callback(move |sample| match sample.kind() {
+                zenoh::sample::SampleKind::Put => s.store(true, Ordering::Release),
+                zenoh::sample::SampleKind::Delete => g.store(true, Ordering::Release),
+            })
+            .wait()?;
+        Ok(Presence { seen, gone, since: Instant::now(), _watch: watch })
+    }
+
+    /// Whether the harness is gone: it went, or it was never seen within `patience` of
+    /// the watch's start.
+    pub fn gone(&self, patience: Duration) -> bool {
+        self.gone.load(Ordering::Acquire) || (!self.seen.load(Ordering::Acquire) && self.since.elapsed() >= patience)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -82,5 +129,28 @@ mod tests {
         assert!(e.to_string().contains(&format!("listening on tcp/127.0.0.1:{port}")), "{e}");
         drop(first);
         assert_eq!(run_key("r1", "samples/2"), "gyreswarm/run/r1/samples/2");
+    }
+
+    #[test]
+    fn a_daemon_sees_its_harness_come_and_go_and_one_that_never_came() {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
+        let at: Endpoint = format!("tcp/127.0.0.1:{port}").parse().expect("endpoint");
+        let daemon = open(std::slice::from_ref(&at), &[]).expect("daemon");
+        let harness = open(&[], &[at]).expect("harness");
+        let token = announce(&harness, "r7").expect("announce");
+        let presence = Presence::watch(&daemon, "r7").expect("watch");
+        let never = Presence::watch(&daemon, "r8").expect("watch");
+        let patience = Duration::from_secs(30);
+        let until = Instant::now() + Duration::from_secs(10);
+        while !presence.seen.load(Ordering::Acquire) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(!presence.gone(patience), "there while announced");
+        drop(token);
+        while !presence.gone(patience) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(presence.gone(patience), "gone once the announcement is");
+        assert!(!never.gone(patience) && never.gone(Duration::ZERO), "a harness never seen is gone after the patience");
     }
 }

@@ -35,16 +35,13 @@ fn publisher(session: &Session, key: String, peer: &str) -> Result<Publisher<'st
 }
 
 /// A subscriber whose samples go, tagged `tag`, into `tx`.
-fn subscriber<T: Send + 'static>(
+fn subscriber<T: Copy + Send + Sync + 'static>(
     session: &Session,
     key: String,
     tx: Sender<(T, Vec<u8>)>,
     tag: T,
     peer: &str,
-) -> Result<Subscriber<()>, CarrierError>
-where
-    T: Copy + Sync,
-{
+) -> Result<Subscriber<()>, CarrierError> {
     session
         .declare_subscriber(key)
         .callback(move |sample| {

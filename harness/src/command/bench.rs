@@ -84,6 +84,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             progress: launch::ProgressMode::Quiet,
             namespace: None,
             profile: false,
+            hosts: Vec::new(),
         };
         let o = launch::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != scenario::record::Status::Completed {

@@ -7,6 +7,7 @@ pub mod bench;
 pub mod clean;
 pub mod flow;
 pub mod ftle;
+pub mod host;
 pub mod plot;
 pub mod profile;
 pub mod reproduce;

@@ -51,6 +51,16 @@ pub struct Args {
     /// Do not draw the run's charts at the end (`harness plot DIR` draws them later).
     #[arg(long)]
     pub no_plot: bool,
+    /// Run COUNT of the robots on another machine, whose `harness host` daemon listens at
+    /// ENDPOINT (repeatable; README, "Across machines"): this machine keeps robots
+    /// 0..N-(sum of COUNT) and the world, each host in the order given takes the next COUNT.
+    /// Needs the cargo feature `multi-host`.
+    #[arg(long = "host", value_name = "ENDPOINT=COUNT", conflicts_with = "in_process", value_parser = host_share)]
+    pub hosts: Vec<hosts::HostShare>,
+}
+
+fn host_share(text: &str) -> Result<hosts::HostShare, String> {
+    text.parse().map_err(|e: hosts::PlacementError| e.to_string())
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
@@ -84,6 +94,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             progress,
             namespace: args.namespace.clone(),
             profile: args.profile,
+            hosts: args.hosts.clone(),
         };
         let outcome = match launch::run(&resolved, &opts, &stop) {
             Ok(o) => o,

@@ -58,6 +58,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         progress: if std::io::stderr().is_terminal() { launch::ProgressMode::Bar } else { launch::ProgressMode::Lines },
         namespace: Some(namespace),
         profile: false,
+        hosts: Vec::new(),
     };
     println!("soak: {} robots to t = {}, {} faults (kill, restart, stall) into {}", s.robots, s.t_end, s.faults.len(), dir.display());
     let (report, result) = soak::run(&resolved, &opts, &stop)?;

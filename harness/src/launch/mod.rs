@@ -16,9 +16,13 @@
 
 mod files;
 mod follow;
+#[cfg(feature = "multi-host")]
+pub mod host;
 mod inject;
 mod limits;
 mod procs;
+#[cfg(feature = "multi-host")]
+mod remote;
 
 use std::path::{Path, PathBuf};
 use std::process::{ChildStdin, Command};
@@ -60,7 +64,13 @@ pub struct Options {
     pub namespace: Option<String>,
     /// Have every robot record its latency hops for `latency.json`.
     pub profile: bool,
+    /// Extra hosts and how many robots each runs (`--host ENDPOINT=COUNT`), in order.
+    pub hosts: Vec<hosts::HostShare>,
 }
+
+/// What a run across machines says in a build without them.
+pub const NO_MULTI_HOST: &str = "this harness was built without runs across machines: build it with the cargo feature \
+     `multi-host` (`cargo build --release --workspace --bins --features multi-host`) on every machine";
 
 /// What a finished (or stopped) multi-process run reports.
 #[derive(Debug, Clone)]
@@ -169,6 +179,17 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     if opts.out.exists() && std::fs::read_dir(&opts.out).map(|mut d| d.next().is_some()).unwrap_or(false) {
         bail!("output directory `{}` is not empty (it may hold an earlier run); choose another --out or remove it", opts.out.display());
     }
+    let placement = hosts::Placement::of(s.robots, &opts.hosts)?;
+    let across = placement.hosts() > 1;
+    if across && !cfg!(feature = "multi-host") {
+        bail!(NO_MULTI_HOST);
+    }
+    if across && let Some(f) = s.faults.iter().find(|f| f.kind.message().is_none()) {
+        bail!(
+            "fault `{}` is a process fault, which runs across machines do not play yet; run without --host, or keep only message faults",
+            f.kind.name()
+        );
+    }
     let world_bin = binary(&opts.bin_dir, "world")?;
     let agent_bin = binary(&opts.bin_dir, "agent")?;
     check_limits(s.robots)?;
@@ -180,12 +201,23 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let root = ns.create_root()?;
     // Who owns the namespace, so `harness clean` never touches a live run.
     crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
-    let mut swarm = Swarm::new(ns.clone(), opts.out.clone());
+    let mut swarm = Swarm::new(ns.clone(), Some(opts.out.clone()));
 
     let scenario_path = root.join("scenario.toml");
     std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
     let spec_path = root.join("agent.json");
     write_spec(&spec_path, s, &setup, &ns, opts)?;
+    // A run across machines: every extra host takes its share first, so its gateway is there
+    // when the world process connects. The run's id is this machine's namespace and the
+    // time, so runs of two harnesses never share a key.
+    let run_id = format!("{}t{:x}", ns.id, std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
+    #[cfg(feature = "multi-host")]
+    let _remote = if across {
+        let spec = std::fs::read_to_string(&spec_path).with_context(|| format!("cannot read `{}`", spec_path.display()))?;
+        Some(remote::offer(&placement, &run_id, s.robots, ns.cells, &spec)?)
+    } else {
+        None
+    };
 
     // Connecting has its own limit, longer than the stuck rule's: starting N processes takes
     // a while on a loaded machine.
@@ -207,6 +239,12 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .arg(connect.as_millis().to_string())
         .arg("--deadline-ms")
         .arg(opts.deadline.as_millis().to_string());
+    if across {
+        world_cmd.arg("--run-id").arg(&run_id);
+        for h in &opts.hosts {
+            world_cmd.arg("--host").arg(format!("{}={}", h.endpoint, h.count));
+        }
+    }
     let (world, world_stdin, lines) = start_world(&mut world_cmd)?;
     let world_pid = world.pid();
     swarm.world = Some(world);
@@ -214,7 +252,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     // The robots' processes are forked from one launcher while the world makes its services,
     // and released once they exist.
     let launcher = Launcher { bin: agent_bin.clone(), spec: spec_path.clone(), world_pid };
-    swarm.forking = Some(launcher.fork(s.robots)?);
+    swarm.forking = Some(launcher.fork(placement.robots_on(0))?);
     swarm.write_pids();
 
     // The world's services must exist before robots open them.

@@ -10,6 +10,7 @@
 //! carry out faults (`inject` does, through these processes' pids).
 
 use std::io::{BufRead, BufReader, Write};
+use std::ops::Range;
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -32,13 +33,18 @@ pub(super) struct Launcher {
 }
 
 impl Launcher {
-    /// Start `agent --fork 0..robots`, which forks every robot's process now and releases them
-    /// when told (`Swarm::release`); the harness becomes a child subreaper first, so they
-    /// become its children then.
-    pub fn fork(&self, robots: u32) -> anyhow::Result<Forking> {
+    /// Start `agent --fork FIRST..END` for `robots`, which forks each of those robots'
+    /// processes now and releases them when told (`Swarm::release`); the harness becomes a
+    /// child subreaper first, so they become its children then.
+    pub fn fork(&self, robots: Range<u32>) -> anyhow::Result<Forking> {
         spawn::become_subreaper().context("cannot make the harness a child subreaper (needed to adopt the forked robots)")?;
         let mut cmd = Command::new(&self.bin);
-        cmd.arg("--spec").arg(&self.spec).arg("--fork").arg(format!("0..{robots}")).arg("--world-pid").arg(self.world_pid.to_string());
+        cmd.arg("--spec")
+            .arg(&self.spec)
+            .arg("--fork")
+            .arg(format!("{}..{}", robots.start, robots.end))
+            .arg("--world-pid")
+            .arg(self.world_pid.to_string());
         Forking::start(&mut cmd, robots).with_context(|| format!("cannot start the robots' launcher (`{} --fork`)", self.bin.display()))
     }
 
@@ -64,7 +70,7 @@ pub(super) struct Forking {
     proc: Proc,
     stdin: Option<ChildStdin>,
     lines: mpsc::Receiver<String>,
-    robots: u32,
+    robots: Range<u32>,
     /// The robots reported so far: (robot, pid).
     reported: Vec<(u32, u32)>,
 }
@@ -89,8 +95,8 @@ pub(super) fn spawn_piped(cmd: &mut Command) -> std::io::Result<(Child, Option<C
 }
 
 impl Forking {
-    /// Start `cmd`, a launcher of `robots` robots, with its stdin and stdout piped.
-    fn start(cmd: &mut Command, robots: u32) -> std::io::Result<Forking> {
+    /// Start `cmd`, a launcher of robots `robots`, with its stdin and stdout piped.
+    fn start(cmd: &mut Command, robots: Range<u32>) -> std::io::Result<Forking> {
         let (child, stdin, lines) = spawn_piped(cmd)?;
         Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, reported: Vec::new() })
     }
@@ -106,7 +112,7 @@ impl Forking {
             };
             let parsed = line.split_once(' ').and_then(|(r, p)| Some((r.parse::<u32>().ok()?, p.parse::<u32>().ok()?)));
             match parsed {
-                Some((robot, pid)) if robot < self.robots && pid > 0 => self.reported.push((robot, pid)),
+                Some((robot, pid)) if self.robots.contains(&robot) && pid > 0 => self.reported.push((robot, pid)),
                 _ => bail!("the robots' launcher (pid {}) said `{line}`, not `ROBOT PID`", self.proc.pid()),
             }
         }
@@ -229,8 +235,9 @@ pub(super) struct Swarm {
     pub launcher: Option<Launcher>,
     /// Robots to start again, and when.
     pub restarts: Vec<(Instant, usize)>,
-    /// The run directory, for `processes.json`.
-    pub out: PathBuf,
+    /// The run directory, for `processes.json` (None: a host daemon's share, which records
+    /// nothing of its own).
+    pub out: Option<PathBuf>,
     /// Why the run ended, once known; `processes.json` is written from `Drop` if it has not
     /// been yet (a run that failed while starting has one too).
     pub ended: Option<String>,
@@ -238,8 +245,8 @@ pub(super) struct Swarm {
 }
 
 impl Swarm {
-    /// No process yet, in namespace `ns`, writing `processes.json` into `out`.
-    pub fn new(ns: RunNamespace, out: PathBuf) -> Swarm {
+    /// No process yet, in namespace `ns`, writing `processes.json` into `out` if given.
+    pub fn new(ns: RunNamespace, out: Option<PathBuf>) -> Swarm {
         Swarm {
             ns,
             world: None,
@@ -297,9 +304,9 @@ impl Swarm {
         if !forking.proc.exited_cleanly() {
             bail!("the robots' launcher (pid {launcher}) {} (its message, if any, is above)", describe(forking.proc.exit));
         }
-        let ids_match = self.agents.iter().enumerate().all(|(i, p)| p.robot == Some(i as u32));
-        if self.agents.len() != forking.robots as usize || !ids_match {
-            bail!("the robots' launcher (pid {launcher}) reported {} robots of {}, or some twice", self.agents.len(), forking.robots);
+        let ids_match = self.agents.iter().zip(forking.robots.clone()).all(|(p, r)| p.robot == Some(r));
+        if self.agents.len() != forking.robots.len() || !ids_match {
+            bail!("the robots' launcher (pid {launcher}) reported {} robots of {}, or some twice", self.agents.len(), forking.robots.len());
         }
         Ok(true)
     }
@@ -370,7 +377,9 @@ impl Swarm {
             .chain(self.retired.iter())
             .map(|p| ProcessRecord { role: p.role, robot: p.robot, pid: p.pid(), exit: p.exit.map(ExitRecord::of) })
             .collect();
-        files::write_processes(&self.out, &self.ns.id, ending, records);
+        if let Some(out) = &self.out {
+            files::write_processes(out, &self.ns.id, ending, records);
+        }
     }
 
     /// The world process, if it ended before its time, as a message naming it.
@@ -459,7 +468,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let ns = RunNamespace { id: format!("procs{}{tag}", std::process::id()), shm: dir.path().to_path_buf(), robots: 2, cells: 1 };
         ns.create_root().expect("root");
-        let swarm = Swarm::new(ns, dir.path().join("out"));
+        let swarm = Swarm::new(ns, Some(dir.path().join("out")));
         std::fs::create_dir(dir.path().join("out")).expect("out");
         (dir, swarm)
     }
@@ -469,7 +478,7 @@ mod tests {
     fn fake_launcher(swarm: &mut Swarm, then: &str) {
         spawn::become_subreaper().expect("subreaper");
         let script = format!("sleep 30 & echo \"0 $!\"; sleep 30 & echo \"1 $!\"; {then}");
-        let forking = Forking::start(Command::new("sh").arg("-c").arg(script), 2).expect("sh");
+        let forking = Forking::start(Command::new("sh").arg("-c").arg(script), 0..2).expect("sh");
         swarm.forking = Some(forking);
     }
 
@@ -561,7 +570,7 @@ mod tests {
     fn a_launcher_that_says_anything_but_robot_and_pid_is_an_error() {
         let (_dir, mut swarm) = scratch_swarm("bad");
         spawn::become_subreaper().expect("subreaper");
-        swarm.forking = Some(Forking::start(Command::new("sh").arg("-c").arg("echo hello; read line"), 2).expect("sh"));
+        swarm.forking = Some(Forking::start(Command::new("sh").arg("-c").arg("echo hello; read line"), 0..2).expect("sh"));
         let stop = AtomicBool::new(false);
         let err = swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect_err("no start");
         assert!(err.to_string().contains("said `hello`, not `ROBOT PID`"), "{err}");

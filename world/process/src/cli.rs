@@ -13,7 +13,6 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use cellbus::RobotId;
-use cellbus::ipc::WorldLink;
 use clap::Parser;
 use scenario::record::Status;
 
@@ -45,15 +44,27 @@ struct Args {
     /// How long to wait for a robot's command in a tick, in ms.
     #[arg(long, default_value_t = 5_000)]
     deadline_ms: u64,
+    /// A run across machines: the run's id, which every key of its traffic carries.
+    #[arg(long, requires = "hosts")]
+    run_id: Option<String>,
+    /// A run across machines: an extra host and its robots, ENDPOINT=COUNT, in the harness's
+    /// order (repeatable; needs the cargo feature `multi-host`).
+    #[arg(long = "host", value_name = "ENDPOINT=COUNT", requires = "run_id")]
+    hosts: Vec<String>,
+}
+
+/// The log filter of the project's binaries: `GYRESWARM_LOG` (default: warnings and errors).
+/// Zenoh's own messages (runs across machines) count from errors up unless it names Zenoh: a
+/// session with scouting off, as ours are on purpose, warns at every start.
+pub fn log_filter() -> String {
+    let asked = std::env::var("GYRESWARM_LOG").unwrap_or_else(|_| "warn".into());
+    if asked.contains("zenoh") { asked } else { format!("{asked},zenoh=error") }
 }
 
 /// Run the world process from its command line; the process's exit code.
 pub fn main() -> ExitCode {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("GYRESWARM_LOG").unwrap_or_else(|_| "warn".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::new(log_filter())).with_writer(std::io::stderr).init();
     cellbus::ipc::init_logging();
     match run(&args) {
         Ok(code) => code,
@@ -79,9 +90,47 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let deadlines = Deadlines { connect: Duration::from_millis(args.connect_ms), command: Duration::from_millis(args.deadline_ms) };
     // Faults: the harness carries them out and answers `go <index>` on stdin.
     let mut harness = Pipes { answers: read_lines(std::io::stdin()), last_said: Instant::now() };
-    let (summary, _stats) = crate::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut harness)
-        .with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;
+    let ran = match &args.run_id {
+        None => crate::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut harness),
+        Some(run_id) => across(&scenario, args, run_id, &ns, deadlines, &stop, &mut harness)?,
+    };
+    let (summary, _stats) = ran.with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;
     Ok(if summary.status == Status::Interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}
+
+type Ran = Result<(scenario::record::Summary, crate::driver::LinkStats), crate::driver::SwarmError>;
+
+/// The world of a run across machines.
+#[cfg(feature = "multi-host")]
+fn across(
+    scenario: &scenario::Scenario,
+    args: &Args,
+    run_id: &str,
+    ns: &cellbus::ipc::RunNamespace,
+    deadlines: Deadlines,
+    stop: &AtomicBool,
+    harness: &mut Pipes,
+) -> anyhow::Result<Ran> {
+    let shares = args
+        .hosts
+        .iter()
+        .map(|h| h.parse::<hosts::HostShare>().map_err(|e| anyhow::anyhow!("`--host {h}`: {e}")))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let placement = hosts::Placement::of(scenario.robots, &shares)?;
+    Ok(crate::driver::run_world_across(scenario, &args.source, &args.out, ns, run_id, &placement, deadlines, stop, harness))
+}
+
+#[cfg(not(feature = "multi-host"))]
+fn across(
+    _: &scenario::Scenario,
+    _: &Args,
+    _: &str,
+    _: &cellbus::ipc::RunNamespace,
+    _: Deadlines,
+    _: &AtomicBool,
+    _: &mut Pipes,
+) -> anyhow::Result<Ran> {
+    anyhow::bail!("this world was built without runs across machines: build it with the cargo feature `multi-host`")
 }
 
 /// The harness at the other end of stdout (reports, fault announcements) and stdin (fault
@@ -92,7 +141,7 @@ struct Pipes {
     last_said: Instant,
 }
 
-impl Host<WorldLink> for Pipes {
+impl<T> Host<T> for Pipes {
     fn report(&mut self, report: Report) {
         say(&report.encode());
         self.last_said = Instant::now();
@@ -100,11 +149,11 @@ impl Host<WorldLink> for Pipes {
 
     fn waiting(&mut self) {
         if self.last_said.elapsed() >= HEARTBEAT_EVERY {
-            self.report(Report::Heartbeat);
+            <Self as Host<T>>::report(self, Report::Heartbeat);
         }
     }
 
-    fn inject(&mut self, _: &mut WorldLink, i: &Injection) -> Option<Vec<RobotId>> {
+    fn inject(&mut self, _: &mut T, i: &Injection) -> Option<Vec<RobotId>> {
         let robots = i.robots.iter().map(|r| r.0).collect();
         let kind = i.fault.kind.name().to_string();
         say(&Report::Fault { index: i.index, kind, tick: i.tick, seconds: i.fault.duration_s.unwrap_or(0.0), robots }.encode());

@@ -342,6 +342,40 @@ pub fn run_world<H: Host<WorldLink>>(
     run(&run_of, world, &desired, &mut link, &mut sink, stop, host)
 }
 
+/// Run `scenario` as the world process of a run across machines (`placement`): this
+/// machine's robots over their link in `ns`, which holds every cell's auctioneer role, the
+/// other hosts' through their daemons over Zenoh (run `run_id`). The same driver and the
+/// same results as on one machine.
+#[cfg(feature = "multi-host")]
+#[allow(clippy::too_many_arguments)]
+pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carrier::ZenohWorld>>>(
+    scenario: &Scenario,
+    source: &str,
+    out: &Path,
+    ns: &RunNamespace,
+    run_id: &str,
+    placement: &hosts::Placement,
+    deadlines: Deadlines,
+    stop: &AtomicBool,
+    host: &mut H,
+) -> Result<(Summary, LinkStats), SwarmError> {
+    let failed = |e: Box<dyn std::error::Error + Send + Sync>| SwarmError::Transport(TransportError::Failed(e));
+    let scenario::Setup { map, desired, world } = scenario.setup()?;
+    let mut sink = RunDir::create(out, scenario, map.len())?;
+    let endpoints: Vec<hosts::Endpoint> = (1..placement.hosts()).filter_map(|h| placement.endpoint(h).cloned()).collect();
+    let session = hosts::session::open(&[], &endpoints).map_err(|e| failed(Box::new(e)))?;
+    let carrier = hosts::zenoh_carrier::ZenohWorld::open(&session, run_id, placement.hosts() - 1, deadlines.connect)
+        .map_err(|e| failed(Box::new(e)))?;
+    let local = WorldLink::create_for(ns, placement.robots_on(0), true, || host.report(Report::Ready)).map_err(|e| failed(Box::new(e)))?;
+    let mut split = hosts::split::Split::new(local, placement, carrier);
+    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out) };
+    let ran = run(&run_of, world, &desired, &mut split, &mut sink, stop, host);
+    if let Err(e) = split.finish() {
+        tracing::warn!(error = %e, "cannot tell the other hosts that the run is over; their daemons end it when this harness goes");
+    }
+    ran
+}
+
 /// One control tick's exchange with the robots: fills each robot's command and its mode
 /// (zero and `None` for a robot that missed the deadline).
 #[allow(clippy::too_many_arguments)]

@@ -1,0 +1,38 @@
+//! The harness's side of a run across machines (feature `multi-host`): a control session to
+//! each extra host's daemon, the harness's announcement on it (the daemon ends its share
+//! once it goes), and the offer of that host's share with the robots' spec. The run's own
+//! traffic goes between the world process and the daemons; these sessions carry only control.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use hosts::Placement;
+use hosts::offer::Offer;
+use hosts::session::{Announced, Session};
+
+/// How long a daemon has to answer an offer.
+const PATIENCE: Duration = Duration::from_secs(10);
+
+/// The control sessions of a run, held while it runs.
+pub(super) struct Remote {
+    _held: Vec<(Session, Announced)>,
+}
+
+/// Offer each extra host of `placement` its share of run `run` (N = `robots` in `cells`
+/// cells, the robots' spec `spec`); an error names the host that did not take it and why.
+pub(super) fn offer(placement: &Placement, run: &str, robots: u32, cells: u32, spec: &str) -> anyhow::Result<Remote> {
+    let mut held = Vec::new();
+    for host in 1..placement.hosts() {
+        let Some(endpoint) = placement.endpoint(host) else { continue };
+        let share = placement.robots_on(host);
+        let what = || format!("host {host} (`--host {endpoint}={}`)", share.len());
+        let session = hosts::session::open(&[], std::slice::from_ref(endpoint)).with_context(what)?;
+        let announced =
+            hosts::session::announce(&session, run).map_err(|e| anyhow::anyhow!("cannot announce the run: {e}")).with_context(what)?;
+        let offer = Offer::new(run, host, share.clone(), robots, cells, spec.to_string());
+        hosts::offer::make(&session, &offer, PATIENCE).with_context(what)?;
+        tracing::info!(host, %endpoint, robots = ?share, "the host took its share");
+        held.push((session, announced));
+    }
+    Ok(Remote { _held: held })
+}

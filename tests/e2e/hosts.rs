@@ -1,0 +1,133 @@
+//! Runs across machines, on one machine (feature `multi-host`): each extra host is a
+//! `harness host` daemon in a mount namespace of its own with a private tmpfs on /dev/shm, so
+//! no shared memory can pass between hosts; they reach each other over loopback TCP. A
+//! split run must give the very files of the run on one host and of `--in-process`.
+//!
+//! The daemons are ended by the PIDs this test started; their namespaces and tmpfs go with
+//! their last process.
+
+use std::path::Path;
+use std::time::Duration;
+
+use gyreswarm_tests::{Namespace, Sandbox, Spawned, code, stderr};
+
+const DEADLINE: Duration = Duration::from_secs(240);
+
+/// A daemon in its own mount namespace, listening on a loopback port of its own.
+struct Daemon {
+    endpoint: String,
+    process: Option<Spawned>,
+}
+
+impl Daemon {
+    fn start(sandbox: &Sandbox) -> Daemon {
+        assert!(is_root(), "the tests across hosts put each daemon in a mount namespace of its own, which needs root (CI runs as root)");
+        let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut cmd = std::process::Command::new("unshare");
+        cmd.args(["--mount", "--propagation", "private", "--", "sh", "-c"])
+            .arg(r#"mount -t tmpfs -o size=1g gyreswarm-host /dev/shm && exec "$0" host --listen "$1""#)
+            .arg(gyreswarm_tests::bin("harness"))
+            .arg(&endpoint)
+            .current_dir(sandbox.path())
+            .env("GYRESWARM_LOG", "warn");
+        Daemon { endpoint, process: Some(sandbox.spawn(&mut cmd)) }
+    }
+
+    /// `--host` for `count` robots on this daemon.
+    fn share(&self, count: u32) -> String {
+        format!("{}={count}", self.endpoint)
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(p) = self.process.take() {
+            // SIGTERM: the daemon ends every run's robots; the fixture kills it after 10 s.
+            p.signal("TERM");
+            let out = p.wait_output(Duration::from_secs(10));
+            if !out.status.success() {
+                eprintln!("daemon {}: {}\n{}", self.endpoint, out.status, String::from_utf8_lossy(&out.stderr));
+            }
+        }
+    }
+}
+
+fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("Uid:")).map(|l| l.split_whitespace().nth(1) == Some("0")))
+        .unwrap_or(false)
+}
+
+/// The run's files that must agree, with `summary.json`'s wall-clock figures blanked.
+fn results(dir: &Path) -> Vec<(String, String)> {
+    ["population.csv", "snapshots.csv", "positions_final.csv", "summary.json"]
+        .iter()
+        .map(|f| {
+            let text = std::fs::read_to_string(dir.join(f)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(f).display()));
+            let text = if *f == "summary.json" {
+                let mut v: serde_json::Value = serde_json::from_str(&text).expect("summary.json");
+                v["wall_s"] = serde_json::Value::Null;
+                serde_json::to_string_pretty(&v).expect("json")
+            } else {
+                text
+            };
+            (f.to_string(), text)
+        })
+        .collect()
+}
+
+/// A scenario with cells whose members end up on every host, and message faults, which the
+/// robots play wherever they run.
+const RUN: &[&str] = &[
+    "ring",
+    "--robots",
+    "60",
+    "--set",
+    "t_end=40",
+    "--seed",
+    "5",
+    "--fault",
+    "drop-bids:at=10:until=25:fraction=0.3:p=0.5",
+    "--fault",
+    "duplicate-bids:at=5:fraction=0.2",
+];
+
+fn run(sandbox: &Sandbox, out: &str, extra: &[String]) {
+    let ns = Namespace::new();
+    let mut cmd = sandbox.harness();
+    cmd.args(["run"]).args(RUN).args(["--out", out, "--quiet", "--no-plot", "--namespace", ns.id()]).args(extra);
+    let done = sandbox.run(&mut cmd, DEADLINE);
+    assert_eq!(code(&done.status), Some(0), "{out}: {}", stderr(&done));
+    assert!(ns.files().is_empty(), "{out}: the run left shared memory: {:?}", ns.files());
+}
+
+#[test]
+fn a_run_split_over_two_or_three_hosts_writes_the_files_of_one_host_and_of_in_process() {
+    let sandbox = Sandbox::new();
+    let (a, b) = (Daemon::start(&sandbox), Daemon::start(&sandbox));
+    run(&sandbox, "one", &[]);
+    run(&sandbox, "two", &["--host".into(), a.share(25)]);
+    run(&sandbox, "three", &["--host".into(), a.share(20), "--host".into(), b.share(15)]);
+    let mut cmd = sandbox.harness();
+    cmd.args(["run"]).args(RUN).args(["--in-process", "--out", "ip", "--quiet", "--no-plot"]);
+    assert_eq!(code(&sandbox.run(&mut cmd, DEADLINE).status), Some(0));
+    let want = results(&sandbox.path().join("ip"));
+    for run in ["one", "two", "three"] {
+        for ((file, got), (_, expected)) in results(&sandbox.path().join(run)).iter().zip(&want) {
+            assert!(got == expected, "run `{run}`: {file} differs from the in-process run's");
+        }
+    }
+}
+
+#[test]
+fn a_daemon_without_credentials_refuses_to_listen_beyond_loopback() {
+    let sandbox = Sandbox::new();
+    let out = sandbox.run(sandbox.harness().args(["host", "--listen", "tcp/0.0.0.0:7447"]), Duration::from_secs(30));
+    assert_ne!(code(&out.status), Some(0));
+    assert!(stderr(&out).contains("refusing to listen on `tcp/0.0.0.0:7447` without credentials"), "{}", stderr(&out));
+    let out = sandbox.run(sandbox.harness().args(["run", "--in-process", "--host", "tcp/127.0.0.1:7447=5"]), Duration::from_secs(30));
+    assert_ne!(code(&out.status), Some(0));
+    assert!(stderr(&out).contains("cannot be used with"), "{}", stderr(&out));
+}
