@@ -119,6 +119,30 @@ fn a_run_split_over_two_or_three_hosts_writes_the_files_of_one_host_and_of_in_pr
             assert!(got == expected, "run `{run}`: {file} differs from the in-process run's");
         }
     }
+    // processes.json: every host, and every robot once, on the host the stated rule gives
+    // (robots 0..25 here, 25..45 on the first daemon, 45..60 on the second).
+    let processes = sandbox.json("three/processes.json");
+    let hosts = processes["hosts"].as_array().expect("hosts");
+    let ranges: Vec<(u64, u64)> =
+        hosts.iter().map(|h| (h["robots"][0].as_u64().unwrap_or(99), h["robots"][1].as_u64().unwrap_or(99))).collect();
+    assert_eq!(ranges, vec![(0, 25), (25, 45), (45, 60)]);
+    assert!(hosts.iter().all(|h| h["reported"] == true && h["namespace"].is_string()), "{hosts:?}");
+    assert_eq!(hosts[1]["endpoint"], a.endpoint.as_str());
+    let list = processes["processes"].as_array().expect("processes");
+    for robot in 0..60u64 {
+        let on: Vec<u64> = list.iter().filter(|p| p["robot"].as_u64() == Some(robot)).filter_map(|p| p["host"].as_u64()).collect();
+        let host = if robot < 25 {
+            0
+        } else if robot < 45 {
+            1
+        } else {
+            2
+        };
+        assert_eq!(on, vec![host], "robot {robot}");
+    }
+    let daemons: Vec<u64> = list.iter().filter(|p| p["role"] == "daemon").filter_map(|p| p["host"].as_u64()).collect();
+    assert_eq!(daemons, vec![1, 2]);
+    assert!(list.iter().filter(|p| p["role"] == "agent").all(|p| p["exit"]["code"] == 0), "every robot ended cleanly");
 }
 
 #[test]

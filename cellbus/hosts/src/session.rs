@@ -72,6 +72,38 @@ pub fn run_key(run: &str, what: &str) -> String {
     format!("gyreswarm/run/{run}/{what}")
 }
 
+/// Say what a daemon's share of run `run` (host `host`) left: its processes and how they
+/// ended, as the harness records them (`Reports`).
+pub fn report(session: &Session, run: &str, host: usize, bytes: Vec<u8>) -> Result<(), zenoh::Error> {
+    session.put(run_key(run, &format!("host/{host}/processes")), bytes).congestion_control(zenoh::qos::CongestionControl::Block).wait()
+}
+
+/// A harness's watch for what host `host`'s daemon reports of its share (`report`), from
+/// the moment it is made.
+#[derive(Debug)]
+pub struct Reports {
+    rx: std::sync::mpsc::Receiver<Vec<u8>>,
+    _watch: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Reports {
+    pub fn watch(session: &Session, run: &str, host: usize) -> Result<Reports, zenoh::Error> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let watch = session
+            .declare_subscriber(run_key(run, &format!("host/{host}/processes")))
+            .callback(move |sample| {
+                let _ = tx.send(sample.payload().to_bytes().into_owned());
+            })
+            .wait()?;
+        Ok(Reports { rx, _watch: watch })
+    }
+
+    /// The report, if it comes within `timeout`.
+    pub fn recv(&self, timeout: Duration) -> Option<Vec<u8>> {
+        self.rx.recv_timeout(timeout).ok()
+    }
+}
+
 /// A harness's presence in run `run`, held while it runs the run: its daemons watch it
 /// (`Presence`) and end the run's robots once it is gone.
 #[derive(Debug)]

@@ -11,7 +11,7 @@ use std::process::ExitStatus;
 use std::time::Duration;
 
 use anyhow::Context;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use scenario::record::Summary;
 
@@ -23,18 +23,48 @@ pub struct TickTimes {
     pub max_ms: f64,
 }
 
-/// One process of the run, as `processes.json` records it.
-#[derive(Debug, Clone, Serialize)]
+/// One process of the run, as `processes.json` records it (and a host daemon reports its
+/// share's to the harness).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub(super) struct ProcessRecord {
-    pub role: &'static str,
+    /// `world`, `agent`, `launcher` or, on an extra host, `daemon`.
+    pub role: String,
+    /// The host it ran on: 0 this machine, 1.. the extra hosts in `--host` order.
+    #[serde(default)]
+    pub host: usize,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robot: Option<u32>,
+    /// Its pid on its host.
     pub pid: u32,
     /// `{"code": n}`, `{"signal": n}`, or null if it could not be reaped.
     pub exit: Option<ExitRecord>,
 }
 
-#[derive(Debug, Clone, Copy, Serialize)]
+/// What a host daemon reports of its share once it has ended: its namespace there and its
+/// processes (the daemon's own among them).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[cfg_attr(not(feature = "multi-host"), allow(dead_code))]
+pub(super) struct HostReport {
+    pub namespace: String,
+    pub processes: Vec<ProcessRecord>,
+}
+
+/// One host of the run, as `processes.json` records it.
+#[derive(Debug, Clone, Serialize)]
+pub(super) struct HostRecord {
+    /// 0 this machine, 1.. the extra hosts in `--host` order.
+    pub host: usize,
+    /// Where its daemon was reached (None: this machine).
+    pub endpoint: Option<String>,
+    /// Its robots, `[first, end)`.
+    pub robots: [u32; 2],
+    /// Its iceoryx2 namespace there, once known.
+    pub namespace: Option<String>,
+    /// Whether its processes are listed (an extra host that never reported is not).
+    pub reported: bool,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub(super) enum ExitRecord {
     Code(i32),
@@ -62,6 +92,7 @@ struct ProcessesFile<'a> {
     /// Tick times the world measured (absent when the run did not get that far).
     #[serde(skip_serializing_if = "Option::is_none")]
     ticks: Option<TickTimes>,
+    hosts: &'a [HostRecord],
     processes: Vec<ProcessRecord>,
 }
 
@@ -79,7 +110,7 @@ pub(super) struct Ending<'a> {
 /// Write `out/processes.json` (if the run directory exists: a run that failed before the
 /// world made it has none). A failure to write is reported and not fatal: the run's results
 /// are the world's files.
-pub(super) fn write_processes(out: &Path, namespace: &str, ending: Ending<'_>, processes: Vec<ProcessRecord>) {
+pub(super) fn write_processes(out: &Path, namespace: &str, ending: Ending<'_>, hosts: &[HostRecord], processes: Vec<ProcessRecord>) {
     if !out.is_dir() {
         return;
     }
@@ -89,6 +120,7 @@ pub(super) fn write_processes(out: &Path, namespace: &str, ending: Ending<'_>, p
         startup_ms: ending.startup.map(|d| d.as_millis() as u64),
         misses: ending.misses,
         ticks: ending.ticks,
+        hosts,
         processes,
     };
     let path = out.join("processes.json");
@@ -195,13 +227,18 @@ mod tests {
     #[test]
     fn processes_json_lists_every_process_and_how_it_ended() {
         let dir = tempfile::tempdir().expect("tempdir");
+        let record = |role: &str, host, robot, pid, exit| ProcessRecord { role: role.into(), host, robot, pid, exit };
         let processes = vec![
-            ProcessRecord { role: "world", robot: None, pid: 10, exit: Some(ExitRecord::Signal(9)) },
-            ProcessRecord { role: "agent", robot: Some(0), pid: 11, exit: Some(ExitRecord::Code(0)) },
-            ProcessRecord { role: "agent", robot: Some(1), pid: 12, exit: None },
+            record("world", 0, None, 10, Some(ExitRecord::Signal(9))),
+            record("agent", 0, Some(0), 11, Some(ExitRecord::Code(0))),
+            record("agent", 1, Some(1), 12, None),
+        ];
+        let hosts = [
+            HostRecord { host: 0, endpoint: None, robots: [0, 1], namespace: Some("gs1x0".into()), reported: true },
+            HostRecord { host: 1, endpoint: Some("tcp/127.0.0.1:7447".into()), robots: [1, 2], namespace: None, reported: false },
         ];
         let ending = Ending { ended: "completed", startup: Some(Duration::from_millis(1500)), misses: 3, ticks: None };
-        write_processes(dir.path(), "gs1x0", ending, processes);
+        write_processes(dir.path(), "gs1x0", ending, &hosts, processes);
         let text = std::fs::read_to_string(dir.path().join("processes.json")).expect("read");
         let file: serde_json::Value = serde_json::from_str(&text).expect("json");
         assert_eq!(file["namespace"], "gs1x0");
@@ -212,8 +249,15 @@ mod tests {
         assert!(list[0].get("robot").is_none());
         assert_eq!(list[1]["exit"]["code"], 0);
         assert!(list[2]["exit"].is_null());
+        assert_eq!((list[0]["host"].as_u64(), list[2]["host"].as_u64()), (Some(0), Some(1)));
+        assert_eq!(file["hosts"][1]["endpoint"], "tcp/127.0.0.1:7447");
+        assert_eq!(file["hosts"][1]["robots"], serde_json::json!([1, 2]));
+        assert_eq!(file["hosts"][1]["reported"], false);
+        // A daemon's report reads back as the records it sent.
+        let back: Vec<ProcessRecord> = serde_json::from_value(file["processes"].clone()).expect("records");
+        assert_eq!(back[1].robot, Some(0));
         // No run directory, no file.
-        write_processes(&dir.path().join("absent"), "gs1x0", ending, Vec::new());
+        write_processes(&dir.path().join("absent"), "gs1x0", ending, &hosts, Vec::new());
         assert!(!dir.path().join("absent").exists());
     }
 }

@@ -26,6 +26,7 @@ use hosts::session::{Presence, Session};
 use hosts::zenoh_carrier::ZenohHost;
 use hosts::{Endpoint, check_listen};
 
+use super::files::{HostReport, ProcessRecord};
 use super::procs::{Launcher, Swarm};
 use super::{binary, namespace_id};
 
@@ -128,7 +129,15 @@ fn start(shared: &Arc<Shared>, offer: &Offer) -> anyhow::Result<()> {
         let _ = ns.remove();
         bail!("cannot write `{}`: {e}", spec_path.display());
     }
-    let share_of = Share { run: offer.run.clone(), robots: share, ns, spec: spec_path, agent: shared.agent.clone() };
+    let share_of = Share {
+        run: offer.run.clone(),
+        host: offer.host,
+        robots: share,
+        ns,
+        spec: spec_path,
+        agent: shared.agent.clone(),
+        session: shared.session.clone(),
+    };
     let stop = Arc::clone(&shared.stop);
     println!("harness host: run `{}`: robots {}..{} of {}", offer.run, share_of.robots.start, share_of.robots.end, offer.robots);
     let handle = std::thread::Builder::new()
@@ -156,7 +165,9 @@ fn describe(served: Served) -> &'static str {
 /// One run's share on this machine.
 struct Share {
     run: String,
+    host: usize,
     robots: std::ops::Range<u32>,
+    session: Session,
     ns: RunNamespace,
     spec: PathBuf,
     agent: PathBuf,
@@ -186,6 +197,18 @@ impl Share {
             }
         }
         drop(link);
+        swarm.end_all(Duration::from_secs(2));
+        let mut processes = swarm.records(self.host);
+        processes.push(ProcessRecord { role: "daemon".into(), host: self.host, robot: None, pid: std::process::id(), exit: None });
+        let report = HostReport { namespace: self.ns.id.clone(), processes };
+        match serde_json::to_vec(&report) {
+            Ok(bytes) => {
+                if let Err(e) = hosts::session::report(&self.session, &self.run, self.host, bytes) {
+                    tracing::warn!(error = %e, "cannot report the share's processes to the harness");
+                }
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot render the share's processes"),
+        }
         drop(swarm);
         Ok(served)
     }

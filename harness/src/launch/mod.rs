@@ -202,6 +202,18 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     // Who owns the namespace, so `harness clean` never touches a live run.
     crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
     let mut swarm = Swarm::new(ns.clone(), Some(opts.out.clone()));
+    swarm.hosts = (0..placement.hosts())
+        .map(|h| {
+            let r = placement.robots_on(h);
+            files::HostRecord {
+                host: h,
+                endpoint: placement.endpoint(h).map(ToString::to_string),
+                robots: [r.start, r.end],
+                namespace: (h == 0).then(|| ns.id.clone()),
+                reported: h == 0,
+            }
+        })
+        .collect();
 
     let scenario_path = root.join("scenario.toml");
     std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
@@ -314,13 +326,28 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             bail!("{failure}; every process was ended");
         }
     };
-    finish(swarm, opts, startup, followed)
+    // What the extra hosts report of their shares, for `processes.json`.
+    #[cfg(feature = "multi-host")]
+    let mut gather = |swarm: &mut Swarm| {
+        if let Some(remote) = &_remote {
+            remote.gather(swarm);
+        }
+    };
+    #[cfg(not(feature = "multi-host"))]
+    let mut gather = |_: &mut Swarm| {};
+    finish(swarm, opts, startup, followed, &mut gather)
 }
 
 /// After the world's `Done`: let every process exit on its own (bounded), end the rest, write
 /// `processes.json` and the robots' hops, and read the results back; a robot that did not
 /// exit cleanly at the end of a completed run is an error.
-fn finish(mut swarm: Swarm, opts: &Options, startup: Duration, followed: Followed) -> anyhow::Result<Outcome> {
+fn finish(
+    mut swarm: Swarm,
+    opts: &Options,
+    startup: Duration,
+    followed: Followed,
+    gather: &mut dyn FnMut(&mut Swarm),
+) -> anyhow::Result<Outcome> {
     let Followed { done, world_rss_kib, agent_rss_kib } = followed;
     // The world has written its results; it and the robots now exit on their own.
     let until = Instant::now() + Duration::from_secs(10);
@@ -328,6 +355,7 @@ fn finish(mut swarm: Swarm, opts: &Options, startup: Duration, followed: Followe
         std::thread::sleep(Duration::from_millis(10));
     }
     swarm.end_all(Duration::from_secs(2));
+    gather(&mut swarm);
     let interrupted = done.ended == Ended::Interrupted;
     let ended = if interrupted { "interrupted by a signal" } else { "completed" };
     swarm.write_processes(Ending { ended, startup: Some(startup), misses: done.misses, ticks: Some(done.ticks) });

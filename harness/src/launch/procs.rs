@@ -21,7 +21,7 @@ use anyhow::{Context, bail};
 use cellbus::ipc::RunNamespace;
 use rustix::process::Signal;
 
-use super::files::{self, Ending, ExitRecord, ProcessRecord};
+use super::files::{self, Ending, ExitRecord, HostRecord, ProcessRecord};
 use crate::spawn;
 
 /// How robots' processes are started: all at once by forking (`fork`), one again for a
@@ -241,6 +241,10 @@ pub(super) struct Swarm {
     /// Why the run ended, once known; `processes.json` is written from `Drop` if it has not
     /// been yet (a run that failed while starting has one too).
     pub ended: Option<String>,
+    /// Every host of the run (this machine first) and the processes the extra hosts
+    /// reported, for `processes.json`.
+    pub hosts: Vec<HostRecord>,
+    pub remote: Vec<ProcessRecord>,
     written: bool,
 }
 
@@ -257,6 +261,8 @@ impl Swarm {
             restarts: Vec::new(),
             out,
             ended: None,
+            hosts: Vec::new(),
+            remote: Vec::new(),
             written: false,
         }
     }
@@ -367,18 +373,33 @@ impl Swarm {
         }
     }
 
-    /// `processes.json`, with every process started and how it ended.
-    pub fn write_processes(&mut self, ending: Ending<'_>) {
-        self.written = true;
-        let records = self
-            .world
+    /// Every process started and how it ended, as host `host` of a run.
+    pub fn records(&self, host: usize) -> Vec<ProcessRecord> {
+        self.world
             .iter()
             .chain(self.agents.iter())
             .chain(self.retired.iter())
-            .map(|p| ProcessRecord { role: p.role, robot: p.robot, pid: p.pid(), exit: p.exit.map(ExitRecord::of) })
-            .collect();
+            .map(|p| ProcessRecord { role: p.role.to_string(), host, robot: p.robot, pid: p.pid(), exit: p.exit.map(ExitRecord::of) })
+            .collect()
+    }
+
+    /// `processes.json`, with every host and every process started and how it ended.
+    pub fn write_processes(&mut self, ending: Ending<'_>) {
+        self.written = true;
+        let mut records = self.records(0);
+        records.extend(self.remote.iter().cloned());
+        if self.hosts.is_empty() {
+            // A run on this machine alone.
+            self.hosts.push(HostRecord {
+                host: 0,
+                endpoint: None,
+                robots: [0, self.ns.robots],
+                namespace: Some(self.ns.id.clone()),
+                reported: true,
+            });
+        }
         if let Some(out) = &self.out {
-            files::write_processes(out, &self.ns.id, ending, records);
+            files::write_processes(out, &self.ns.id, ending, &self.hosts, records);
         }
     }
 

@@ -3,19 +3,53 @@
 //! once it goes), and the offer of that host's share with the robots' spec. The run's own
 //! traffic goes between the world process and the daemons; these sessions carry only control.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use hosts::Placement;
 use hosts::offer::Offer;
-use hosts::session::{Announced, Session};
+use hosts::session::{Announced, Reports, Session};
+
+use super::files::HostReport;
+use super::procs::Swarm;
 
 /// How long a daemon has to answer an offer.
 const PATIENCE: Duration = Duration::from_secs(10);
 
+/// How long the harness waits, once its own processes have ended, for the daemons' reports
+/// of their shares (a daemon gives its robots up to 5 s to leave, then 2 s more).
+const REPORTS: Duration = Duration::from_secs(10);
+
 /// The control sessions of a run, held while it runs.
 pub(super) struct Remote {
-    _held: Vec<(Session, Announced)>,
+    held: Vec<(usize, Session, Announced, Reports)>,
+}
+
+impl Remote {
+    /// Put what each extra host reports of its share into `swarm`'s records; a host that
+    /// does not report in time stays `reported: false`.
+    pub(super) fn gather(&self, swarm: &mut Swarm) {
+        let until = Instant::now() + REPORTS;
+        for (host, _, _, reports) in &self.held {
+            let Some(bytes) = reports.recv(until.saturating_duration_since(Instant::now())) else {
+                tracing::warn!(host, "the host's daemon did not report its processes in time");
+                continue;
+            };
+            match serde_json::from_slice::<HostReport>(&bytes) {
+                Ok(report) => {
+                    swarm.remote.extend(report.processes.into_iter().map(|mut p| {
+                        p.host = *host;
+                        p
+                    }));
+                    if let Some(h) = swarm.hosts.get_mut(*host) {
+                        h.namespace = Some(report.namespace);
+                        h.reported = true;
+                    }
+                }
+                Err(e) => tracing::warn!(host, error = %e, "the host's report of its processes cannot be read"),
+            }
+        }
+    }
 }
 
 /// Offer each extra host of `placement` its share of run `run` (N = `robots` in `cells`
@@ -29,10 +63,12 @@ pub(super) fn offer(placement: &Placement, run: &str, robots: u32, cells: u32, s
         let session = hosts::session::open(&[], std::slice::from_ref(endpoint)).with_context(what)?;
         let announced =
             hosts::session::announce(&session, run).map_err(|e| anyhow::anyhow!("cannot announce the run: {e}")).with_context(what)?;
+        let reports =
+            Reports::watch(&session, run, host).map_err(|e| anyhow::anyhow!("cannot watch for its report: {e}")).with_context(what)?;
         let offer = Offer::new(run, host, share.clone(), robots, cells, spec.to_string());
         hosts::offer::make(&session, &offer, PATIENCE).with_context(what)?;
         tracing::info!(host, %endpoint, robots = ?share, "the host took its share");
-        held.push((session, announced));
+        held.push((host, session, announced, reports));
     }
-    Ok(Remote { _held: held })
+    Ok(Remote { held })
 }
