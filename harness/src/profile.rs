@@ -62,6 +62,97 @@ pub struct Row {
     /// The swarm's tick p50 over the bare limit's.
     pub ratio_p50: f64,
     pub hops: std::collections::BTreeMap<String, Percentiles>,
+    /// The same size split over several hosts (`--hosts`), beside the one-host run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub split: Option<SplitRow>,
+}
+
+/// One swarm size split over several hosts: each extra host a local `harness host` daemon
+/// (in a mount namespace of its own with a private /dev/shm when run as root, else only in
+/// an iceoryx2 namespace of its own), reached over loopback TCP.
+#[derive(Debug, Serialize)]
+pub struct SplitRow {
+    /// Robots per host, this machine first.
+    pub shares: Vec<u32>,
+    pub ticks_per_s: f64,
+    pub tick: Percentiles,
+    /// The split run's tick p50 less the one-host run's, in ms.
+    pub added_p50_ms: f64,
+    /// A host's gathering, from the world's side asking to its reply, and the same less the
+    /// host's own wait for its robots (the way there and back and both ends' handling).
+    pub host_round: Option<Percentiles>,
+    pub host_link: Option<Percentiles>,
+    /// Messages and bytes over Zenoh, both ways.
+    pub traffic: Option<cellbus::latency::HostTraffic>,
+    pub misses: u64,
+    pub startup_s: f64,
+}
+
+/// The extra hosts' daemons of a split profile, on this machine; ended (SIGTERM, then
+/// SIGKILL after 10 s) by their PIDs on drop.
+struct Daemons {
+    children: Vec<std::process::Child>,
+    shares: Vec<String>,
+}
+
+impl Daemons {
+    /// `count` daemons, each listening on a free loopback port.
+    fn start(count: u32) -> anyhow::Result<Daemons> {
+        let harness = std::env::current_exe().context("cannot find the harness's own binary")?;
+        let root = std::fs::read_to_string("/proc/self/status")
+            .ok()
+            .and_then(|s| s.lines().find(|l| l.starts_with("Uid:")).map(|l| l.split_whitespace().nth(1) == Some("0")))
+            .unwrap_or(false);
+        let mut daemons = Daemons { children: Vec::new(), shares: Vec::new() };
+        for _ in 0..count {
+            let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).context("no free loopback port")?.port();
+            let endpoint = format!("tcp/127.0.0.1:{port}");
+            let mut cmd = if root {
+                let mut c = std::process::Command::new("unshare");
+                c.args(["--mount", "--propagation", "private", "--", "sh", "-c"])
+                    .arg(r#"mount -t tmpfs -o size=2g gyreswarm-host /dev/shm && exec "$0" host --listen "$1""#)
+                    .arg(&harness)
+                    .arg(&endpoint);
+                c
+            } else {
+                let mut c = std::process::Command::new(&harness);
+                c.arg("host").arg("--listen").arg(&endpoint);
+                c
+            };
+            cmd.stdin(std::process::Stdio::null()).stdout(std::process::Stdio::null());
+            let child = crate::spawn::spawn(&mut cmd).with_context(|| format!("cannot start a host daemon on {endpoint}"))?;
+            daemons.children.push(child);
+            daemons.shares.push(endpoint);
+        }
+        Ok(daemons)
+    }
+
+    /// The `--host` shares that split `n` robots evenly (this machine keeps the rest).
+    fn shares(&self, n: u32) -> Vec<hosts::HostShare> {
+        let each = n / (self.shares.len() as u32 + 1);
+        if each == 0 {
+            return Vec::new();
+        }
+        self.shares.iter().filter_map(|e| format!("{e}={each}").parse().ok()).collect()
+    }
+}
+
+impl Drop for Daemons {
+    fn drop(&mut self) {
+        for c in &self.children {
+            crate::spawn::signal(c.id(), rustix::process::Signal::TERM);
+        }
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        for c in &mut self.children {
+            while std::time::Instant::now() < until && matches!(c.try_wait(), Ok(None)) {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            if matches!(c.try_wait(), Ok(None)) {
+                let _ = c.kill();
+            }
+            let _ = c.wait();
+        }
+    }
 }
 
 /// `profile.json`.
@@ -82,18 +173,25 @@ fn bare_percentiles(tick_us: &[u32]) -> Percentiles {
 }
 
 /// Profile `scenario` (with `overrides`) at each of `sizes` robots, `ticks` control ticks
-/// per run and per bare fan-out, the runs' directories under `out` (created). None if `stop`
-/// was set (SIGINT, SIGTERM) before every size was done.
+/// per run and per bare fan-out, the runs' directories under `out` (created). With `hosts`
+/// above 1, each size also runs split evenly over that many hosts (`hosts - 1` local
+/// daemons). None if `stop` was set (SIGINT, SIGTERM) before every size was done.
+#[allow(clippy::too_many_arguments)]
 pub fn measure(
     scenario: Option<&str>,
     overrides: &Overrides,
     sizes: &[u32],
     ticks: u32,
+    hosts: u32,
     out: &Path,
     stop: &AtomicBool,
 ) -> anyhow::Result<Option<Profile>> {
     let base = scenario::resolve(scenario, overrides)?;
+    if hosts > 1 && !cfg!(feature = "multi-host") {
+        anyhow::bail!("--hosts {hosts}: {}", launch::NO_MULTI_HOST);
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
+    let daemons = if hosts > 1 { Some(Daemons::start(hosts - 1)?) } else { None };
     let mut rows = Vec::new();
     for &n in sizes {
         if stop.load(Ordering::Relaxed) {
@@ -119,6 +217,31 @@ pub fn measure(
         if o.summary.status != record::Status::Completed {
             return Ok(None);
         }
+        let one_p50 = o.ticks.p50_ms;
+        let split = match daemons.as_ref().map(|d| d.shares(n)).filter(|s| !s.is_empty()) {
+            Some(shares) => {
+                let dir = out.join(format!("n{n}-hosts{hosts}"));
+                let opts = launch::Options { out: dir.clone(), hosts: shares.clone(), ..opts.clone() };
+                let s = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} over {hosts} hosts failed"))?;
+                if s.summary.status != record::Status::Completed {
+                    return Ok(None);
+                }
+                let latency: LatencyReport = read_json(&dir.join("latency.json"))?;
+                let placed: u32 = shares.iter().map(|h| h.count).sum();
+                Some(SplitRow {
+                    shares: std::iter::once(n - placed).chain(shares.iter().map(|h| h.count)).collect(),
+                    ticks_per_s: s.summary.ticks as f64 / s.summary.wall_s.max(1e-9),
+                    tick: latency.hops.get("tick").cloned().unwrap_or_else(|| cellbus::latency::Hop::default().percentiles()),
+                    added_p50_ms: s.ticks.p50_ms - one_p50,
+                    host_round: latency.hops.get("host_round").cloned(),
+                    host_link: latency.hops.get("host_link").cloned(),
+                    traffic: latency.hosts,
+                    misses: latency.misses,
+                    startup_s: s.startup.as_secs_f64(),
+                })
+            }
+            None => None,
+        };
         let latency: LatencyReport = read_json(&dir.join("latency.json"))?;
         let bare = fanout::measure(n, ticks).with_context(|| format!("the bare fan-out at N = {n} failed"))?;
         let bare = bare_percentiles(&bare.tick_us);
@@ -138,6 +261,7 @@ pub fn measure(
             ratio_p50: tick_p50 / bare.p50_us.max(1e-9),
             bare,
             hops: latency.hops,
+            split,
         });
     }
     Ok(Some(Profile { scenario: base.source.clone(), machine: Machine::here(), rows }))
@@ -258,6 +382,41 @@ pub fn table(p: &Profile, hop: Option<&str>) -> String {
         );
     }
     let _ = writeln!(t, "(agent columns: median/largest over the robots)");
+    if p.rows.iter().any(|r| r.split.is_some()) {
+        let _ = writeln!(t, "split over hosts (each extra host a local daemon; round trips, since two machines' clocks never compare):");
+        let _ = writeln!(
+            t,
+            "{:>6} {:>14} {:>9} {:>9} {:>10} {:>20} {:>20} {:>9} {:>10} {:>7}",
+            "N",
+            "robots/host",
+            "tick p50",
+            "p99",
+            "added p50",
+            "host round p50/p99",
+            "host link p50/p99",
+            "msgs/tick",
+            "KiB/tick",
+            "misses"
+        );
+        for r in &p.rows {
+            let Some(s) = &r.split else { continue };
+            let pair = |h: &Option<Percentiles>| h.as_ref().map_or("-".to_string(), |h| format!("{} / {}", ms(h.p50_us), ms(h.p99_us)));
+            let _ = writeln!(
+                t,
+                "{:>6} {:>14} {:>9} {:>9} {:>10} {:>20} {:>20} {:>9} {:>10} {:>7}",
+                r.robots,
+                s.shares.iter().map(u32::to_string).collect::<Vec<_>>().join("/"),
+                ms(s.tick.p50_us),
+                ms(s.tick.p99_us),
+                format!("{:+.2} ms", s.added_p50_ms),
+                pair(&s.host_round),
+                pair(&s.host_link),
+                s.traffic.map_or("-".to_string(), |x| format!("{:.1}", x.messages_per_tick)),
+                s.traffic.map_or("-".to_string(), |x| format!("{:.1}", x.bytes_per_tick / 1024.0)),
+                s.misses
+            );
+        }
+    }
     let _ = writeln!(t, "per hop, p50 / p99:");
     let names: Vec<&String> =
         p.rows.first().map(|r| r.hops.keys().filter(|k| hop.is_none_or(|h| h == k.as_str())).collect()).unwrap_or_default();

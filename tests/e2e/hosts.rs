@@ -155,3 +155,20 @@ fn a_daemon_without_credentials_refuses_to_listen_beyond_loopback() {
     assert_ne!(code(&out.status), Some(0));
     assert!(stderr(&out).contains("cannot be used with"), "{}", stderr(&out));
 }
+
+#[test]
+fn the_profile_runs_each_size_split_over_two_hosts_beside_one_host() {
+    let sandbox = Sandbox::new();
+    let mut cmd = sandbox.harness();
+    cmd.args(["profile", "--robots", "20", "--ticks", "40", "--hosts", "2", "--out", "p", "--no-plot", "--format", "json"]);
+    let out = sandbox.run(&mut cmd, DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "{}", stderr(&out));
+    let profile = sandbox.json("p/profile.json");
+    let split = &profile["rows"][0]["split"];
+    assert_eq!(split["shares"], serde_json::json!([10, 10]));
+    assert!(split["tick"]["count"].as_u64().is_some_and(|c| c >= 40), "{split}");
+    assert!(split["host_link"]["count"].as_u64().is_some_and(|c| c >= 40), "a round trip per phase: {split}");
+    // At least a host's answers, its gathering and its reply in every tick.
+    assert!(split["traffic"]["messages_per_tick"].as_f64().is_some_and(|m| m >= 3.0), "{split}");
+    assert!(sandbox.path().join("p/n20-hosts2/summary.json").exists());
+}

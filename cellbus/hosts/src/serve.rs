@@ -85,7 +85,8 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
                 })?;
             }
             Down::Collect { phase, waiting: awaited, within_us } => {
-                let deadline = Instant::now() + Duration::from_micros(within_us);
+                let started = Instant::now();
+                let deadline = started + Duration::from_micros(within_us);
                 waiting.fill(false);
                 for r in awaited {
                     if let Some(w) = r.checked_sub(first).and_then(|i| waiting.get_mut(i as usize)) {
@@ -102,6 +103,7 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
                     Err(TransportError::Stopped) => return Ok(Served::Stopped),
                     Err(e) => return Err(e.into()),
                 }
+                let waited_us = started.elapsed().as_micros().min(u128::from(u64::MAX)) as u64;
                 let mut messages = Vec::new();
                 for (i, t) in taken.iter_mut().enumerate() {
                     match t.take() {
@@ -119,7 +121,7 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
                     .collect();
                 bids.clear();
                 link.drain_bids(&mut bids)?;
-                let up = Up::Collected { phase, messages, gone, bids: std::mem::take(&mut bids) };
+                let up = Up::Collected { phase, messages, gone, bids: std::mem::take(&mut bids), waited_us };
                 carrier.send(wire::encode(&up))?;
             }
             Down::End => return Ok(Served::Ended),

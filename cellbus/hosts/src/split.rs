@@ -18,6 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use protocol::RobotId;
+use protocol::latency::WorldHops;
 use protocol::msg::Bid;
 use protocol::relay::{BidRelay, RoundSet, round_sets};
 use protocol::tick::{Gone, ToRobot, ToWorld, TransportError, WorldTransport};
@@ -57,6 +58,9 @@ pub struct Split<L, C> {
     /// A failure in `end_tick` (which cannot return one), returned by the next call.
     failed: Option<TransportError>,
     ended: bool,
+    /// What crossed, for `measured`: each host's round of a phase, the same less the host's
+    /// own wait, and the messages and bytes both ways.
+    hops: WorldHops,
 }
 
 fn carried(e: impl std::error::Error + Send + Sync + 'static) -> TransportError {
@@ -81,7 +85,16 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
             grace: GRACE,
             failed: None,
             ended: false,
+            hops: WorldHops::default(),
         }
+    }
+
+    /// Send `down` to host `host`, counted.
+    fn send(&mut self, host: usize, down: &Down) -> Result<(), TransportError> {
+        let bytes = wire::encode(down);
+        self.hops.host_messages += 1;
+        self.hops.host_bytes += bytes.len() as u64;
+        self.carrier.send(host, bytes).map_err(carried)
     }
 
     /// Wait this long past a deadline for a host's reply.
@@ -102,9 +115,8 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
             return Ok(());
         }
         self.ended = true;
-        let bytes = wire::encode(&Down::End);
         for host in 1..=self.hosts.len() {
-            self.carrier.send(host, bytes.clone()).map_err(carried)?;
+            self.send(host, &Down::End)?;
         }
         Ok(())
     }
@@ -114,7 +126,8 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
     }
 
     /// Take one host's reply: its messages judged by `accept` (held either way), its gone
-    /// robots and its bids. Returns the reply's phase.
+    /// robots and its bids. Returns the reply's phase and how long the host waited for its
+    /// robots.
     fn take<A, G: Fn(RobotId, Option<&ToWorld>) -> Option<A>>(
         &mut self,
         up: Up,
@@ -123,8 +136,8 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
         tally: &mut (usize, usize),
         accept: &G,
         came: Instant,
-    ) -> u64 {
-        let Up::Collected { phase, messages, gone, bids } = up;
+    ) -> (u64, Duration) {
+        let Up::Collected { phase, messages, gone, bids, waited_us } = up;
         for (r, message) in messages {
             let i = r as usize;
             if i < self.local_len || i >= self.held.len() {
@@ -155,7 +168,7 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
             }
         }
         self.bids.extend(bids);
-        phase
+        (phase, Duration::from_micros(waited_us))
     }
 }
 
@@ -181,7 +194,7 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
             }
             count += answers.len();
             let sets = self.sets.clone();
-            self.carrier.send(h + 1, wire::encode(&Down::Answer { sets, answers })).map_err(carried)?;
+            self.send(h + 1, &Down::Answer { sets, answers })?;
         }
         self.sets.clear();
         Ok(count)
@@ -203,15 +216,16 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         let within_us = deadline.saturating_duration_since(Instant::now()).as_micros().min(u128::from(u64::MAX)) as u64;
         // (awaited and not yet heard from, heard from but not taken) among the extra hosts'.
         let mut tally = (0usize, 0usize);
-        let mut pending = vec![false; self.hosts.len()];
-        for (h, robots) in self.hosts.iter().enumerate() {
-            let awaited: Vec<u32> = robots.clone().filter(|&r| waiting[r as usize]).collect();
+        // Each host asked, and when.
+        let mut pending: Vec<Option<Instant>> = vec![None; self.hosts.len()];
+        for (h, asked) in pending.iter_mut().enumerate() {
+            let awaited: Vec<u32> = self.hosts[h].clone().filter(|&r| waiting[r as usize]).collect();
             if awaited.is_empty() {
                 continue;
             }
             tally.0 += awaited.len();
-            pending[h] = true;
-            self.carrier.send(h + 1, wire::encode(&Down::Collect { phase, waiting: awaited, within_us })).map_err(carried)?;
+            self.send(h + 1, &Down::Collect { phase, waiting: awaited, within_us })?;
+            *asked = Some(Instant::now());
         }
         let local_missing = waiting[..self.local_len].iter().filter(|w| **w).count();
         let local = self.local.collect(
@@ -227,15 +241,22 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         loop {
             // Replies that are in already are taken, also once every host has answered.
             let now = Instant::now();
-            let wait = if pending.contains(&true) && now < until { (until - now).min(SLICE) } else { Duration::ZERO };
+            let wait = if pending.iter().any(Option::is_some) && now < until { (until - now).min(SLICE) } else { Duration::ZERO };
             match self.carrier.recv(wait).map_err(carried)? {
                 Some((host, bytes)) => {
+                    let came = Instant::now();
+                    self.hops.host_messages += 1;
+                    self.hops.host_bytes += bytes.len() as u64;
                     let up: Up = wire::decode(&bytes).map_err(carried)?;
-                    let replied = self.take(up, waiting, taken, &mut tally, &accept, Instant::now());
+                    let (replied, waited) = self.take(up, waiting, taken, &mut tally, &accept, came);
                     if replied == phase
                         && let Some(p) = host.checked_sub(1).and_then(|h| pending.get_mut(h))
+                        && let Some(asked) = p.take()
                     {
-                        *p = false;
+                        let round = came.saturating_duration_since(asked);
+                        let ns = |d: Duration| d.as_nanos().min(u128::from(u64::MAX)) as u64;
+                        self.hops.host_round.record(ns(round));
+                        self.hops.host_link.record(ns(round.saturating_sub(waited)));
                     }
                 }
                 None if wait.is_zero() => break,
@@ -290,8 +311,13 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         self.sets = sets;
     }
 
-    fn measured(&mut self, hops: &mut protocol::latency::WorldHops) {
+    fn measured(&mut self, hops: &mut WorldHops) {
         self.local.measured(hops);
+        hops.host_round.merge(&self.hops.host_round);
+        hops.host_link.merge(&self.hops.host_link);
+        hops.host_messages += self.hops.host_messages;
+        hops.host_bytes += self.hops.host_bytes;
+        self.hops = WorldHops::default();
     }
 }
 

@@ -31,8 +31,9 @@ pub enum Down {
 pub enum Up {
     /// What phase `phase`'s gathering took: every message a robot sent (None where it was no
     /// message of the protocol), the robots found gone with how long ago in microseconds,
-    /// and every bid the host's robots published since the last gathering.
-    Collected { phase: u64, messages: Vec<(u32, Option<ToWorld>)>, gone: Vec<(u32, u64)>, bids: Vec<Bid> },
+    /// every bid the host's robots published since the last gathering, and how long the
+    /// gathering waited for the robots, in microseconds (the world's side times the rest).
+    Collected { phase: u64, messages: Vec<(u32, Option<ToWorld>)>, gone: Vec<(u32, u64)>, bids: Vec<Bid>, waited_us: u64 },
 }
 
 /// A message that cannot be read: another build's, or damaged.
@@ -76,6 +77,7 @@ mod tests {
             messages: vec![(7, Some(ToWorld::Command(command))), (8, None), (9, Some(ToWorld::Hello { robot: RobotId(9), version: 3 }))],
             gone: vec![(10, 1500)],
             bids: vec![Bid { distance: awkward[2], ..bid }],
+            waited_us: 812,
         };
         let bytes = encode(&up);
         assert_eq!(decode::<Up>(&bytes).expect("decodes"), up);

@@ -104,6 +104,15 @@ pub struct WorldHops {
     pub command: Hop,
     /// `World::advance`, per tick.
     pub integrate: Hop,
+    /// A run across machines: a host's gathering, from the world's side asking to its reply
+    /// (the host's own wait for its robots included), per host and phase.
+    pub host_round: Hop,
+    /// The same less the host's own wait: the way there and back and the handling at both
+    /// ends (two machines' clocks are never compared).
+    pub host_link: Hop,
+    /// Messages and bytes between the world's side and the hosts, both ways.
+    pub host_messages: u64,
+    pub host_bytes: u64,
 }
 
 /// A robot's hops.
@@ -155,14 +164,40 @@ pub struct LatencyReport {
     /// merged a profiled run's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub resources: Option<crate::procstat::Resources>,
+    /// A run across machines: what crossed between the world's side and the hosts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<HostTraffic>,
+}
+
+/// What crossed between the world's side and the extra hosts in a run across machines, both
+/// ways.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct HostTraffic {
+    pub messages: u64,
+    pub bytes: u64,
+    pub messages_per_tick: f64,
+    pub bytes_per_tick: f64,
 }
 
 impl WorldHops {
     pub fn report(&self, robots: u32, ticks: u64, misses: u64, world: crate::procstat::ProcStats) -> LatencyReport {
-        let hops = [("tick", &self.tick), ("command", &self.command), ("integrate", &self.integrate)]
-            .into_iter()
-            .map(|(name, hop)| (name.to_string(), hop.percentiles()))
-            .collect();
+        let mut hops: std::collections::BTreeMap<String, Percentiles> =
+            [("tick", &self.tick), ("command", &self.command), ("integrate", &self.integrate)]
+                .into_iter()
+                .map(|(name, hop)| (name.to_string(), hop.percentiles()))
+                .collect();
+        for (name, hop) in [("host_round", &self.host_round), ("host_link", &self.host_link)] {
+            if hop.count() > 0 {
+                hops.insert(name.to_string(), hop.percentiles());
+            }
+        }
+        let per_tick = |x: u64| x as f64 / ticks.max(1) as f64;
+        let hosts = (self.host_messages > 0).then(|| HostTraffic {
+            messages: self.host_messages,
+            bytes: self.host_bytes,
+            messages_per_tick: per_tick(self.host_messages),
+            bytes_per_tick: per_tick(self.host_bytes),
+        });
         LatencyReport {
             robots,
             ticks,
@@ -170,6 +205,7 @@ impl WorldHops {
             misses,
             hops,
             resources: Some(crate::procstat::Resources::of(world, &[], ticks)),
+            hosts,
         }
     }
 }

@@ -49,6 +49,10 @@ pub struct Args {
     /// Do not draw the charts (`harness plot DIR` draws them later).
     #[arg(long)]
     pub no_plot: bool,
+    /// Also run each size split evenly over this many hosts, each extra one a local
+    /// `harness host` daemon (needs the cargo feature `multi-host`); 1: this machine only.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
+    pub hosts: u32,
 }
 
 fn sizes(text: &str) -> anyhow::Result<Vec<u32>> {
@@ -70,7 +74,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
-    let Some(profile) = profile::measure(args.scenario.as_deref(), &overrides, &sizes, args.ticks, &out, &stop)? else {
+    let Some(profile) = profile::measure(args.scenario.as_deref(), &overrides, &sizes, args.ticks, args.hosts, &out, &stop)? else {
         return Ok(ExitCode::from(crate::exit::INTERRUPTED));
     };
     let (json, csv) = profile::write_files(&profile, &out)?;
