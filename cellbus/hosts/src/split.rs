@@ -326,8 +326,8 @@ mod tests {
     use std::sync::atomic::AtomicBool;
     use std::time::Duration;
 
-    use cellbus::ipc::robot::{Cells, End, Waits, run};
-    use cellbus::ipc::{CellBus, RobotLink, RunNamespace, WorldLink};
+    use cellbus::ipc::robot::{End, conformance_robot};
+    use cellbus::ipc::{RunNamespace, WorldLink};
     use cellbus::testing::{self, Log, ROBOTS};
 
     use super::*;
@@ -377,14 +377,7 @@ mod tests {
                 .map(|r| {
                     let ns = if placement.host_of(RobotId(r)) == Some(0) { &here.0 } else { &there.0 };
                     let (log, stop) = (&log, &stop);
-                    scope.spawn(move || {
-                        let mut link = RobotLink::open(ns, RobotId(r))?;
-                        let bus = CellBus::new(ROBOTS);
-                        let mut side = testing::side(r, log);
-                        let waits = Waits { patience: Duration::from_millis(200), set_wait: Duration::from_secs(10) };
-                        let map = testing::map();
-                        run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &|| true, None)
-                    })
+                    scope.spawn(move || conformance_robot(ns, r, log, stop))
                 })
                 .collect();
             let mut world = Split::new(local, &placement, world_end);

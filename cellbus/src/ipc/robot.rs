@@ -218,10 +218,22 @@ pub fn run<C: Decide>(
     }
 }
 
+/// A conformance-suite robot (`testing::side`) over the iceoryx2 link of run `ns`, as a
+/// test thread runs it: how the suite's robots run in this crate's tests and in every
+/// transport built on this one.
+#[doc(hidden)]
+pub fn conformance_robot(ns: &super::RunNamespace, robot: u32, log: &crate::testing::Log, stop: &AtomicBool) -> Result<End, RobotError> {
+    let mut link = RobotLink::open(ns, crate::ids::RobotId(robot))?;
+    let bus = CellBus::new(crate::testing::ROBOTS);
+    let mut side = crate::testing::side(robot, log);
+    let waits = Waits { patience: Duration::from_millis(200), set_wait: Duration::from_secs(10) };
+    let map = crate::testing::map();
+    run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &|| true, None)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ids::RobotId;
     use crate::ipc::WorldLink;
     use crate::ipc::testutil::scratch;
     use crate::testing::{self, Log, ROBOTS};
@@ -237,14 +249,7 @@ mod tests {
             let robots: Vec<_> = (0..ROBOTS)
                 .map(|r| {
                     let (log, stop) = (&log, &stop);
-                    scope.spawn(move || {
-                        let mut link = RobotLink::open(ns, RobotId(r))?;
-                        let bus = CellBus::new(ROBOTS);
-                        let mut side = testing::side(r, log);
-                        let waits = Waits { patience: Duration::from_millis(200), set_wait: Duration::from_secs(10) };
-                        let map = testing::map();
-                        run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &|| true, None)
-                    })
+                    scope.spawn(move || conformance_robot(ns, r, log, stop))
                 })
                 .collect();
             let played = testing::play(&mut world, &log, Duration::from_secs(20));
