@@ -113,7 +113,7 @@ impl Endpoint {
 pub enum ListenError {
     /// A non-loopback endpoint without a shared secret or mutual TLS.
     #[error(
-        "refusing to listen on `{endpoint}` without credentials: anyone who reaches it could start processes here. Listen on a loopback address (`tcp/127.0.0.1:7447`), or give a shared secret (`--secret FILE`, the same file to the harness) or mutual TLS (a `tls/` endpoint with `--tls-cert`, `--tls-key` and `--tls-ca`)"
+        "refusing to listen on `{endpoint}` without credentials: anyone who reaches it could start processes here. Listen on a loopback address (`tcp/127.0.0.1:7447`); this build has no credentials for other addresses yet (a shared secret and mutual TLS are to come)"
     )]
     NotLoopback { endpoint: String },
     /// Mutual TLS was asked for on a plain TCP endpoint.
@@ -184,7 +184,7 @@ mod tests {
         assert_eq!(check_listen(&local, false, false), Ok(()));
         let refused = check_listen(&open, false, false).expect_err("no credentials");
         assert!(matches!(&refused, ListenError::NotLoopback { endpoint } if endpoint == "tcp/0.0.0.0:7447"));
-        assert!(refused.to_string().contains("--secret FILE"), "{refused}");
+        assert!(refused.to_string().contains("Listen on a loopback address"), "{refused}");
         // A shared secret allows any address; mutual TLS needs tls/ endpoints.
         assert_eq!(check_listen(&open, true, false), Ok(()));
         assert!(matches!(check_listen(&open, false, true), Err(ListenError::TlsOnTcp { .. })));

@@ -193,6 +193,10 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
                 }
             }
             count += answers.len();
+            // Nothing to say: the host's robots are not woken for nothing.
+            if answers.is_empty() && self.sets.is_empty() {
+                continue;
+            }
             let sets = self.sets.clone();
             self.send(h + 1, &Down::Answer { sets, answers })?;
         }
