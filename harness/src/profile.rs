@@ -212,6 +212,7 @@ pub fn measure(
             namespace: None,
             profile: true,
             hosts: Vec::new(),
+            credentials: hosts::CredentialFiles::default(),
         };
         let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {

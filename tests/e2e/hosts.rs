@@ -3,35 +3,124 @@
 //! no shared memory can pass between hosts; they reach each other over loopback TCP. A
 //! split run must give the very files of the run on one host and of `--in-process`.
 //!
-//! The daemons are ended by the PIDs this test started; their namespaces and tmpfs go with
-//! their last process.
+//! The tests of credentials put a daemon in a network namespace of its own as well, joined to
+//! this one by a veth pair with addresses the test makes: it listens on its end's address
+//! (not loopback, so it needs a shared secret or mutual TLS, which the test makes too), and
+//! the harness reaches it there.
+//!
+//! The daemons are ended by the PIDs this test started; their mount namespaces and tmpfs go
+//! with their last process, and each network namespace and veth pair is removed on drop
+//! (also when the test fails).
 
+use std::ffi::OsString;
 use std::path::Path;
+use std::process::Command;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use gyreswarm_tests::{Namespace, Sandbox, Spawned, code, stderr};
 
 const DEADLINE: Duration = Duration::from_secs(240);
 
-/// A daemon in its own mount namespace, listening on a loopback port of its own.
+/// A network namespace joined to this one by a veth pair: `near` is this side's address,
+/// `far` the namespace's (a /30 of 10.123.0.0/16 of its own). Removed on drop.
+struct Net {
+    ns: String,
+    veth: String,
+    near: String,
+    far: String,
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip").args(args).output().map_err(|e| format!("cannot run `ip` (package iproute2): {e}"))?;
+    if out.status.success() { Ok(()) } else { Err(format!("ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr))) }
+}
+
+impl Net {
+    fn new() -> Net {
+        assert!(is_root(), "the tests across network namespaces need root (CI runs as root)");
+        static NEXT: AtomicU32 = AtomicU32::new(0);
+        let (pid, k) = (std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed));
+        let block = (pid % 250, k % 60);
+        let net = Net {
+            ns: format!("gsnet{pid}x{k}"),
+            veth: format!("gsv{pid}x{k}"),
+            near: format!("10.123.{}.{}", block.0, 4 * block.1 + 1),
+            far: format!("10.123.{}.{}", block.0, 4 * block.1 + 2),
+        };
+        let peer = format!("gsp{pid}x{k}");
+        let (near, far) = (format!("{}/30", net.near), format!("{}/30", net.far));
+        let made = ip(&["netns", "add", &net.ns])
+            .and_then(|()| ip(&["link", "add", &net.veth, "type", "veth", "peer", "name", &peer]))
+            .and_then(|()| ip(&["link", "set", &peer, "netns", &net.ns]))
+            .and_then(|()| ip(&["addr", "add", &near, "dev", &net.veth]))
+            .and_then(|()| ip(&["link", "set", &net.veth, "up"]))
+            .and_then(|()| ip(&["-n", &net.ns, "addr", "add", &far, "dev", &peer]))
+            .and_then(|()| ip(&["-n", &net.ns, "link", "set", &peer, "up"]))
+            .and_then(|()| ip(&["-n", &net.ns, "link", "set", "lo", "up"]));
+        // On failure the drop removes what was made.
+        made.unwrap_or_else(|e| panic!("cannot make the network namespace: {e}"));
+        net
+    }
+}
+
+impl Drop for Net {
+    fn drop(&mut self) {
+        // Removing the namespace removes its end of the pair, and with it this one.
+        let _ = ip(&["netns", "del", &self.ns]);
+        let _ = ip(&["link", "del", &self.veth]);
+    }
+}
+
+/// A daemon in its own mount namespace (and, with a `Net`, its own network namespace),
+/// listening on a port of its own.
 struct Daemon {
     endpoint: String,
     process: Option<Spawned>,
 }
 
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port()
+}
+
 impl Daemon {
+    /// A daemon on loopback, without credentials.
     fn start(sandbox: &Sandbox) -> Daemon {
+        Daemon::start_at(sandbox, None, &format!("tcp/127.0.0.1:{}", free_port()), &[])
+    }
+
+    /// A daemon listening on `endpoint`, inside `net` if given, with the extra arguments
+    /// `extra` (its credentials).
+    fn start_at(sandbox: &Sandbox, net: Option<&Net>, endpoint: &str, extra: &[OsString]) -> Daemon {
         assert!(is_root(), "the tests across hosts put each daemon in a mount namespace of its own, which needs root (CI runs as root)");
-        let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut cmd = std::process::Command::new("unshare");
+        let mut cmd = match net {
+            Some(net) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", &net.ns, "unshare"]);
+                c
+            }
+            None => Command::new("unshare"),
+        };
         cmd.args(["--mount", "--propagation", "private", "--", "sh", "-c"])
-            .arg(r#"mount -t tmpfs -o size=1g gyreswarm-host /dev/shm && exec "$0" host --listen "$1""#)
+            .arg(r#"mount -t tmpfs -o size=1g gyreswarm-host /dev/shm && exec "$0" host --listen "$@""#)
             .arg(gyreswarm_tests::bin("harness"))
-            .arg(&endpoint)
+            .arg(endpoint)
+            .args(extra)
             .current_dir(sandbox.path())
             .env("GYRESWARM_LOG", "warn");
-        Daemon { endpoint, process: Some(sandbox.spawn(&mut cmd)) }
+        Daemon { endpoint: endpoint.to_string(), process: Some(sandbox.spawn(&mut cmd)) }
+    }
+
+    /// Wait for a daemon that is to end by itself, and take what it said.
+    fn wait(mut self) -> std::process::Output {
+        self.process.take().expect("running").wait_output(Duration::from_secs(30))
+    }
+
+    /// End the daemon (SIGTERM) and take what it said.
+    fn stop(mut self) -> std::process::Output {
+        let p = self.process.take().expect("running");
+        p.signal("TERM");
+        p.wait_output(Duration::from_secs(10))
     }
 
     /// `--host` for `count` robots on this daemon.
@@ -94,30 +183,48 @@ const RUN: &[&str] = &[
     "duplicate-bids:at=5:fraction=0.2",
 ];
 
-fn run(sandbox: &Sandbox, out: &str, extra: &[String]) {
+fn run<S: AsRef<std::ffi::OsStr>>(sandbox: &Sandbox, out: &str, extra: &[S]) {
+    let done = try_run(sandbox, out, extra);
+    assert_eq!(code(&done.status), Some(0), "{out}: {}", stderr(&done));
+}
+
+fn try_run<S: AsRef<std::ffi::OsStr>>(sandbox: &Sandbox, out: &str, extra: &[S]) -> std::process::Output {
     let ns = Namespace::new();
     let mut cmd = sandbox.harness();
     cmd.args(["run"]).args(RUN).args(["--out", out, "--quiet", "--no-plot", "--namespace", ns.id()]).args(extra);
     let done = sandbox.run(&mut cmd, DEADLINE);
-    assert_eq!(code(&done.status), Some(0), "{out}: {}", stderr(&done));
     assert!(ns.files().is_empty(), "{out}: the run left shared memory: {:?}", ns.files());
+    done
+}
+
+/// The in-process run of `RUN` into `ip`, and its files.
+fn in_process(sandbox: &Sandbox) -> Vec<(String, String)> {
+    let mut cmd = sandbox.harness();
+    cmd.args(["run"]).args(RUN).args(["--in-process", "--out", "ip", "--quiet", "--no-plot"]);
+    assert_eq!(code(&sandbox.run(&mut cmd, DEADLINE).status), Some(0));
+    results(&sandbox.path().join("ip"))
+}
+
+fn assert_same(sandbox: &Sandbox, run: &str, want: &[(String, String)]) {
+    for ((file, got), (_, expected)) in results(&sandbox.path().join(run)).iter().zip(want) {
+        assert!(got == expected, "run `{run}`: {file} differs from the in-process run's");
+    }
+}
+
+fn args(list: &[&dyn AsRef<std::ffi::OsStr>]) -> Vec<OsString> {
+    list.iter().map(|a| a.as_ref().to_os_string()).collect()
 }
 
 #[test]
 fn a_run_split_over_two_or_three_hosts_writes_the_files_of_one_host_and_of_in_process() {
     let sandbox = Sandbox::new();
     let (a, b) = (Daemon::start(&sandbox), Daemon::start(&sandbox));
-    run(&sandbox, "one", &[]);
+    run::<&str>(&sandbox, "one", &[]);
     run(&sandbox, "two", &["--host".into(), a.share(25)]);
     run(&sandbox, "three", &["--host".into(), a.share(20), "--host".into(), b.share(15)]);
-    let mut cmd = sandbox.harness();
-    cmd.args(["run"]).args(RUN).args(["--in-process", "--out", "ip", "--quiet", "--no-plot"]);
-    assert_eq!(code(&sandbox.run(&mut cmd, DEADLINE).status), Some(0));
-    let want = results(&sandbox.path().join("ip"));
+    let want = in_process(&sandbox);
     for run in ["one", "two", "three"] {
-        for ((file, got), (_, expected)) in results(&sandbox.path().join(run)).iter().zip(&want) {
-            assert!(got == expected, "run `{run}`: {file} differs from the in-process run's");
-        }
+        assert_same(&sandbox, run, &want);
     }
     // processes.json: every host, and every robot once, on the host the stated rule gives
     // (robots 0..25 here, 25..45 on the first daemon, 45..60 on the second).
@@ -171,4 +278,56 @@ fn the_profile_runs_each_size_split_over_two_hosts_beside_one_host() {
     // At least a host's answers, its gathering and its reply in every tick.
     assert!(split["traffic"]["messages_per_tick"].as_f64().is_some_and(|m| m >= 3.0), "{split}");
     assert!(sandbox.path().join("p/n20-hosts2/summary.json").exists());
+}
+
+#[test]
+fn across_network_namespaces_a_daemon_takes_only_runs_that_present_its_shared_secret() {
+    let sandbox = Sandbox::new();
+    let net = Net::new();
+    let endpoint = format!("tcp/{}:{}", net.far, free_port());
+    // Beyond loopback, without credentials: refused.
+    let bare = Daemon::start_at(&sandbox, Some(&net), &endpoint, &[]).wait();
+    assert_ne!(code(&bare.status), Some(0));
+    assert!(stderr(&bare).contains(&format!("refusing to listen on `{endpoint}` without credentials")), "{}", stderr(&bare));
+    let secret = sandbox.path().join("secret");
+    hosts::credentials::testing::secret(&secret);
+    let other = sandbox.path().join("other-secret");
+    hosts::credentials::testing::secret(&other);
+    let daemon = Daemon::start_at(&sandbox, Some(&net), &endpoint, &args(&[&"--secret", &secret]));
+    let share = daemon.share(25);
+    // Without the secret, and with another one: no daemon answers, and the run says what to check.
+    for (out, extra) in [("none", args(&[&"--host", &share])), ("other", args(&[&"--host", &share, &"--secret", &other]))] {
+        let refused = try_run(&sandbox, out, &extra);
+        assert_ne!(code(&refused.status), Some(0), "{out}: a run without the daemon's secret must fail");
+        assert!(stderr(&refused).contains("no host daemon answered") && stderr(&refused).contains("--secret"), "{}", stderr(&refused));
+    }
+    run(&sandbox, "two", &args(&[&"--host", &share, &"--secret", &secret]));
+    assert_same(&sandbox, "two", &in_process(&sandbox));
+    let said = stderr(&daemon.stop());
+    assert!(said.contains(&format!("from {}: refused a connection: it presented no shared secret", net.near)), "{said}");
+    assert!(said.contains("refused a connection: it presented another shared secret"), "{said}");
+}
+
+#[test]
+fn across_network_namespaces_mutual_tls_lets_in_only_certificates_of_the_daemons_ca() {
+    let sandbox = Sandbox::new();
+    let net = Net::new();
+    let ours = hosts::credentials::testing::pki(&sandbox.path().join("pki"), &["daemon", "harness"], &[&net.far, &net.near]);
+    let theirs = hosts::credentials::testing::pki(&sandbox.path().join("stranger-pki"), &["harness"], &[&net.near]);
+    let tls = |t: &hosts::credentials::Tls, ca: &Path| args(&[&"--tls-cert", &t.cert, &"--tls-key", &t.key, &"--tls-ca", &ca]);
+    let endpoint = format!("tls/{}:{}", net.far, free_port());
+    let daemon = Daemon::start_at(&sandbox, Some(&net), &endpoint, &tls(&ours[0], &ours[0].ca));
+    let share = daemon.share(25);
+    // A certificate another CA signed (though it trusts the daemon's): refused.
+    let mut stranger = args(&[&"--host", &share]);
+    stranger.extend(tls(&theirs[0], &ours[0].ca));
+    let refused = try_run(&sandbox, "stranger", &stranger);
+    assert_ne!(code(&refused.status), Some(0), "a certificate of another CA must not get in");
+    assert!(stderr(&refused).contains("no host daemon answered"), "{}", stderr(&refused));
+    let mut ok = args(&[&"--host", &share]);
+    ok.extend(tls(&ours[1], &ours[1].ca));
+    run(&sandbox, "two", &ok);
+    assert_same(&sandbox, "two", &in_process(&sandbox));
+    let said = stderr(&daemon.stop());
+    assert!(said.contains("refused a connection: the TLS handshake failed"), "{said}");
 }

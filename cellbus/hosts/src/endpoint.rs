@@ -113,21 +113,27 @@ impl Endpoint {
 pub enum ListenError {
     /// A non-loopback endpoint without a shared secret or mutual TLS.
     #[error(
-        "refusing to listen on `{endpoint}` without credentials: anyone who reaches it could start processes here. Listen on a loopback address (`tcp/127.0.0.1:7447`); this build has no credentials for other addresses yet (a shared secret and mutual TLS are to come)"
+        "refusing to listen on `{endpoint}` without credentials: anyone who reaches it could start processes here. Listen on a loopback address (`tcp/127.0.0.1:7447`), or give a shared secret (`--secret FILE`, the same file to the harness) or mutual TLS (a `tls/` endpoint with `--tls-cert`, `--tls-key` and `--tls-ca`)"
     )]
     NotLoopback { endpoint: String },
     /// Mutual TLS was asked for on a plain TCP endpoint.
     #[error("`{endpoint}` is plain TCP, but certificates were given: write it as `tls/...` to use them")]
     TlsOnTcp { endpoint: String },
+    /// A TLS endpoint without certificates.
+    #[error("`{endpoint}` is a TLS endpoint: give mutual TLS's files too (--tls-cert, --tls-key, --tls-ca)")]
+    TlsWithoutFiles { endpoint: String },
 }
 
 /// The daemon's rule for where it listens: with no credentials (`secret` false, no `tls`),
 /// loopback endpoints only; with a shared secret, anywhere; with mutual TLS, only on `tls/`
-/// endpoints.
+/// endpoints (and `tls/` endpoints only with it).
 pub fn check_listen(endpoints: &[Endpoint], secret: bool, tls: bool) -> Result<(), ListenError> {
     for e in endpoints {
         if tls && e.transport == Transport::Tcp {
             return Err(ListenError::TlsOnTcp { endpoint: e.to_string() });
+        }
+        if !tls && e.transport == Transport::Tls {
+            return Err(ListenError::TlsWithoutFiles { endpoint: e.to_string() });
         }
         if !secret && !tls && !e.is_loopback() {
             return Err(ListenError::NotLoopback { endpoint: e.to_string() });
@@ -184,10 +190,11 @@ mod tests {
         assert_eq!(check_listen(&local, false, false), Ok(()));
         let refused = check_listen(&open, false, false).expect_err("no credentials");
         assert!(matches!(&refused, ListenError::NotLoopback { endpoint } if endpoint == "tcp/0.0.0.0:7447"));
-        assert!(refused.to_string().contains("Listen on a loopback address"), "{refused}");
+        assert!(refused.to_string().contains("--secret FILE"), "{refused}");
         // A shared secret allows any address; mutual TLS needs tls/ endpoints.
         assert_eq!(check_listen(&open, true, false), Ok(()));
         assert!(matches!(check_listen(&open, false, true), Err(ListenError::TlsOnTcp { .. })));
         assert_eq!(check_listen(&[ep("tls/0.0.0.0:7447")], false, true), Ok(()));
+        assert!(matches!(check_listen(&[ep("tls/127.0.0.1:7447")], true, false), Err(ListenError::TlsWithoutFiles { .. })));
     }
 }

@@ -86,7 +86,9 @@ pub fn version_mismatch(offer: &Offer) -> Option<String> {
 #[derive(Debug, thiserror::Error)]
 pub enum OfferError {
     /// No daemon answered within the time given.
-    #[error("no host daemon answered within {waited_ms} ms: is `harness host` running there, and is its endpoint the one given?")]
+    #[error(
+        "no host daemon answered within {waited_ms} ms: is `harness host` running there, is its endpoint the one given, and were the credentials it asks for given (the same --secret file; a certificate of its --tls-ca)? A daemon logs every connection it refuses"
+    )]
     NoAnswer { waited_ms: u64 },
     /// The daemon refused it.
     #[error("the host daemon refused the run: {reason}")]
@@ -168,8 +170,8 @@ mod tests {
     fn pair() -> (Session, Session) {
         let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
         let at: Endpoint = format!("tcp/127.0.0.1:{port}").parse().expect("endpoint");
-        let daemon = session::open(std::slice::from_ref(&at), &[]).expect("daemon session");
-        let harness = session::open(&[], &[at]).expect("harness session");
+        let daemon = session::open(std::slice::from_ref(&at), &[], &crate::Credentials::default()).expect("daemon session");
+        let harness = session::open(&[], &[at], &crate::Credentials::default()).expect("harness session");
         (daemon, harness)
     }
 
@@ -207,7 +209,7 @@ mod tests {
 
     #[test]
     fn an_offer_nobody_takes_ends_after_its_patience_saying_where_to_look() {
-        let lonely = session::open(&[], &[]).expect("a session of its own");
+        let lonely = session::open(&[], &[], &crate::Credentials::default()).expect("a session of its own");
         let e = make(&lonely, &Offer::new("run-b", 1, 0..1, 1, 1, String::new()), Duration::from_millis(300)).expect_err("nobody serves");
         assert!(matches!(e, OfferError::NoAnswer { .. }), "{e}");
         assert!(e.to_string().contains("harness host"), "{e}");

@@ -13,7 +13,12 @@ use std::time::{Duration, Instant};
 pub use zenoh::Session;
 use zenoh::{Config, Wait};
 
+use crate::credentials::Credentials;
 use crate::endpoint::Endpoint;
+
+/// The user name a shared secret goes with in Zenoh's user/password check (one user: the
+/// secret is what counts).
+const SECRET_USER: &str = "gyreswarm";
 
 /// Where a daemon takes offers of runs.
 pub const OFFER_KEY: &str = "gyreswarm/daemon/offer";
@@ -28,7 +33,11 @@ pub enum SessionError {
     /// The configuration was refused (a bug: every key here is one Zenoh 1.10 knows).
     #[error("cannot configure the Zenoh session: {0}")]
     Config(String),
-    /// Zenoh could not open it (the port is taken, the address is not this machine's, ...).
+    /// The shared secret could not be handed to Zenoh (its dictionary file).
+    #[error("cannot hand the shared secret to Zenoh: {0}")]
+    Secret(std::io::Error),
+    /// Zenoh could not open it (the port is taken, the address is not this machine's, a
+    /// certificate Zenoh cannot use, ...).
     #[error("cannot open the Zenoh session (listening on {listen}, connecting to {connect}): {source}")]
     Open {
         listen: String,
@@ -38,10 +47,19 @@ pub enum SessionError {
     },
 }
 
-/// The configuration of a session that listens on `listen` and connects to `connect`.
-pub fn config(listen: &[Endpoint], connect: &[Endpoint]) -> Result<Config, SessionError> {
+/// The configuration of a session that listens on `listen` and connects to `connect`,
+/// presenting `credentials` where it connects and asking for them where it listens (the
+/// shared secret's dictionary is the file `dictionary`, which Zenoh reads when the session
+/// opens).
+pub fn config(
+    listen: &[Endpoint],
+    connect: &[Endpoint],
+    credentials: &Credentials,
+    dictionary: Option<&std::path::Path>,
+) -> Result<Config, SessionError> {
     let list = |e: &[Endpoint]| serde_json::to_string(&e.iter().map(ToString::to_string).collect::<Vec<_>>());
     let bad = |e: &dyn std::fmt::Display| SessionError::Config(e.to_string());
+    let quoted = |v: &str| serde_json::to_string(v).map_err(|e| bad(&e));
     let mut c = Config::default();
     let mut set = |key: &str, value: &str| c.insert_json5(key, value).map_err(|e| bad(&e));
     set("mode", r#""peer""#)?;
@@ -52,19 +70,86 @@ pub fn config(listen: &[Endpoint], connect: &[Endpoint]) -> Result<Config, Sessi
     set("transport/link/tx/lease", &LEASE.as_millis().to_string())?;
     // A daemon that starts after its harness is reached within 100 ms, not the default 4 s.
     set("connect/retry", "{period_init_ms:100,period_max_ms:100,period_increase_factor:1.0}")?;
+    if let Some(secret) = &credentials.secret {
+        set("transport/auth/usrpwd/user", &quoted(SECRET_USER)?)?;
+        set("transport/auth/usrpwd/password", &quoted(secret.value())?)?;
+        if let Some(d) = dictionary {
+            set("transport/auth/usrpwd/dictionary_file", &quoted(&d.to_string_lossy())?)?;
+        }
+    }
+    if let Some(tls) = &credentials.tls {
+        let path = |p: &std::path::Path| quoted(&p.to_string_lossy());
+        set("transport/link/tls/root_ca_certificate", &path(&tls.ca)?)?;
+        set("transport/link/tls/enable_mtls", "true")?;
+        set("transport/link/tls/verify_name_on_connect", "true")?;
+        if !listen.is_empty() {
+            set("transport/link/tls/listen_certificate", &path(&tls.cert)?)?;
+            set("transport/link/tls/listen_private_key", &path(&tls.key)?)?;
+        }
+        if !connect.is_empty() {
+            set("transport/link/tls/connect_certificate", &path(&tls.cert)?)?;
+            set("transport/link/tls/connect_private_key", &path(&tls.key)?)?;
+        }
+    }
     Ok(c)
 }
 
-/// Open a session that listens on `listen` and connects to `connect`.
-pub fn open(listen: &[Endpoint], connect: &[Endpoint]) -> Result<Session, SessionError> {
+/// Open a session that listens on `listen` and connects to `connect` with `credentials`.
+pub fn open(listen: &[Endpoint], connect: &[Endpoint], credentials: &Credentials) -> Result<Session, SessionError> {
     let join = |e: &[Endpoint]| {
         if e.is_empty() { "nothing".to_string() } else { e.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ") }
     };
-    zenoh::open(config(listen, connect)?).wait().map_err(|source| SessionError::Open {
-        listen: join(listen),
-        connect: join(connect),
-        source,
-    })
+    // Where it listens with a secret, Zenoh reads the secret from a dictionary file: a
+    // private one (mode 600), removed once the session is open.
+    let dictionary = match (&credentials.secret, listen.is_empty()) {
+        (Some(secret), false) => {
+            use std::io::Write;
+            let mut file = tempfile::Builder::new().prefix("gyreswarm-secret-").tempfile().map_err(SessionError::Secret)?;
+            writeln!(file, "{SECRET_USER}:{}", secret.value()).and_then(|()| file.flush()).map_err(SessionError::Secret)?;
+            Some(file)
+        }
+        _ => None,
+    };
+    let config = config(listen, connect, credentials, dictionary.as_ref().map(|f| f.path()))?;
+    let opened = zenoh::open(config).wait().map_err(|source| SessionError::Open { listen: join(listen), connect: join(connect), source });
+    drop(dictionary);
+    opened
+}
+
+/// Where Zenoh says it refused a connection (a daemon turns these into a line of its own,
+/// since Zenoh keeps them below its default log level): the log targets and the least level
+/// of each.
+pub const REFUSAL_TARGETS: [(&str, tracing::Level); 3] = [
+    // "UsrPwd extension - ...": the shared secret was missing or another.
+    ("zenoh_transport::unicast::establishment::accept", tracing::Level::DEBUG),
+    // "Accepting link... LINK": which connection the next refusal is about.
+    ("zenoh_transport::unicast::manager", tracing::Level::TRACE),
+    // A failed TLS handshake.
+    ("zenoh_link_tls", tracing::Level::WARN),
+];
+
+/// What Zenoh's log message `message` (from `target`) says about a connection this side
+/// refused, in words for the user of a daemon; None for any other message.
+pub fn refusal(target: &str, message: &str) -> Option<String> {
+    // Zenoh ends its messages with " at FILE:LINE.": the place in its sources is not for users.
+    let message = message.rsplit_once(" at /").map_or(message, |(m, _)| m).trim();
+    if target.starts_with("zenoh_transport::unicast::establishment") && message.contains("UsrPwd extension") {
+        let why = if message.contains("Expected extension") {
+            "it presented no shared secret: start the harness with `--secret` and the file this daemon was given"
+        } else if message.contains("Invalid password") || message.contains("Invalid user") {
+            "it presented another shared secret than this daemon's: give the harness the same file as the daemon"
+        } else {
+            "its shared secret could not be checked"
+        };
+        return Some(format!("refused a connection: {why} ({message})"));
+    }
+    if target.starts_with("zenoh_link_tls") && message.contains("Hint: increase the system open file limit") {
+        let error = message.split(". Hint:").next().unwrap_or(message).trim();
+        return Some(format!(
+            "refused a connection: the TLS handshake failed ({error}): a harness must connect to a `tls/` endpoint and present a certificate signed by this daemon's --tls-ca"
+        ));
+    }
+    None
 }
 
 /// The key of `what` in run `run`'s traffic.
@@ -156,19 +241,35 @@ mod tests {
     fn a_session_on_a_taken_port_is_refused_naming_the_endpoint() {
         let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
         let at: Endpoint = format!("tcp/127.0.0.1:{port}").parse().expect("endpoint");
-        let first = open(std::slice::from_ref(&at), &[]).expect("the first listener");
-        let e = open(std::slice::from_ref(&at), &[]).expect_err("the port is taken");
+        let first = open(std::slice::from_ref(&at), &[], &Credentials::default()).expect("the first listener");
+        let e = open(std::slice::from_ref(&at), &[], &Credentials::default()).expect_err("the port is taken");
         assert!(e.to_string().contains(&format!("listening on tcp/127.0.0.1:{port}")), "{e}");
         drop(first);
         assert_eq!(run_key("r1", "samples/2"), "gyreswarm/run/r1/samples/2");
     }
 
     #[test]
+    fn zenoh_refusals_are_told_in_words_and_other_messages_are_not() {
+        let accept = REFUSAL_TARGETS[0].0;
+        let none =
+            refusal(accept, "UsrPwd extension - Recv InitSyn. Expected extension. at /root/.cargo/x/usrpwd.rs:380.").expect("refusal");
+        assert!(none.contains("presented no shared secret") && none.contains("--secret"), "{none}");
+        assert!(none.ends_with("(UsrPwd extension - Recv InitSyn. Expected extension.)"), "no place in Zenoh's sources: {none}");
+        let other = refusal(accept, "UsrPwd extension - Recv OpenSyn. Invalid password.").expect("refusal");
+        assert!(other.contains("another shared secret"), "{other}");
+        let tls =
+            refusal("zenoh_link_tls::unicast", "peer sent no certificates. Hint: increase the system open file limit.").expect("refusal");
+        assert!(tls.contains("(peer sent no certificates)") && tls.contains("--tls-ca") && !tls.contains("Hint"), "{tls}");
+        assert_eq!(refusal(accept, "Received a close message"), None);
+        assert_eq!(refusal("zenoh::net::runtime", "UsrPwd extension - whatever"), None);
+    }
+
+    #[test]
     fn a_daemon_sees_its_harness_come_and_go_and_one_that_never_came() {
         let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
         let at: Endpoint = format!("tcp/127.0.0.1:{port}").parse().expect("endpoint");
-        let daemon = open(std::slice::from_ref(&at), &[]).expect("daemon");
-        let harness = open(&[], &[at]).expect("harness");
+        let daemon = open(std::slice::from_ref(&at), &[], &Credentials::default()).expect("daemon");
+        let harness = open(&[], &[at], &Credentials::default()).expect("harness");
         let token = announce(&harness, "r7").expect("announce");
         let presence = Presence::watch(&daemon, "r7").expect("watch");
         let never = Presence::watch(&daemon, "r8").expect("watch");
@@ -184,5 +285,76 @@ mod tests {
         }
         assert!(presence.gone(patience), "gone once the announcement is");
         assert!(!never.gone(patience) && never.gone(Duration::ZERO), "a harness never seen is gone after the patience");
+    }
+    fn free_port() -> u16 {
+        std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port()
+    }
+
+    /// A scratch directory, removed on drop.
+    struct Dir(std::path::PathBuf);
+
+    impl Drop for Dir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn dir(tag: &str) -> Dir {
+        let d = std::env::temp_dir().join(format!("gs-session-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("scratch dir");
+        Dir(d)
+    }
+
+    /// Which of the harness sessions `harnesses` (each announcing run `rK` for its index K)
+    /// the daemon `daemon` sees, once the first of them is seen or 10 s have passed, and a
+    /// second more (a refused one is never let in, so this is not a race).
+    fn seen(daemon: &Session, harnesses: &[Option<Session>]) -> Vec<bool> {
+        let watches: Vec<Presence> = (0..harnesses.len()).map(|k| Presence::watch(daemon, &format!("r{k}")).expect("watch")).collect();
+        let _tokens: Vec<_> = harnesses
+            .iter()
+            .enumerate()
+            .filter_map(|(k, h)| h.as_ref().map(|h| announce(h, &format!("r{k}")).expect("announce")))
+            .collect();
+        let until = Instant::now() + Duration::from_secs(10);
+        while !watches[0].seen.load(Ordering::Acquire) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_secs(1));
+        watches.iter().map(|w| w.seen.load(Ordering::Acquire)).collect()
+    }
+
+    #[test]
+    fn a_daemon_with_a_shared_secret_lets_in_only_harnesses_that_present_it() {
+        let d = dir("secret");
+        let ours = Credentials::load(&crate::credentials::testing::secret(&d.0.join("ours"))).expect("our secret");
+        let theirs = Credentials::load(&crate::credentials::testing::secret(&d.0.join("theirs"))).expect("another secret");
+        let at: Endpoint = format!("tcp/127.0.0.1:{}", free_port()).parse().expect("endpoint");
+        let daemon = open(std::slice::from_ref(&at), &[], &ours).expect("daemon");
+        let connect = |c: &Credentials| Some(open(&[], std::slice::from_ref(&at), c).expect("harness session"));
+        let got = seen(&daemon, &[connect(&ours), connect(&theirs), connect(&Credentials::default())]);
+        assert_eq!(got, [true, false, false], "only the harness with the daemon's secret gets in");
+        // The dictionary file Zenoh read is gone once the session is open.
+        let left: Vec<_> = std::fs::read_dir(std::env::temp_dir())
+            .expect("temp dir")
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().starts_with("gyreswarm-secret-"))
+            .collect();
+        assert!(left.is_empty(), "no secret is left in the temp dir: {left:?}");
+    }
+
+    #[test]
+    fn a_daemon_with_mutual_tls_lets_in_only_harnesses_with_a_certificate_of_its_ca() {
+        let d = dir("tls");
+        let ours = crate::credentials::testing::pki(&d.0.join("ours"), &["daemon", "harness"], &["127.0.0.1"]);
+        let strangers = crate::credentials::testing::pki(&d.0.join("strangers"), &["harness"], &["127.0.0.1"]);
+        let with = |tls: &crate::credentials::Tls| Credentials { secret: None, tls: Some(tls.clone()) };
+        let at: Endpoint = format!("tls/127.0.0.1:{}", free_port()).parse().expect("endpoint");
+        let daemon = open(std::slice::from_ref(&at), &[], &with(&ours[0])).expect("daemon");
+        let connect = |c: &Credentials| Some(open(&[], std::slice::from_ref(&at), c).expect("harness session"));
+        // A harness whose certificate another CA signed, though it trusts the daemon's.
+        let stranger = crate::credentials::Tls { ca: ours[1].ca.clone(), ..strangers[0].clone() };
+        let got = seen(&daemon, &[connect(&with(&ours[1])), connect(&with(&stranger))]);
+        assert_eq!(got, [true, false], "only the harness with a certificate of the daemon's CA gets in");
     }
 }

@@ -85,6 +85,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             namespace: None,
             profile: false,
             hosts: Vec::new(),
+            credentials: hosts::CredentialFiles::default(),
         };
         let o = launch::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != scenario::record::Status::Completed {

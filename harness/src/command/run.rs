@@ -57,6 +57,9 @@ pub struct Args {
     /// Needs the cargo feature `multi-host`.
     #[arg(long = "host", value_name = "ENDPOINT=COUNT", conflicts_with = "in_process", value_parser = host_share)]
     pub hosts: Vec<hosts::HostShare>,
+    /// With --host: the credentials the hosts' daemons ask for.
+    #[command(flatten)]
+    pub credentials: super::host::CredentialArgs,
 }
 
 fn host_share(text: &str) -> Result<hosts::HostShare, String> {
@@ -95,6 +98,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             namespace: args.namespace.clone(),
             profile: args.profile,
             hosts: args.hosts.clone(),
+            credentials: args.credentials.files(),
         };
         let outcome = match launch::run(&resolved, &opts, &stop) {
             Ok(o) => o,

@@ -59,6 +59,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         namespace: Some(namespace),
         profile: false,
         hosts: Vec::new(),
+        credentials: hosts::CredentialFiles::default(),
     };
     println!("soak: {} robots to t = {}, {} faults (kill, restart, stall) into {}", s.robots, s.t_end, s.faults.len(), dir.display());
     let (report, result) = soak::run(&resolved, &opts, &stop)?;

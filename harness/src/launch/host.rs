@@ -43,6 +43,8 @@ pub struct DaemonOptions {
     pub bin_dir: PathBuf,
     /// The tmpfs directory for the runs' namespaces.
     pub shm: PathBuf,
+    /// What a harness must present (none: loopback only).
+    pub credentials: hosts::Credentials,
 }
 
 /// What every share needs of the daemon.
@@ -57,12 +59,13 @@ struct Shared {
 
 /// Run the daemon until `stop` is set: take runs, run each share, end them all at the end.
 pub fn daemon(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    check_listen(&opts.listen, false, false)?;
+    let credentials = &opts.credentials;
+    check_listen(&opts.listen, credentials.secret.is_some(), credentials.tls.is_some())?;
     let agent = binary(&opts.bin_dir, "agent")?;
     if !opts.shm.is_dir() {
         bail!("`{}` does not exist: the robots' shared memory needs a tmpfs there (give another with --shm)", opts.shm.display());
     }
-    let session = hosts::session::open(&opts.listen, &[])?;
+    let session = hosts::session::open(&opts.listen, &[], credentials)?;
     let shared =
         Arc::new(Shared { session: session.clone(), agent, shm: opts.shm.clone(), stop: Arc::clone(&stop), runs: Mutex::default() });
     let taker = Arc::clone(&shared);
@@ -76,7 +79,7 @@ pub fn daemon(opts: &DaemonOptions, stop: Arc<AtomicBool>) -> anyhow::Result<()>
     })
     .map_err(|e| anyhow::anyhow!("cannot take offers of runs: {e}"))?;
     let at: Vec<String> = opts.listen.iter().map(ToString::to_string).collect();
-    println!("harness host: listening on {} (loopback only: no credentials were given); waiting for runs", at.join(", "));
+    println!("harness host: listening on {} ({}); waiting for runs", at.join(", "), credentials.describe());
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(100));
         reap(&shared, false);
@@ -211,5 +214,86 @@ impl Share {
         }
         drop(swarm);
         Ok(served)
+    }
+}
+
+/// The daemon's line for every connection it refuses (a missing or wrong shared secret, a
+/// failed TLS handshake): Zenoh tells these only at its debug level, so this layer listens
+/// to those few messages of Zenoh's (`hosts::session::REFUSAL_TARGETS`) and says each in
+/// words on stderr, with the connection when Zenoh named it just before.
+pub fn refusals<S>() -> impl tracing_subscriber::Layer<S>
+where
+    S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
+{
+    use tracing_subscriber::Layer;
+    let mut targets = tracing_subscriber::filter::Targets::new();
+    for (target, level) in hosts::session::REFUSAL_TARGETS {
+        targets = targets.with_target(target, level);
+    }
+    Refusals { link: Mutex::new(None), said: Mutex::new(HashMap::new()) }.with_filter(targets)
+}
+
+/// How often the same refusal of the same address is told: a harness retries every 100 ms.
+const REFUSAL_EVERY: Duration = Duration::from_secs(10);
+
+struct Refusals {
+    /// The address Zenoh last said it was accepting a connection from.
+    link: Mutex<Option<String>>,
+    /// Each (refusal, address) told: when, and how many since were not.
+    said: Mutex<HashMap<(String, String), (Option<Instant>, u64)>>,
+}
+
+/// An event's message, as text.
+#[derive(Default)]
+struct Message(String);
+
+impl tracing::field::Visit for Message {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+        if field.name() == "message" {
+            self.0 = format!("{value:?}");
+        }
+    }
+
+    fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+        if field.name() == "message" {
+            self.0 = value.to_string();
+        }
+    }
+}
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for Refusals {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        let mut message = Message::default();
+        event.record(&mut message);
+        // "Accepting link... LOCAL => REMOTE"
+        if let Some(link) = message.0.strip_prefix("Accepting link... ") {
+            let from = link.rsplit_once("=> ").map_or(link, |(_, remote)| remote).trim();
+            let address = from.split_once('/').map_or(from, |(_, a)| a);
+            // The port changes at every retry: the host is what is told.
+            let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+            if let Ok(mut last) = self.link.lock() {
+                *last = Some(host.to_string());
+            }
+            return;
+        }
+        let Some(line) = hosts::session::refusal(event.metadata().target(), &message.0) else { return };
+        let from = self.link.lock().ok().and_then(|mut l| l.take()).unwrap_or_default();
+        let Ok(mut said) = self.said.lock() else { return };
+        let now = Instant::now();
+        let entry = said.entry((line.clone(), from.clone())).or_insert((None, 0));
+        if entry.0.is_some_and(|told| now.duration_since(told) < REFUSAL_EVERY) {
+            entry.1 += 1;
+            return;
+        }
+        let again = match entry.1 {
+            0 => String::new(),
+            n => format!(" ({n} more times since it was last told)"),
+        };
+        *entry = (Some(now), 0);
+        // Said directly, not through `tracing`: this runs inside the subscriber.
+        match from.as_str() {
+            "" => eprintln!("harness host: {line}{again}"),
+            from => eprintln!("harness host: from {from}: {line}{again}"),
+        }
     }
 }

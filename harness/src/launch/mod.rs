@@ -66,6 +66,9 @@ pub struct Options {
     pub profile: bool,
     /// Extra hosts and how many robots each runs (`--host ENDPOINT=COUNT`), in order.
     pub hosts: Vec<hosts::HostShare>,
+    /// What the harness and the world process present to the extra hosts' daemons (a shared
+    /// secret, mutual TLS); none for daemons on loopback without credentials.
+    pub credentials: hosts::CredentialFiles,
 }
 
 /// What a run across machines says in a build without them.
@@ -190,6 +193,17 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             f.kind.name()
         );
     }
+    let credentials = if across {
+        let credentials = hosts::Credentials::load(&opts.credentials)?;
+        let endpoints: Vec<hosts::Endpoint> = opts.hosts.iter().map(|h| h.endpoint.clone()).collect();
+        hosts::credentials::check_connect(&endpoints, &credentials)?;
+        credentials
+    } else {
+        if opts.credentials != hosts::CredentialFiles::default() {
+            bail!("--secret and --tls-* are for runs across machines: give them with --host");
+        }
+        hosts::Credentials::default()
+    };
     let world_bin = binary(&opts.bin_dir, "world")?;
     let agent_bin = binary(&opts.bin_dir, "agent")?;
     check_limits(s.robots)?;
@@ -226,10 +240,12 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     #[cfg(feature = "multi-host")]
     let _remote = if across {
         let spec = std::fs::read_to_string(&spec_path).with_context(|| format!("cannot read `{}`", spec_path.display()))?;
-        Some(remote::offer(&placement, &run_id, s.robots, ns.cells, &spec)?)
+        Some(remote::offer(&placement, &credentials, &run_id, s.robots, ns.cells, &spec)?)
     } else {
         None
     };
+    #[cfg(not(feature = "multi-host"))]
+    let _ = credentials;
 
     // Connecting has its own limit, longer than the stuck rule's: starting N processes takes
     // a while on a loaded machine.
@@ -256,6 +272,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         for h in &opts.hosts {
             world_cmd.arg("--host").arg(format!("{}={}", h.endpoint, h.count));
         }
+        world_cmd.args(opts.credentials.args());
     }
     let (world, world_stdin, lines) = start_world(&mut world_cmd)?;
     let world_pid = world.pid();

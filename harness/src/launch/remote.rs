@@ -53,14 +53,21 @@ impl Remote {
 }
 
 /// Offer each extra host of `placement` its share of run `run` (N = `robots` in `cells`
-/// cells, the robots' spec `spec`); an error names the host that did not take it and why.
-pub(super) fn offer(placement: &Placement, run: &str, robots: u32, cells: u32, spec: &str) -> anyhow::Result<Remote> {
+/// cells, the robots' spec `spec`), presenting `credentials`; an error names the host that did not take it and why.
+pub(super) fn offer(
+    placement: &Placement,
+    credentials: &hosts::Credentials,
+    run: &str,
+    robots: u32,
+    cells: u32,
+    spec: &str,
+) -> anyhow::Result<Remote> {
     let mut held = Vec::new();
     for host in 1..placement.hosts() {
         let Some(endpoint) = placement.endpoint(host) else { continue };
         let share = placement.robots_on(host);
         let what = || format!("host {host} (`--host {endpoint}={}`)", share.len());
-        let session = hosts::session::open(&[], std::slice::from_ref(endpoint)).with_context(what)?;
+        let session = hosts::session::open(&[], std::slice::from_ref(endpoint), credentials).with_context(what)?;
         let announced =
             hosts::session::announce(&session, run).map_err(|e| anyhow::anyhow!("cannot announce the run: {e}")).with_context(what)?;
         let reports =

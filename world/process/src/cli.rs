@@ -51,14 +51,26 @@ struct Args {
     /// order (repeatable; needs the cargo feature `multi-host`).
     #[arg(long = "host", value_name = "ENDPOINT=COUNT", requires = "run_id")]
     hosts: Vec<String>,
+    /// A run across machines: the shared secret the hosts' daemons ask for.
+    #[arg(long, value_name = "FILE", requires = "run_id")]
+    secret: Option<PathBuf>,
+    /// A run across machines: mutual TLS, this machine's certificate, its key and the CA.
+    #[arg(long, value_name = "FILE", requires_all = ["run_id", "tls_key", "tls_ca"])]
+    tls_cert: Option<PathBuf>,
+    #[arg(long, value_name = "FILE", requires_all = ["run_id", "tls_cert", "tls_ca"])]
+    tls_key: Option<PathBuf>,
+    #[arg(long, value_name = "FILE", requires_all = ["run_id", "tls_cert", "tls_key"])]
+    tls_ca: Option<PathBuf>,
 }
 
 /// The log filter of the project's binaries: `GYRESWARM_LOG` (default: warnings and errors).
 /// Zenoh's own messages (runs across machines) count from errors up unless it names Zenoh: a
-/// session with scouting off, as ours are on purpose, warns at every start.
+/// session with scouting off, as ours are on purpose, warns at every start. Its error at each
+/// refused connection is left out too: a connecting side retries every 100 ms, and the
+/// harness says once what to check when no daemon answers.
 pub fn log_filter() -> String {
     let asked = std::env::var("GYRESWARM_LOG").unwrap_or_else(|_| "warn".into());
-    if asked.contains("zenoh") { asked } else { format!("{asked},zenoh=error") }
+    if asked.contains("zenoh") { asked } else { format!("{asked},zenoh=error,zenoh_transport::unicast::establishment::open=off") }
 }
 
 /// Run the world process from its command line; the process's exit code.
@@ -117,7 +129,13 @@ fn across(
         .map(|h| h.parse::<hosts::HostShare>().map_err(|e| anyhow::anyhow!("`--host {h}`: {e}")))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let placement = hosts::Placement::of(scenario.robots, &shares)?;
-    Ok(crate::driver::run_world_across(scenario, &args.source, &args.out, ns, run_id, &placement, deadlines, stop, harness))
+    let credentials = hosts::Credentials::load(&hosts::CredentialFiles {
+        secret: args.secret.clone(),
+        tls_cert: args.tls_cert.clone(),
+        tls_key: args.tls_key.clone(),
+        tls_ca: args.tls_ca.clone(),
+    })?;
+    Ok(crate::driver::run_world_across(scenario, &args.source, &args.out, ns, run_id, &placement, &credentials, deadlines, stop, harness))
 }
 
 #[cfg(not(feature = "multi-host"))]

@@ -344,8 +344,8 @@ pub fn run_world<H: Host<WorldLink>>(
 
 /// Run `scenario` as the world process of a run across machines (`placement`): this
 /// machine's robots over their link in `ns`, which holds every cell's auctioneer role, the
-/// other hosts' through their daemons over Zenoh (run `run_id`). The same driver and the
-/// same results as on one machine.
+/// other hosts' through their daemons over Zenoh (run `run_id`, presenting `credentials`).
+/// The same driver and the same results as on one machine.
 #[cfg(feature = "multi-host")]
 #[allow(clippy::too_many_arguments)]
 pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carrier::ZenohWorld>>>(
@@ -355,6 +355,7 @@ pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carr
     ns: &RunNamespace,
     run_id: &str,
     placement: &hosts::Placement,
+    credentials: &hosts::Credentials,
     deadlines: Deadlines,
     stop: &AtomicBool,
     host: &mut H,
@@ -363,7 +364,7 @@ pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carr
     let scenario::Setup { map, desired, world } = scenario.setup()?;
     let mut sink = RunDir::create(out, scenario, map.len())?;
     let endpoints: Vec<hosts::Endpoint> = (1..placement.hosts()).filter_map(|h| placement.endpoint(h).cloned()).collect();
-    let session = hosts::session::open(&[], &endpoints).map_err(|e| failed(Box::new(e)))?;
+    let session = hosts::session::open(&[], &endpoints, credentials).map_err(|e| failed(Box::new(e)))?;
     let carrier = hosts::zenoh_carrier::ZenohWorld::open(&session, run_id, placement.hosts() - 1, deadlines.connect)
         .map_err(|e| failed(Box::new(e)))?;
     let local = WorldLink::create_for(ns, placement.robots_on(0), true, || host.report(Report::Ready)).map_err(|e| failed(Box::new(e)))?;
