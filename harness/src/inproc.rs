@@ -44,6 +44,11 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
+    /// The scenario has a fault of a run across machines.
+    #[error(
+        "fault {index} (`{kind}`) hits a host of a run across machines, and an in-process run has no hosts: run it with `--host ENDPOINT=COUNT` (a build with the cargo feature `multi-host`), or remove the fault"
+    )]
+    HostFault { index: usize, kind: &'static str },
     /// The run itself failed; what was written before stays.
     #[error(transparent)]
     Run(#[from] SwarmError),
@@ -132,6 +137,7 @@ pub fn run_in_process(
     sink: &mut dyn Sink,
     stop: &AtomicBool,
 ) -> Result<Summary, RunError> {
+    refuse_host_faults(scenario)?;
     let scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let gang = gang(threads)?;
     world.set_gang(gang.clone());
@@ -148,6 +154,14 @@ pub fn run_in_process(
     let run = Run { scenario, source, deadlines, profile_dir: None };
     let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
     Ok(summary)
+}
+
+/// An in-process run refuses a scenario with host faults (`host-kill`): it has no hosts.
+pub fn refuse_host_faults(scenario: &Scenario) -> Result<(), RunError> {
+    match scenario.faults.iter().enumerate().find(|(_, f)| f.kind.hits_host()) {
+        Some((index, f)) => Err(RunError::HostFault { index, kind: f.kind.name() }),
+        None => Ok(()),
+    }
 }
 
 /// The threads of one run (None for one: then the caller's thread does everything).

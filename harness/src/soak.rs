@@ -79,6 +79,7 @@ pub fn schedule(seed: u64, robots: u32, t_end: f64, every: f64) -> Vec<Fault> {
             p: None,
             ticks: None,
             ms: None,
+            host: None,
         });
         at += every;
     }

@@ -111,6 +111,15 @@ impl Daemon {
         Daemon { endpoint: endpoint.to_string(), process: Some(sandbox.spawn(&mut cmd)) }
     }
 
+    /// A daemon on loopback without a mount namespace, its robots' shared memory in `shm`
+    /// (where the test sees what it leaves).
+    fn start_shared(sandbox: &Sandbox, shm: &Path) -> Daemon {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let mut cmd = sandbox.harness();
+        cmd.args(["host", "--listen", &endpoint, "--shm"]).arg(shm);
+        Daemon { endpoint, process: Some(sandbox.spawn(&mut cmd)) }
+    }
+
     /// Wait for a daemon that is to end by itself, and take what it said.
     fn wait(mut self) -> std::process::Output {
         self.process.take().expect("running").wait_output(Duration::from_secs(30))
@@ -261,6 +270,14 @@ fn a_daemon_without_credentials_refuses_to_listen_beyond_loopback() {
     let out = sandbox.run(sandbox.harness().args(["run", "--in-process", "--host", "tcp/127.0.0.1:7447=5"]), Duration::from_secs(30));
     assert_ne!(code(&out.status), Some(0));
     assert!(stderr(&out).contains("cannot be used with"), "{}", stderr(&out));
+    // Host faults need hosts: in-process there are none, and a run on one machine has none.
+    let out = sandbox.run(sandbox.harness().args(["run", "--in-process", "--fault", "host-kill:at=1:host=1"]), Duration::from_secs(30));
+    assert_ne!(code(&out.status), Some(0));
+    assert!(stderr(&out).contains("an in-process run has no hosts"), "{}", stderr(&out));
+    assert!(!sandbox.path().join("runs").exists(), "nothing was written");
+    let out = sandbox.run(sandbox.harness().args(["run", "--fault", "host-kill:at=1:host=1", "--out", "x"]), Duration::from_secs(30));
+    assert_ne!(code(&out.status), Some(0));
+    assert!(stderr(&out).contains("names host 1, but this run has 0 extra host(s)"), "{}", stderr(&out));
 }
 
 #[test]
@@ -330,4 +347,59 @@ fn across_network_namespaces_mutual_tls_lets_in_only_certificates_of_the_daemons
     assert_same(&sandbox, "two", &in_process(&sandbox));
     let said = stderr(&daemon.stop());
     assert!(said.contains("refused a connection: the TLS handshake failed"), "{said}");
+}
+
+/// `summary.json` without what the wall clock decides (run time, detection times) and with
+/// each fault's kind left out, so a host-kill's summary compares with its robots' kill's.
+fn summary_but_clocks_and_kinds(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    let mut v: serde_json::Value = serde_json::from_str(&text).expect("summary.json");
+    v["wall_s"] = serde_json::Value::Null;
+    for lost in v["lost"].as_array_mut().expect("lost") {
+        lost["detected_ms"] = serde_json::Value::Null;
+    }
+    for fault in v["faults"].as_array_mut().expect("faults") {
+        fault["detection_ms"] = serde_json::Value::Null;
+        fault["kind"] = serde_json::Value::Null;
+    }
+    v
+}
+
+#[test]
+fn a_killed_host_loses_its_robots_as_a_kill_of_them_on_one_host_and_the_run_goes_on() {
+    let sandbox = Sandbox::new();
+    let shm = sandbox.path().join("shm");
+    std::fs::create_dir(&shm).expect("the daemon's shm directory");
+    let daemon = Daemon::start_shared(&sandbox, &shm);
+    // Robots 45..60 run on the daemon's host.
+    let robots: Vec<String> = (45..60).map(|r| r.to_string()).collect();
+    run(&sandbox, "one", &["--fault".to_string(), format!("kill:at=20:robots={}", robots.join(","))]);
+    run(&sandbox, "two", &["--fault".to_string(), "host-kill:at=20:host=1".into(), "--host".into(), daemon.share(15)]);
+    let died = daemon.wait();
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(died.status.signal(), Some(9), "the daemon died of SIGKILL: {}", stderr(&died));
+    for f in ["population.csv", "snapshots.csv", "positions_final.csv"] {
+        assert!(
+            sandbox.read(format!("one/{f}")) == sandbox.read(format!("two/{f}")),
+            "{f} differs from the run that killed the same robots"
+        );
+    }
+    assert_eq!(summary_but_clocks_and_kinds(&sandbox.path().join("one")), summary_but_clocks_and_kinds(&sandbox.path().join("two")));
+    let summary = sandbox.json("two/summary.json");
+    let fault = summary["faults"].as_array().expect("faults").iter().find(|f| f["kind"] == "host-kill").expect("the host-kill's record");
+    assert_eq!(fault["robots"], serde_json::json!((45..60).collect::<Vec<u32>>()));
+    let detections = fault["detection_ms"].as_array().expect("detection_ms");
+    assert!(detections.len() == 15 && detections.iter().all(|d| d.as_f64().is_some_and(|ms| ms >= 0.0)), "{fault}");
+    let lost: Vec<u64> = summary["lost"].as_array().expect("lost").iter().filter_map(|l| l["robot"].as_u64()).collect();
+    assert_eq!(lost, (45..60).collect::<Vec<u64>>());
+    // The killed host reported nothing; the run finished and said so.
+    let processes = sandbox.json("two/processes.json");
+    assert_eq!(processes["hosts"][1]["reported"], false);
+    assert_eq!(summary["status"], "completed");
+    // What the dead daemon's share left on its machine, `harness clean` there removes.
+    let left = || std::fs::read_dir(&shm).map(|d| d.count()).unwrap_or(0);
+    assert!(left() > 0, "a killed daemon leaves its share's shared memory, as a crash would");
+    let cleaned = sandbox.run(sandbox.harness().args(["clean", "--shm"]).arg(&shm), Duration::from_secs(30));
+    assert_eq!(code(&cleaned.status), Some(0), "{}", stderr(&cleaned));
+    assert_eq!(left(), 0, "harness clean removed it: {}", gyreswarm_tests::stdout(&cleaned));
 }

@@ -2,6 +2,8 @@
 //! machines (`zenoh_carrier`, feature `multi-host`), channels in memory for tests
 //! (`memory`). The world's side sees every extra host (1..); a host sees the world's side.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::time::Duration;
 
@@ -27,6 +29,9 @@ pub trait WorldCarrier {
     fn send(&mut self, host: usize, bytes: Vec<u8>) -> Result<(), CarrierError>;
     /// The next message from any host, with the host it came from, waiting up to `timeout`.
     fn recv(&mut self, timeout: Duration) -> Result<Option<(usize, Vec<u8>)>, CarrierError>;
+    /// The hosts found gone (their gateway's end closed: the process ended, the machine or
+    /// the link failed) since the last call, each once.
+    fn lost(&mut self) -> Vec<usize>;
 }
 
 /// A host's side: its connection to the world's side.
@@ -41,6 +46,8 @@ pub trait HostCarrier {
 pub struct MemoryWorld {
     down: Vec<Sender<Vec<u8>>>,
     up: Receiver<(usize, Vec<u8>)>,
+    /// Each host's end still there, and whether its loss was told.
+    there: Vec<(Arc<AtomicBool>, bool)>,
 }
 
 /// A host's side of `memory`.
@@ -49,6 +56,13 @@ pub struct MemoryHost {
     host: usize,
     down: Receiver<Vec<u8>>,
     up: Sender<(usize, Vec<u8>)>,
+    there: Arc<AtomicBool>,
+}
+
+impl Drop for MemoryHost {
+    fn drop(&mut self) {
+        self.there.store(false, Ordering::Release);
+    }
 }
 
 /// Channels in memory between a world's side and `hosts` hosts (numbered 1..=hosts; the
@@ -57,12 +71,15 @@ pub fn memory(hosts: usize) -> (MemoryWorld, Vec<MemoryHost>) {
     let (up_tx, up) = channel();
     let mut down = Vec::with_capacity(hosts);
     let mut ends = Vec::with_capacity(hosts);
+    let mut there = Vec::with_capacity(hosts);
     for host in 1..=hosts {
         let (tx, rx) = channel();
         down.push(tx);
-        ends.push(MemoryHost { host, down: rx, up: up_tx.clone() });
+        let flag = Arc::new(AtomicBool::new(true));
+        there.push((Arc::clone(&flag), false));
+        ends.push(MemoryHost { host, down: rx, up: up_tx.clone(), there: flag });
     }
-    (MemoryWorld { down, up }, ends)
+    (MemoryWorld { down, up, there }, ends)
 }
 
 impl WorldCarrier for MemoryWorld {
@@ -72,12 +89,28 @@ impl WorldCarrier for MemoryWorld {
         tx.send(bytes).map_err(|_| closed())
     }
 
+    /// With every host's end gone, nothing comes: as over a network, that is a wait with
+    /// nothing (`lost` tells which hosts went).
     fn recv(&mut self, timeout: Duration) -> Result<Option<(usize, Vec<u8>)>, CarrierError> {
         match self.up.recv_timeout(timeout) {
             Ok(m) => Ok(Some(m)),
             Err(RecvTimeoutError::Timeout) => Ok(None),
-            Err(RecvTimeoutError::Disconnected) => Err(CarrierError::Closed { peer: "every host".into() }),
+            Err(RecvTimeoutError::Disconnected) => {
+                std::thread::sleep(timeout);
+                Ok(None)
+            }
         }
+    }
+
+    fn lost(&mut self) -> Vec<usize> {
+        let mut lost = Vec::new();
+        for (i, (there, told)) in self.there.iter_mut().enumerate() {
+            if !*told && !there.load(Ordering::Acquire) {
+                *told = true;
+                lost.push(i + 1);
+            }
+        }
+        lost
     }
 }
 

@@ -28,6 +28,9 @@ pub enum Served {
     Stopped,
     /// `alive` said no more (the harness is gone).
     Abandoned,
+    /// The world's side carried out a `host-kill`: the caller is to kill the robots and
+    /// itself at once.
+    Killed,
 }
 
 /// Why a gateway's run failed.
@@ -125,6 +128,7 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
                 carrier.send(wire::encode(&up))?;
             }
             Down::End => return Ok(Served::Ended),
+            Down::Kill => return Ok(Served::Killed),
         }
     }
 }

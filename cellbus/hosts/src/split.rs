@@ -21,9 +21,9 @@ use protocol::RobotId;
 use protocol::latency::WorldHops;
 use protocol::msg::Bid;
 use protocol::relay::{BidRelay, RoundSet, round_sets};
-use protocol::tick::{Gone, ToRobot, ToWorld, TransportError, WorldTransport};
+use protocol::tick::{Gone, HostFault, ToRobot, ToWorld, TransportError, WorldTransport};
 
-use crate::carrier::WorldCarrier;
+use crate::carrier::{CarrierError, WorldCarrier};
 use crate::placement::Placement;
 use crate::wire::{self, Down, Up};
 
@@ -31,8 +31,11 @@ use crate::wire::{self, Down, Up};
 /// default (`Split::grace`): the way back over the network.
 pub const GRACE: Duration = Duration::from_millis(200);
 
-/// How often a wait for the hosts looks up (stop flag, heartbeat).
+/// How often a wait for the hosts looks up (stop flag, heartbeat, hosts gone).
 const SLICE: Duration = Duration::from_millis(50);
+
+/// How long a `host-kill` waits to find its host gone before it counts it gone anyway.
+pub const KILL_PATIENCE: Duration = Duration::from_secs(5);
 
 /// The world's side of a run over several hosts.
 #[derive(Debug)]
@@ -42,6 +45,9 @@ pub struct Split<L, C> {
     local_len: usize,
     /// Each extra host's robots, host k at k - 1.
     hosts: Vec<Range<u32>>,
+    /// Each extra host found gone (killed, or its gateway's end closed): it is asked nothing
+    /// more, and its robots are gone.
+    dead: Vec<bool>,
     carrier: C,
     /// Each robot's request as its host's gateway holds it (extra hosts' robots only; None
     /// when not held, `Some(None)` for a message that is none of the protocol).
@@ -76,6 +82,7 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
             local,
             local_len: placement.robots_on(0).len(),
             hosts: (1..placement.hosts()).map(|h| placement.robots_on(h)).collect(),
+            dead: vec![false; placement.hosts().saturating_sub(1)],
             carrier,
             held: vec![None; n],
             gone: Vec::new(),
@@ -89,12 +96,20 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
         }
     }
 
-    /// Send `down` to host `host`, counted.
+    /// Send `down` to host `host`, counted. A host whose end is closed is gone (its robots
+    /// with it), not a failure of the run.
     fn send(&mut self, host: usize, down: &Down) -> Result<(), TransportError> {
         let bytes = wire::encode(down);
         self.hops.host_messages += 1;
         self.hops.host_bytes += bytes.len() as u64;
-        self.carrier.send(host, bytes).map_err(carried)
+        match self.carrier.send(host, bytes) {
+            Ok(()) => Ok(()),
+            Err(CarrierError::Closed { .. }) => {
+                self.mark_lost(host - 1, Instant::now());
+                Ok(())
+            }
+            Err(e) => Err(carried(e)),
+        }
     }
 
     /// Wait this long past a deadline for a host's reply.
@@ -116,9 +131,35 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
         }
         self.ended = true;
         for host in 1..=self.hosts.len() {
-            self.send(host, &Down::End)?;
+            if !self.dead[host - 1] {
+                self.send(host, &Down::End)?;
+            }
         }
         Ok(())
+    }
+
+    /// Host `h` (0-based) is gone, found at `at`: its robots are gone then, and it is asked
+    /// nothing more.
+    fn mark_lost(&mut self, h: usize, at: Instant) {
+        if std::mem::replace(&mut self.dead[h], true) {
+            return;
+        }
+        tracing::warn!(host = h + 1, robots = ?self.hosts[h], "a host is gone: its robots are counted lost");
+        for r in self.hosts[h].clone() {
+            self.held[r as usize] = None;
+            self.gone.push((RobotId(r), at));
+        }
+    }
+
+    /// The hosts the carrier found gone since it was last asked, marked lost now; their
+    /// numbers (0-based).
+    fn poll_lost(&mut self) -> Vec<usize> {
+        let now = Instant::now();
+        let lost: Vec<usize> = self.carrier.lost().into_iter().filter_map(|k| k.checked_sub(1)).filter(|&h| h < self.dead.len()).collect();
+        for &h in &lost {
+            self.mark_lost(h, now);
+        }
+        lost
     }
 
     fn check(&mut self) -> Result<(), TransportError> {
@@ -183,8 +224,13 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         for h in 0..self.hosts.len() {
             let mut answers = Vec::new();
             for r in self.hosts[h].clone() {
+                answered[r as usize] = false;
+            }
+            if self.dead[h] {
+                continue;
+            }
+            for r in self.hosts[h].clone() {
                 let i = r as usize;
-                answered[i] = false;
                 let Some(request) = &self.held[i] else { continue };
                 if let Some(a) = answer(RobotId(r), request.as_ref()) {
                     answers.push((r, a));
@@ -223,12 +269,21 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         // Each host asked, and when.
         let mut pending: Vec<Option<Instant>> = vec![None; self.hosts.len()];
         for (h, asked) in pending.iter_mut().enumerate() {
+            if self.dead[h] {
+                continue;
+            }
             let awaited: Vec<u32> = self.hosts[h].clone().filter(|&r| waiting[r as usize]).collect();
             if awaited.is_empty() {
                 continue;
             }
-            tally.0 += awaited.len();
+            let count = awaited.len();
             self.send(h + 1, &Down::Collect { phase, waiting: awaited, within_us })?;
+            if self.dead[h] {
+                // Found gone as it was asked: its robots are not awaited.
+                self.hosts[h].clone().for_each(|r| waiting[r as usize] = false);
+                continue;
+            }
+            tally.0 += count;
             *asked = Some(Instant::now());
         }
         let local_missing = waiting[..self.local_len].iter().filter(|w| **w).count();
@@ -247,6 +302,9 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
             let now = Instant::now();
             let wait = if pending.iter().any(Option::is_some) && now < until { (until - now).min(SLICE) } else { Duration::ZERO };
             match self.carrier.recv(wait).map_err(carried)? {
+                Some((host, _)) if host.checked_sub(1).and_then(|h| self.dead.get(h)).is_none_or(|&dead| dead) => {
+                    tracing::debug!(host, "a message from a host that is gone, or none of the run's; ignored");
+                }
                 Some((host, bytes)) => {
                     let came = Instant::now();
                     self.hops.host_messages += 1;
@@ -264,7 +322,17 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
                     }
                 }
                 None if wait.is_zero() => break,
-                None => {}
+                // A slice with nothing: is a host that owes a reply gone?
+                None => {
+                    for h in self.poll_lost() {
+                        pending[h] = None;
+                        for r in self.hosts[h].clone() {
+                            if std::mem::replace(&mut waiting[r as usize], false) {
+                                tally.0 -= 1;
+                            }
+                        }
+                    }
+                }
             }
             if stop.load(Ordering::Relaxed) {
                 return Err(TransportError::Stopped);
@@ -313,6 +381,32 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
             self.failed = Some(e);
         }
         self.sets = sets;
+    }
+
+    /// A `host-kill`: tell the host to die, then wait (up to `KILL_PATIENCE`) until the
+    /// carrier finds it gone; its robots are gone from then on.
+    fn host_fault(&mut self, fault: HostFault) -> Result<Option<Vec<RobotId>>, TransportError> {
+        self.check()?;
+        let HostFault::Kill { host } = fault;
+        let Some(h) = (host as usize).checked_sub(1).filter(|&h| h < self.hosts.len()) else { return Ok(None) };
+        if self.dead[h] {
+            return Ok(Some(Vec::new()));
+        }
+        self.send(h + 1, &Down::Kill)?;
+        let until = Instant::now() + KILL_PATIENCE;
+        while !self.dead[h] {
+            self.poll_lost();
+            if !self.dead[h] && Instant::now() >= until {
+                tracing::warn!(
+                    host,
+                    "the killed host was not found gone within {} s; its robots are counted lost",
+                    KILL_PATIENCE.as_secs()
+                );
+                self.mark_lost(h, Instant::now());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(Some(self.hosts[h].clone().map(RobotId).collect()))
     }
 
     fn measured(&mut self, hops: &mut WorldHops) {
@@ -397,5 +491,106 @@ mod tests {
         played.unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(served, Ok(Served::Ended), "the other host's gateway ends when the run does");
         assert!(ends.iter().all(|e| matches!(e, Ok(End::Stopped))), "every robot ends at Stop: {ends:?}");
+    }
+    /// A transport of no robots of its own, for tests of what the hosts do.
+    struct Nobody;
+
+    impl WorldTransport for Nobody {
+        fn answer_all<F: Fn(RobotId, Option<&ToWorld>) -> Option<ToRobot> + Sync>(
+            &mut self,
+            _: &mut [bool],
+            _: F,
+        ) -> Result<usize, TransportError> {
+            Ok(0)
+        }
+
+        fn collect<A: Send, F: Fn(RobotId, Option<&ToWorld>) -> Option<A> + Sync>(
+            &mut self,
+            _: &mut [bool],
+            _: usize,
+            _: Instant,
+            _: &AtomicBool,
+            _: &mut dyn FnMut(),
+            _: &mut [Option<A>],
+            _: F,
+        ) -> Result<usize, TransportError> {
+            Ok(0)
+        }
+
+        fn holds(&self, _: RobotId) -> bool {
+            false
+        }
+
+        fn check_silent(&mut self, _: RobotId) {}
+
+        fn gone_pending(&self) -> usize {
+            0
+        }
+
+        fn take_gone(&mut self) -> Vec<Gone> {
+            Vec::new()
+        }
+    }
+
+    impl BidRelay for Nobody {
+        fn drain_bids(&mut self, _: &mut Vec<Bid>) -> Result<(), TransportError> {
+            Ok(())
+        }
+
+        fn publish_sets(&mut self, _: &[RoundSet]) -> Result<(), TransportError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_killed_host_and_one_that_vanished_have_their_robots_gone_and_are_asked_nothing_more() {
+        use crate::carrier::HostCarrier;
+        // Robots 0..3 here (none of them runs), 3..6 on host 1, 6..9 on host 2.
+        let shares: Vec<HostShare> = ["tcp/127.0.0.1:1=3", "tcp/127.0.0.1:2=3"].iter().map(|s| s.parse().expect("share")).collect();
+        let placement = Placement::of(9, &shares).expect("placement");
+        let (world_end, mut host_ends) = memory(2);
+        let (mut two, mut one) = (host_ends.pop().expect("host 2"), host_ends.pop().expect("host 1"));
+        // Host 1's gateway: it dies at Kill, saying what it was told.
+        let gateway = std::thread::spawn(move || {
+            loop {
+                match one.recv(Duration::from_secs(20)) {
+                    Ok(Some(bytes)) => {
+                        if wire::decode::<Down>(&bytes).ok() == Some(Down::Kill) {
+                            return true;
+                        }
+                    }
+                    _ => return false,
+                }
+            }
+        });
+        let mut split = Split::new(Nobody, &placement, world_end);
+        assert_eq!(split.host_fault(HostFault::Kill { host: 3 }).expect("no error"), None, "there is no host 3");
+        let hit = split.host_fault(HostFault::Kill { host: 1 }).expect("the kill");
+        assert!(gateway.join().expect("gateway"), "host 1 was told to die");
+        assert_eq!(hit, Some((3..6).map(RobotId).collect::<Vec<_>>()));
+        assert_eq!(split.host_fault(HostFault::Kill { host: 1 }).expect("again"), Some(Vec::new()), "a dead host hits nobody");
+        let gone: Vec<u32> = split.take_gone().iter().map(|g| g.0.0).collect();
+        assert_eq!(gone, [3, 4, 5]);
+        // Host 1 is answered nothing, host 2 still is.
+        split.held[4] = Some(None);
+        split.held[7] = Some(None);
+        let mut answered = vec![false; 9];
+        let stop = AtomicBool::new(false);
+        let count = split.answer_all(&mut answered, |_: RobotId, _: Option<&ToWorld>| Some(ToRobot::Stop)).expect("answers");
+        assert_eq!((count, answered[4], answered[7]), (1, false, true));
+        assert!(matches!(two.recv(Duration::from_secs(5)).ok().flatten().map(|b| wire::decode::<Down>(&b)), Some(Ok(Down::Answer { .. }))));
+        // Host 2 vanishes while its robots are awaited: the wait ends with them gone.
+        drop(two);
+        let mut waiting = vec![true; 9];
+        let mut taken: Vec<Option<()>> = vec![None; 9];
+        let deadline = Instant::now() + Duration::from_secs(2);
+        let missing = split
+            .collect(&mut waiting, 9, deadline, &stop, &mut || {}, &mut taken, |_: RobotId, _: Option<&ToWorld>| Some(()))
+            .expect("collect");
+        assert_eq!(missing, 0, "no host's robot is awaited any more");
+        assert!(waiting[6..].iter().all(|w| !w));
+        let gone: Vec<u32> = split.take_gone().iter().map(|g| g.0.0).collect();
+        assert_eq!(gone, [6, 7, 8]);
+        assert!(split.finish().is_ok(), "the end goes to no dead host");
     }
 }

@@ -24,6 +24,9 @@ pub enum Down {
     Collect { phase: u64, waiting: Vec<u32>, within_us: u64 },
     /// The run is over (every robot was told to stop): end.
     End,
+    /// A `host-kill` fault: the host's robots and its daemon die at once (SIGKILL), as when
+    /// the machine fails.
+    Kill,
 }
 
 /// A host's gateway -> the world's side.

@@ -56,6 +56,8 @@ pub struct ZenohWorld {
     down: Vec<Publisher<'static>>,
     _up: Vec<Subscriber<()>>,
     rx: Receiver<(usize, Vec<u8>)>,
+    /// The hosts whose loss was told.
+    told: Vec<bool>,
 }
 
 impl std::fmt::Debug for ZenohWorld {
@@ -89,7 +91,8 @@ impl ZenohWorld {
                 std::thread::sleep(Duration::from_millis(10));
             }
         }
-        Ok(ZenohWorld { down, _up: up, rx })
+        let told = vec![false; down.len()];
+        Ok(ZenohWorld { down, _up: up, rx, told })
     }
 }
 
@@ -106,6 +109,20 @@ impl WorldCarrier for ZenohWorld {
             Err(RecvTimeoutError::Timeout) => Ok(None),
             Err(RecvTimeoutError::Disconnected) => Err(CarrierError::Closed { peer: "every host".into() }),
         }
+    }
+
+    /// A host is gone once its gateway's subscription is: Zenoh drops it when the host's
+    /// session closes, at once for an ended process (its TCP connection closes), within the
+    /// lease (`session::LEASE`) for a machine or link that went silent.
+    fn lost(&mut self) -> Vec<usize> {
+        let mut lost = Vec::new();
+        for (i, p) in self.down.iter().enumerate() {
+            if !self.told[i] && p.matching_status().wait().is_ok_and(|m| !m.matching()) {
+                self.told[i] = true;
+                lost.push(i + 1);
+            }
+        }
+        lost
     }
 }
 

@@ -524,6 +524,20 @@ pub trait WorldTransport {
 
     /// Add what the transport measured of the world's hops (the command hop) to `hops`.
     fn measured(&mut self, _hops: &mut crate::latency::WorldHops) {}
+
+    /// Carry out a fault of the hosts a run across machines spans, before a tick: the robots
+    /// it hit (which `take_gone` then gives, found when they were), or None where the
+    /// transport spans no such host (a transport of one machine spans none).
+    fn host_fault(&mut self, _fault: HostFault) -> Result<Option<Vec<RobotId>>, TransportError> {
+        Ok(None)
+    }
+}
+
+/// A fault of a host of a run across machines (hosts numbered from 1, as `--host` gives them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HostFault {
+    /// The host's daemon and its robots die at once, as when the machine fails.
+    Kill { host: u32 },
 }
 
 /// Why the world's half of a transport failed.

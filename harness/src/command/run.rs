@@ -75,6 +75,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
     let (summary, mode) = if args.in_process {
+        inproc::refuse_host_faults(s)?;
         let cells = s.cell_map()?.len();
         let mut sink = RunDir::create(&dir, s, cells)?;
         let threads = args.threads.unwrap_or_else(inproc::all_cores);

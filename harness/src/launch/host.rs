@@ -162,6 +162,7 @@ fn describe(served: Served) -> &'static str {
         Served::Ended => "the world's side ended it",
         Served::Stopped => "the daemon was told to stop",
         Served::Abandoned => "its harness is gone",
+        Served::Killed => "a host-kill fault",
     }
 }
 
@@ -192,6 +193,18 @@ impl Share {
         swarm.write_pids();
         tracing::info!(run = %self.run, robots = self.robots.len(), "the share's robots run");
         let served = hosts::serve::serve(&mut link, self.robots.clone(), &mut carrier, stop, &mut || !presence.gone(PRESENCE_PATIENCE))?;
+        if served == Served::Killed {
+            // A `host-kill`: this machine fails, as far as the run can tell. Every robot here
+            // and the daemon itself die at once, leaving their shared memory as a crash would
+            // (`harness clean` removes it).
+            eprintln!("harness host: run `{}`: a host-kill fault: killing its robots and this daemon", self.run);
+            for a in &mut swarm.agents {
+                if !a.poll() {
+                    crate::spawn::signal(a.pid(), rustix::process::Signal::KILL);
+                }
+            }
+            crate::spawn::signal(std::process::id(), rustix::process::Signal::KILL);
+        }
         if served == Served::Ended {
             // Every robot was told to stop: give them a moment to leave on their own.
             let until = Instant::now() + Duration::from_secs(5);
@@ -240,8 +253,11 @@ struct Refusals {
     /// The address Zenoh last said it was accepting a connection from.
     link: Mutex<Option<String>>,
     /// Each (refusal, address) told: when, and how many since were not.
-    said: Mutex<HashMap<(String, String), (Option<Instant>, u64)>>,
+    said: Mutex<HashMap<(String, String), Told>>,
 }
+
+/// When a refusal was last told (None: never), and how many like it since were not.
+type Told = (Option<Instant>, u64);
 
 /// An event's message, as text.
 #[derive(Default)]

@@ -187,7 +187,15 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     if across && !cfg!(feature = "multi-host") {
         bail!(NO_MULTI_HOST);
     }
-    if across && let Some(f) = s.faults.iter().find(|f| f.kind.message().is_none()) {
+    let extra = placement.hosts() - 1;
+    if let Some((i, f)) = s.faults.iter().enumerate().find(|(_, f)| f.kind.hits_host() && f.host.is_none_or(|h| h as usize > extra)) {
+        bail!(
+            "fault {i} (`{}`) names host {}, but this run has {extra} extra host(s): host faults hit the K-th `--host ENDPOINT=COUNT` of a run across machines",
+            f.kind.name(),
+            f.host.unwrap_or(0)
+        );
+    }
+    if across && let Some(f) = s.faults.iter().find(|f| f.kind.message().is_none() && !f.kind.hits_host()) {
         bail!(
             "fault `{}` is a process fault, which runs across machines do not play yet; run without --host, or keep only message faults",
             f.kind.name()
@@ -347,7 +355,14 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     #[cfg(feature = "multi-host")]
     let mut gather = |swarm: &mut Swarm| {
         if let Some(remote) = &_remote {
-            remote.gather(swarm);
+            // A killed host reports nothing: it is not waited for.
+            let killed: Vec<usize> = s
+                .faults
+                .iter()
+                .filter(|f| f.kind == scenario::fault::FaultKind::HostKill)
+                .filter_map(|f| f.host.map(|h| h as usize))
+                .collect();
+            remote.gather(swarm, &killed);
         }
     };
     #[cfg(not(feature = "multi-host"))]

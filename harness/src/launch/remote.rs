@@ -27,10 +27,10 @@ pub(super) struct Remote {
 
 impl Remote {
     /// Put what each extra host reports of its share into `swarm`'s records; a host that
-    /// does not report in time stays `reported: false`.
-    pub(super) fn gather(&self, swarm: &mut Swarm) {
+    /// does not report in time, or one of `killed` (by a `host-kill`), stays `reported: false`.
+    pub(super) fn gather(&self, swarm: &mut Swarm, killed: &[usize]) {
         let until = Instant::now() + REPORTS;
-        for (host, _, _, reports) in &self.held {
+        for (host, _, _, reports) in self.held.iter().filter(|(h, ..)| !killed.contains(h)) {
             let Some(bytes) = reports.recv(until.saturating_duration_since(Instant::now())) else {
                 tracing::warn!(host, "the host's daemon did not report its processes in time");
                 continue;

@@ -16,10 +16,11 @@ use std::time::{Duration, Instant};
 use cellbus::Schedule;
 use cellbus::ipc::{RunNamespace, WorldLink};
 use cellbus::procstat::ProcStats;
-use cellbus::protocol::{PROTOCOL_VERSION, ToRobot, ToWorld, TransportError, WorldTransport};
+use cellbus::protocol::{HostFault, PROTOCOL_VERSION, ToRobot, ToWorld, TransportError, WorldTransport};
 use cellbus::{Order, RobotId};
 
 use scenario::Scenario;
+use scenario::fault::FaultKind;
 use scenario::record::{Lost, Recorder, RunDir, Sink, Status, Summary, log_quarantine};
 use world::World;
 
@@ -195,6 +196,25 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 rec.fault(fault, tick, &robots, true);
                 continue;
             }
+            if fault.kind.hits_host() {
+                // The transport over the hosts carries host faults out itself.
+                let host_fault = match fault.kind {
+                    FaultKind::HostKill => HostFault::Kill { host: fault.host.unwrap_or(0) },
+                    _ => unreachable!("hits_host is only true of host faults"),
+                };
+                let at = Instant::now();
+                match transport.host_fault(host_fault)? {
+                    Some(hit) => {
+                        injected.push((i, at, hit.clone()));
+                        rec.fault(fault, tick, &hit, true);
+                    }
+                    None => {
+                        tracing::warn!(fault = i, kind = fault.kind.name(), "this run spans no such host; the fault is skipped");
+                        rec.fault(fault, tick, &[], false);
+                    }
+                }
+                continue;
+            }
             match host.inject(transport, &Injection { index: i, fault, tick, robots: &robots }) {
                 Some(hit) => {
                     if fault.kind.ends_robots() {
@@ -210,7 +230,8 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         }
         let tick_started = Instant::now();
         let tick_t = world.time();
-        let live = n - lost_count;
+        // Robots found gone before the tick (a host-kill's) are not live either.
+        let live = (n - lost_count).saturating_sub(transport.gone_pending());
         let exchanged =
             world_tick(&mut world, transport, &mut waiting, &mut commands, &mut stats, live, schedule, run.deadlines.command, stop, host);
         let exchange = tick_started.elapsed();

@@ -45,11 +45,14 @@ pub enum FaultKind {
     Sigterm,
     /// A message fault, from `at` until `until` (`protocol::fault` says what each does).
     Message(MessageFaultKind),
+    /// A run across machines: extra host `host`'s daemon and its robots die at once (SIGKILL),
+    /// as when a machine fails; the world counts its robots lost and the run goes on.
+    HostKill,
 }
 
-/// Every kind, the process and run faults first.
-const KINDS: [FaultKind; 14] = {
-    let mut kinds = [FaultKind::Kill; 14];
+/// Every kind, the process and run faults first, the host faults last.
+const KINDS: [FaultKind; 15] = {
+    let mut kinds = [FaultKind::Kill; 15];
     let process = [FaultKind::Stall, FaultKind::Exit, FaultKind::Restart, FaultKind::KillWorld, FaultKind::Sigint, FaultKind::Sigterm];
     let mut i = 0;
     while i < process.len() {
@@ -61,12 +64,13 @@ const KINDS: [FaultKind; 14] = {
         kinds[1 + process.len() + m] = FaultKind::Message(MessageFaultKind::ALL[m]);
         m += 1;
     }
+    kinds[1 + process.len() + MessageFaultKind::ALL.len()] = FaultKind::HostKill;
     kinds
 };
 
 /// Every kind's name, as a scenario spells it (for serde's "expected one of" message).
-const KIND_NAMES: [&str; 14] = {
-    let mut names = [""; 14];
+const KIND_NAMES: [&str; 15] = {
+    let mut names = [""; 15];
     let mut i = 0;
     while i < KINDS.len() {
         names[i] = KINDS[i].name();
@@ -86,6 +90,7 @@ impl FaultKind {
             FaultKind::Sigint => "sigint",
             FaultKind::Sigterm => "sigterm",
             FaultKind::Message(m) => m.name(),
+            FaultKind::HostKill => "host-kill",
         }
     }
 
@@ -105,7 +110,13 @@ impl FaultKind {
 
     /// Whether it ends the robots' processes (for good, but for a restart).
     pub fn ends_robots(self) -> bool {
-        matches!(self, FaultKind::Kill | FaultKind::Exit | FaultKind::Restart)
+        matches!(self, FaultKind::Kill | FaultKind::Exit | FaultKind::Restart | FaultKind::HostKill)
+    }
+
+    /// Whether it hits a host of a run across machines (`host = K`), carried out by the
+    /// world's transport rather than by the harness.
+    pub fn hits_host(self) -> bool {
+        matches!(self, FaultKind::HostKill)
     }
 
     /// Whether it hits the run as a whole rather than chosen robots.
@@ -165,6 +176,9 @@ pub struct Fault {
     /// delay-commands: by how many milliseconds.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ms: Option<u64>,
+    /// Host faults: which extra host of a run across machines (1 for the first `--host`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host: Option<u32>,
 }
 
 impl Fault {
@@ -203,6 +217,24 @@ impl Fault {
         }
         self.check_message(t_end)?;
         let given = usize::from(!self.robots.is_empty()) + usize::from(self.fraction.is_some()) + usize::from(self.cell.is_some());
+        if self.kind.hits_host() {
+            return match (self.host, given, self.duration_s) {
+                (Some(h), 0, None) if h >= 1 => Ok(()),
+                (Some(h), 0, None) => bad("host", h.to_string(), "extra hosts are numbered from 1, in the order of --host"),
+                (None, _, _) => {
+                    bad("host", "missing".into(), &format!("a {} needs host = K: the K-th --host of the run", self.kind.name()))
+                }
+                (_, 0, Some(d)) => bad("for", d.to_string(), &format!("a {} has no duration; remove `for`", self.kind.name())),
+                (_, given, _) => bad(
+                    "robots/fraction/cell",
+                    format!("{given} given"),
+                    &format!("a {} hits every robot of its host: give only host = K", self.kind.name()),
+                ),
+            };
+        }
+        if let Some(h) = self.host {
+            return bad("host", h.to_string(), &format!("only host faults take `host`; a {} does not", self.kind.name()));
+        }
         if self.kind.whole_run() {
             return if given == 0 && self.duration_s.is_none() {
                 Ok(())
@@ -312,7 +344,7 @@ pub fn parse_cli(text: &str) -> Result<toml::Table, String> {
         format!(
             "--fault `{text}`: expected KIND:at=TIME[:key=value...], for example --fault kill:at=20:fraction=0.2 or \
              --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit, restart, kill-world, sigint, sigterm, drop-bids, delay-bids, duplicate-bids, reorder-bids, drop-commands, \
-             delay-commands, partition; keys: at, robots, fraction, cell, for, until, p, ticks, ms)"
+             delay-commands, partition, host-kill; keys: at, robots, fraction, cell, for, until, p, ticks, ms, host)"
         )
     };
     let mut parts = text.split(':');
@@ -376,6 +408,13 @@ mod tests {
         assert_eq!(field("stall:at=1:robots=1"), "for");
         assert_eq!(field("stall:at=1:robots=1:for=0"), "for");
         assert_eq!(field("kill:at=1:robots=1:for=2"), "for");
+        assert_eq!(field("host-kill:at=1"), "host");
+        assert_eq!(field("host-kill:at=1:host=0"), "host");
+        assert_eq!(field("host-kill:at=1:host=1:robots=2"), "robots/fraction/cell");
+        assert_eq!(field("host-kill:at=1:host=1:for=2"), "for");
+        assert_eq!(field("kill:at=1:robots=1:host=1"), "host");
+        assert_eq!(fault("host-kill:at=1:host=2").check(10, 16, 100.0), Ok(()));
+        assert!(fault("host-kill:at=1:host=2").kind.hits_host() && FaultKind::HostKill.ends_robots());
     }
 
     #[test]
