@@ -308,30 +308,20 @@ pub mod testing {
 mod tests {
     use super::*;
 
-    struct Dir(PathBuf);
-
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
+    /// A scratch directory, removed on drop.
+    fn dir() -> tempfile::TempDir {
+        tempfile::Builder::new().prefix("gs-cred-").tempdir().expect("scratch dir")
     }
 
-    fn dir(tag: &str) -> Dir {
-        let d = std::env::temp_dir().join(format!("gs-cred-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).expect("scratch dir");
-        Dir(d)
-    }
-
-    fn write(d: &Dir, name: &str, text: &str) -> PathBuf {
-        let p = d.0.join(name);
+    fn write(d: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
+        let p = d.path().join(name);
         std::fs::write(&p, text).expect("write");
         p
     }
 
     #[test]
     fn a_secret_is_read_trimmed_and_refused_when_short_multiline_or_missing() {
-        let d = dir("secret");
+        let d = dir();
         let good = write(&d, "good", "  c2VjcmV0LXNlY3JldC1zZWNyZXQ=\n");
         let got = Credentials::load(&CredentialFiles { secret: Some(good.clone()), ..Default::default() }).expect("good secret");
         assert_eq!(got.secret.as_ref().map(Secret::value), Some("c2VjcmV0LXNlY3JldC1zZWNyZXQ="));
@@ -345,14 +335,14 @@ mod tests {
             Credentials::load(&CredentialFiles { secret: Some(lines), ..Default::default() }),
             Err(CredentialError::SecretLines { .. })
         ));
-        let missing = d.0.join("nope");
+        let missing = d.path().join("nope");
         let e = Credentials::load(&CredentialFiles { secret: Some(missing.clone()), ..Default::default() }).expect_err("missing");
         assert!(e.to_string().contains(&missing.display().to_string()), "{e}");
     }
 
     #[test]
     fn mutual_tls_needs_three_pem_files() {
-        let d = dir("tls");
+        let d = dir();
         let cert = write(&d, "cert.pem", "-----BEGIN CERTIFICATE-----\nMII\n-----END CERTIFICATE-----\n");
         let key = write(&d, "key.pem", "-----BEGIN PRIVATE KEY-----\nMII\n-----END PRIVATE KEY-----\n");
         let not_pem = write(&d, "ca.der", "\u{30}\u{82}");

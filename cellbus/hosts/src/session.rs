@@ -291,19 +291,8 @@ mod tests {
     }
 
     /// A scratch directory, removed on drop.
-    struct Dir(std::path::PathBuf);
-
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-
-    fn dir(tag: &str) -> Dir {
-        let d = std::env::temp_dir().join(format!("gs-session-{}-{tag}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).expect("scratch dir");
-        Dir(d)
+    fn dir() -> tempfile::TempDir {
+        tempfile::Builder::new().prefix("gs-session-").tempdir().expect("scratch dir")
     }
 
     /// Which of the harness sessions `harnesses` (each announcing run `rK` for its index K)
@@ -326,9 +315,9 @@ mod tests {
 
     #[test]
     fn a_daemon_with_a_shared_secret_lets_in_only_harnesses_that_present_it() {
-        let d = dir("secret");
-        let ours = Credentials::load(&crate::credentials::testing::secret(&d.0.join("ours"))).expect("our secret");
-        let theirs = Credentials::load(&crate::credentials::testing::secret(&d.0.join("theirs"))).expect("another secret");
+        let d = dir();
+        let ours = Credentials::load(&crate::credentials::testing::secret(&d.path().join("ours"))).expect("our secret");
+        let theirs = Credentials::load(&crate::credentials::testing::secret(&d.path().join("theirs"))).expect("another secret");
         let at: Endpoint = format!("tcp/127.0.0.1:{}", free_port()).parse().expect("endpoint");
         let daemon = open(std::slice::from_ref(&at), &[], &ours).expect("daemon");
         let connect = |c: &Credentials| Some(open(&[], std::slice::from_ref(&at), c).expect("harness session"));
@@ -345,9 +334,9 @@ mod tests {
 
     #[test]
     fn a_daemon_with_mutual_tls_lets_in_only_harnesses_with_a_certificate_of_its_ca() {
-        let d = dir("tls");
-        let ours = crate::credentials::testing::pki(&d.0.join("ours"), &["daemon", "harness"], &["127.0.0.1"]);
-        let strangers = crate::credentials::testing::pki(&d.0.join("strangers"), &["harness"], &["127.0.0.1"]);
+        let d = dir();
+        let ours = crate::credentials::testing::pki(&d.path().join("ours"), &["daemon", "harness"], &["127.0.0.1"]);
+        let strangers = crate::credentials::testing::pki(&d.path().join("strangers"), &["harness"], &["127.0.0.1"]);
         let with = |tls: &crate::credentials::Tls| Credentials { secret: None, tls: Some(tls.clone()) };
         let at: Endpoint = format!("tls/127.0.0.1:{}", free_port()).parse().expect("endpoint");
         let daemon = open(std::slice::from_ref(&at), &[], &with(&ours[0])).expect("daemon");
