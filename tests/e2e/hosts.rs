@@ -403,3 +403,127 @@ fn a_killed_host_loses_its_robots_as_a_kill_of_them_on_one_host_and_the_run_goes
     assert_eq!(code(&cleaned.status), Some(0), "{}", stderr(&cleaned));
     assert_eq!(left(), 0, "harness clean removed it: {}", gyreswarm_tests::stdout(&cleaned));
 }
+
+/// The robots and their misses (from the fault to the end of the run) of the `nth` fault of
+/// kind `kind` in the run's summary (which lists them in the order they happened).
+fn fault_misses(sandbox: &Sandbox, run: &str, kind: &str, nth: usize) -> (Vec<u64>, Vec<u64>) {
+    let summary = sandbox.json(format!("{run}/summary.json"));
+    let faults = summary["faults"].as_array().expect("faults");
+    let fault = faults.iter().filter(|f| f["kind"] == kind).nth(nth).unwrap_or_else(|| panic!("{run}: no {kind} number {nth}"));
+    let list = |key: &str| fault[key].as_array().map(|a| a.iter().filter_map(serde_json::Value::as_u64).collect()).unwrap_or_default();
+    (list("robots"), list("misses"))
+}
+
+#[test]
+fn a_partitioned_host_misses_its_ticks_and_heals_the_same_whichever_hosts_the_others_run_on() {
+    let sandbox = Sandbox::new();
+    let (a, b) = (Daemon::start(&sandbox), Daemon::start(&sandbox));
+    // Robots 45..60 are cut off over ticks 150..200, and from tick 350 to the end: on the
+    // first extra host of two, and on the second of three.
+    let cut = |host: u32| {
+        vec![
+            "--fault".to_string(),
+            format!("host-partition:at=15:until=20:host={host}"),
+            "--fault".into(),
+            format!("host-partition:at=35:host={host}"),
+        ]
+    };
+    run(&sandbox, "two", &[cut(1), vec!["--host".into(), a.share(15)]].concat());
+    run(&sandbox, "three", &[cut(2), vec!["--host".into(), a.share(20), "--host".into(), b.share(15)]].concat());
+    let two = results(&sandbox.path().join("two"));
+    for ((file, got), (_, want)) in results(&sandbox.path().join("three")).iter().zip(&two) {
+        assert!(got == want, "{file} of the partition on three hosts differs from the one on two");
+    }
+    // Each robot of the host missed every tick it was cut off for, and came back.
+    let cut_robots: Vec<u64> = (45..60).collect();
+    assert_eq!(fault_misses(&sandbox, "two", "host-partition", 0), (cut_robots.clone(), vec![100; 15]));
+    assert_eq!(fault_misses(&sandbox, "two", "host-partition", 1), (cut_robots, vec![50; 15]));
+    assert_eq!(sandbox.json("two/summary.json")["status"], "completed");
+    // The cut made a difference.
+    assert!(two[0].1 != in_process(&sandbox)[0].1, "population.csv is that of the run without the partition");
+}
+
+#[test]
+fn a_delayed_host_takes_its_delay_longer_each_way_and_past_the_deadline_its_robots_miss() {
+    let sandbox = Sandbox::new();
+    let daemon = Daemon::start(&sandbox);
+    // 3 ms each way for the whole run: well within the deadline, so the same files.
+    run(&sandbox, "slow", &["--fault".into(), "host-delay:at=0:host=1:ms=3".into(), "--host".to_string(), daemon.share(15)]);
+    let want = in_process(&sandbox);
+    for ((file, got), (_, expected)) in results(&sandbox.path().join("slow")).iter().zip(&want).take(3) {
+        assert!(got == expected, "{file} of a run with a small host delay differs from the in-process run's");
+    }
+    let latency = sandbox.json("slow/latency.json");
+    let round = latency["hops"]["host_round"]["p50_us"].as_f64().expect("host_round p50");
+    assert!(round >= 6000.0, "a round trip to the delayed host takes at least 2 x 3 ms: p50 {round} us");
+    // 400 ms each way against a 100 ms deadline over ticks 50..60: the host's robots miss
+    // (for as many ticks as the world runs meanwhile without them: that depends on the
+    // machine's speed), the run goes on, and at its end they hear `Stop` and exit cleanly.
+    let late = [
+        "--deadline-ms".to_string(),
+        "100".into(),
+        "--fault".into(),
+        "host-delay:at=5:until=6:host=1:ms=400".into(),
+        "--host".into(),
+        daemon.share(15),
+    ];
+    run(&sandbox, "late", &late);
+    let (robots, misses) = fault_misses(&sandbox, "late", "host-delay", 0);
+    assert_eq!(robots, (45..60).collect::<Vec<u64>>());
+    assert!(misses.iter().all(|&m| m > 0), "each delayed robot missed ticks: {misses:?}");
+    assert_eq!(sandbox.json("late/summary.json")["status"], "completed");
+    let processes = sandbox.json("late/processes.json");
+    let remote: Vec<&serde_json::Value> =
+        processes["processes"].as_array().expect("processes").iter().filter(|p| p["host"] == 1 && p["robot"].is_u64()).collect();
+    assert_eq!(remote.len(), 15);
+    assert!(remote.iter().all(|p| p["exit"]["code"] == 0), "the delayed host's robots exit cleanly at the end: {remote:?}");
+}
+
+/// Whether process `pid` has ended (gone, or a zombie not yet reaped).
+fn ended(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map_or(true, |s| s.rsplit_once(") ").is_some_and(|(_, rest)| rest.starts_with('Z')))
+}
+
+#[test]
+fn a_daemon_whose_harness_freezes_ends_its_robots_within_about_a_second() {
+    let sandbox = Sandbox::new();
+    let shm = sandbox.path().join("shm");
+    std::fs::create_dir(&shm).expect("the daemon's shm directory");
+    let daemon = Daemon::start_shared(&sandbox, &shm);
+    let ns = Namespace::new();
+    let mut cmd = sandbox.harness();
+    cmd.args(["run", "ring", "--robots", "20", "--set", "t_end=100000", "--seed", "5", "--out", "frozen", "--quiet", "--no-plot"]).args([
+        "--namespace",
+        ns.id(),
+        "--host",
+        &daemon.share(10),
+    ]);
+    let harness = sandbox.spawn(&mut cmd);
+    // The share's robots run: their pids are on record, and the run has ticks.
+    let robots = || -> Vec<u32> {
+        let Ok(dirs) = std::fs::read_dir(&shm) else { return Vec::new() };
+        let pids = dirs.flatten().find_map(|d| std::fs::read_to_string(d.path().join("pids")).ok()).unwrap_or_default();
+        pids.lines().filter_map(|l| l.trim().parse().ok()).collect()
+    };
+    let ticking = || std::fs::read_to_string(sandbox.path().join("frozen/population.csv")).is_ok_and(|p| p.lines().count() > 3);
+    assert!(
+        gyreswarm_tests::wait_until(Duration::from_secs(120), || robots().iter().filter(|&&p| !ended(p)).count() >= 10 && ticking()),
+        "the run never got going"
+    );
+    let pids = robots();
+    harness.signal("STOP");
+    let frozen = std::time::Instant::now();
+    let gone = gyreswarm_tests::wait_until(Duration::from_secs(20), || pids.iter().all(|&p| ended(p)));
+    let took = frozen.elapsed();
+    harness.signal("CONT");
+    harness.signal("INT");
+    let out = harness.wait_output(Duration::from_secs(60));
+    assert!(gone, "the daemon's robots still run 20 s after their harness froze");
+    eprintln!("the daemon ended its robots {} ms after its harness froze", took.as_millis());
+    assert!(took < Duration::from_millis(2500), "the daemon took {took:?} to end its robots (about 1 s is the aim)");
+    assert!(ns.files().is_empty(), "the run left shared memory: {:?}: {}", ns.files(), stderr(&out));
+    let said = daemon.stop();
+    assert!(gyreswarm_tests::stdout(&said).contains("its harness is gone"), "{}", gyreswarm_tests::stdout(&said));
+    assert_eq!(std::fs::read_dir(&shm).map(|d| d.count()).unwrap_or(0), 0, "the share's namespace is removed");
+}

@@ -16,7 +16,8 @@ use protocol::tick::{ToRobot, ToWorld, TransportError, WorldTransport};
 use crate::carrier::{CarrierError, HostCarrier};
 use crate::wire::{self, Down, Up, WireError};
 
-/// How often the gateway, with nothing to do, asks `alive` whether to go on.
+/// How often the gateway asks `alive` whether to go on, busy or not (the world's side may
+/// still send while the harness is gone).
 const IDLE: Duration = Duration::from_millis(100);
 
 /// How a gateway's run ended without error.
@@ -46,7 +47,7 @@ pub enum ServeError {
 
 /// Serve robots `robots` over `link` (its slices hold them, robot `robots.start + i` at `i`)
 /// for the world's side at the other end of `carrier`, until it ends the run, `stop` is set,
-/// or `alive` (asked every 100 ms while nothing comes) says no.
+/// or `alive` (asked every 100 ms) says no.
 pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
     link: &mut T,
     robots: Range<u32>,
@@ -61,16 +62,19 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
     let mut waiting = vec![false; n];
     let mut taken: Vec<Option<Option<ToWorld>>> = vec![None; n];
     let mut bids = Vec::new();
+    let mut asked = Instant::now();
     loop {
         if stop.load(Ordering::Relaxed) {
             return Ok(Served::Stopped);
         }
-        let Some(bytes) = carrier.recv(IDLE)? else {
+        let got = carrier.recv(IDLE)?;
+        if got.is_none() || asked.elapsed() >= IDLE {
+            asked = Instant::now();
             if !alive() {
                 return Ok(Served::Abandoned);
             }
-            continue;
-        };
+        }
+        let Some(bytes) = got else { continue };
         match wire::decode::<Down>(&bytes)? {
             Down::Answer { sets, answers: given } => {
                 if !sets.is_empty() {
@@ -98,12 +102,23 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
                 }
                 let missing = waiting.iter().filter(|w| **w).count();
                 taken.fill(None);
-                // Every message is taken as it comes: the world's side judges it.
-                let outcome =
-                    link.collect(&mut waiting, missing, deadline, stop, &mut || {}, &mut taken, |_, m: Option<&ToWorld>| Some(m.copied()));
+                // Every message is taken as it comes: the world's side judges it. A long wait
+                // still looks up: a signal, or the harness gone, ends it.
+                let quit = AtomicBool::new(false);
+                let mut looking = || {
+                    if stop.load(Ordering::Relaxed) || (asked.elapsed() >= IDLE && !alive()) {
+                        quit.store(true, Ordering::Relaxed);
+                    }
+                    if asked.elapsed() >= IDLE {
+                        asked = Instant::now();
+                    }
+                };
+                let outcome = link
+                    .collect(&mut waiting, missing, deadline, &quit, &mut looking, &mut taken, |_, m: Option<&ToWorld>| Some(m.copied()));
                 match outcome {
                     Ok(_) => {}
-                    Err(TransportError::Stopped) => return Ok(Served::Stopped),
+                    Err(TransportError::Stopped) if stop.load(Ordering::Relaxed) => return Ok(Served::Stopped),
+                    Err(TransportError::Stopped) => return Ok(Served::Abandoned),
                     Err(e) => return Err(e.into()),
                 }
                 let waited_us = started.elapsed().as_micros().min(u128::from(u64::MAX)) as u64;

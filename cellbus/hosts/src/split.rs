@@ -12,7 +12,17 @@
 //! late message on one machine is. After a tick (`end_tick`) the bids of every host make
 //! each cell's set (`relay::round_sets`); this machine's gateway publishes them at once, the
 //! extra hosts' get them with the next tick's answers.
+//!
+//! Host faults are carried out here. A `host-partition` cuts a host off on ticks: it is sent
+//! nothing and nothing it sends is taken, so its robots, answered nothing, are misses (u = 0)
+//! and keep their requests held. When it heals, the held requests are answered with that
+//! tick's samples, which brings the robots back into step, and the host first gets the bid
+//! sets it was owed when the cut began (the rounds its robots bid in last), so every robot
+//! finds its set. Played on ticks, a partition gives the same files whichever hosts the other
+//! robots run on. A `host-delay` holds every message to and from the host for its
+//! milliseconds of wall time, in order.
 
+use std::collections::VecDeque;
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -67,6 +77,21 @@ pub struct Split<L, C> {
     /// What crossed, for `measured`: each host's round of a phase, the same less the host's
     /// own wait, and the messages and bytes both ways.
     hops: WorldHops,
+    /// Each extra host's partitions in force (they nest).
+    cut: Vec<u32>,
+    /// The sets a host was owed when it was cut off, sent with its first answers after.
+    owed: Vec<Option<Vec<RoundSet>>>,
+    /// What a cut-off host's gateway sent during the cut (sent before it, late): its
+    /// requests stand once it heals, as a robot's last message stays on one machine.
+    kept: Vec<Vec<Up>>,
+    /// Replies of a healed host to take at the next `collect`.
+    backlog: Vec<Up>,
+    /// Each extra host's delays in force, in milliseconds (the longest holds).
+    delays: Vec<Vec<u64>>,
+    /// Messages to each extra host held back by a delay: when each is due, in order.
+    outbox: Vec<VecDeque<(Instant, Vec<u8>)>>,
+    /// Messages from each extra host held back by a delay.
+    inbox: Vec<VecDeque<(Instant, Vec<u8>)>>,
 }
 
 fn carried(e: impl std::error::Error + Send + Sync + 'static) -> TransportError {
@@ -78,11 +103,12 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
     /// `placement.robots_on(0)`, which start at 0), `carrier` reaches the others.
     pub fn new(local: L, placement: &Placement, carrier: C) -> Split<L, C> {
         let n = (0..placement.hosts()).map(|h| placement.robots_on(h).end).max().unwrap_or(0) as usize;
+        let extra = placement.hosts().saturating_sub(1);
         Split {
             local,
             local_len: placement.robots_on(0).len(),
             hosts: (1..placement.hosts()).map(|h| placement.robots_on(h)).collect(),
-            dead: vec![false; placement.hosts().saturating_sub(1)],
+            dead: vec![false; extra],
             carrier,
             held: vec![None; n],
             gone: Vec::new(),
@@ -93,15 +119,34 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
             failed: None,
             ended: false,
             hops: WorldHops::default(),
+            cut: vec![0; extra],
+            owed: vec![None; extra],
+            kept: vec![Vec::new(); extra],
+            backlog: Vec::new(),
+            delays: vec![Vec::new(); extra],
+            outbox: vec![VecDeque::new(); extra],
+            inbox: vec![VecDeque::new(); extra],
         }
     }
 
-    /// Send `down` to host `host`, counted. A host whose end is closed is gone (its robots
-    /// with it), not a failure of the run.
+    /// Send `down` to host `host`, counted (after what a delay holds for it, if any). A host
+    /// whose end is closed is gone (its robots with it), not a failure of the run.
     fn send(&mut self, host: usize, down: &Down) -> Result<(), TransportError> {
         let bytes = wire::encode(down);
         self.hops.host_messages += 1;
         self.hops.host_bytes += bytes.len() as u64;
+        let h = host - 1;
+        let delay = self.delay(h);
+        if delay.is_zero() && self.outbox[h].is_empty() {
+            return self.put(host, bytes);
+        }
+        let due = self.outbox[h].back().map_or(Instant::now() + delay, |(last, _)| (*last).max(Instant::now() + delay));
+        self.outbox[h].push_back((due, bytes));
+        self.flush()
+    }
+
+    /// Hand `bytes` to the carrier for `host`.
+    fn put(&mut self, host: usize, bytes: Vec<u8>) -> Result<(), TransportError> {
         match self.carrier.send(host, bytes) {
             Ok(()) => Ok(()),
             Err(CarrierError::Closed { .. }) => {
@@ -109,6 +154,66 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
                 Ok(())
             }
             Err(e) => Err(carried(e)),
+        }
+    }
+
+    /// The delay in force for extra host `h` (0-based).
+    fn delay(&self, h: usize) -> Duration {
+        Duration::from_millis(self.delays[h].iter().copied().max().unwrap_or(0))
+    }
+
+    /// Send the delayed messages that are due.
+    fn flush(&mut self) -> Result<(), TransportError> {
+        let now = Instant::now();
+        for h in 0..self.outbox.len() {
+            while self.outbox[h].front().is_some_and(|(due, _)| *due <= now) {
+                let Some((_, bytes)) = self.outbox[h].pop_front() else { break };
+                if self.dead[h] {
+                    self.outbox[h].clear();
+                    break;
+                }
+                self.put(h + 1, bytes)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Wait until every delayed message is sent.
+    fn flush_all(&mut self) -> Result<(), TransportError> {
+        while let Some(due) = self.outbox.iter().filter_map(|q| q.front().map(|m| m.0)).min() {
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// The next message from a host, waiting up to `wait`: one a delay held that is due, or
+    /// one the carrier brings (held back in turn if its host is delayed). Delayed messages
+    /// to the hosts go out as they fall due meanwhile.
+    fn recv(&mut self, wait: Duration) -> Result<Option<(usize, Vec<u8>)>, TransportError> {
+        let end = Instant::now() + wait;
+        loop {
+            self.flush()?;
+            let now = Instant::now();
+            if let Some(h) = (0..self.inbox.len()).find(|&h| self.inbox[h].front().is_some_and(|(due, _)| *due <= now)) {
+                return Ok(self.inbox[h].pop_front().map(|(_, bytes)| (h + 1, bytes)));
+            }
+            let next = self.outbox.iter().chain(&self.inbox).filter_map(|q| q.front().map(|m| m.0)).min();
+            let until = next.map_or(end, |due| due.min(end));
+            match self.carrier.recv(until.saturating_duration_since(now)).map_err(carried)? {
+                Some((host, bytes)) => {
+                    let Some(h) = host.checked_sub(1).filter(|&h| h < self.inbox.len()) else { return Ok(Some((host, bytes))) };
+                    let delay = self.delay(h);
+                    if delay.is_zero() && self.inbox[h].is_empty() {
+                        return Ok(Some((host, bytes)));
+                    }
+                    let came = Instant::now();
+                    let due = self.inbox[h].back().map_or(came + delay, |(last, _)| (*last).max(came + delay));
+                    self.inbox[h].push_back((due, bytes));
+                }
+                None if Instant::now() >= end => return Ok(None),
+                None => {}
+            }
         }
     }
 
@@ -130,12 +235,13 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
             return Ok(());
         }
         self.ended = true;
+        // The end is the daemon's business, not the run's data: a cut-off host is told too.
         for host in 1..=self.hosts.len() {
             if !self.dead[host - 1] {
                 self.send(host, &Down::End)?;
             }
         }
-        Ok(())
+        self.flush_all()
     }
 
     /// Host `h` (0-based) is gone, found at `at`: its robots are gone then, and it is asked
@@ -226,7 +332,8 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
             for r in self.hosts[h].clone() {
                 answered[r as usize] = false;
             }
-            if self.dead[h] {
+            // A host cut off is answered nothing: its requests stay held.
+            if self.dead[h] || self.cut[h] > 0 {
                 continue;
             }
             for r in self.hosts[h].clone() {
@@ -239,11 +346,12 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
                 }
             }
             count += answers.len();
+            // Healed: the sets owed from before the cut (its robots bid in no later round).
+            let sets = self.owed[h].take().unwrap_or_else(|| self.sets.clone());
             // Nothing to say: the host's robots are not woken for nothing.
-            if answers.is_empty() && self.sets.is_empty() {
+            if answers.is_empty() && sets.is_empty() {
                 continue;
             }
-            let sets = self.sets.clone();
             self.send(h + 1, &Down::Answer { sets, answers })?;
         }
         self.sets.clear();
@@ -268,8 +376,23 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         let mut tally = (0usize, 0usize);
         // Each host asked, and when.
         let mut pending: Vec<Option<Instant>> = vec![None; self.hosts.len()];
+        // A healed host's replies from before (its robots' requests): taken first, their
+        // bids (of rounds long past) left out.
+        for mut up in std::mem::take(&mut self.backlog) {
+            let Up::Collected { bids, .. } = &mut up;
+            bids.clear();
+            self.take(up, waiting, taken, &mut tally, &accept, Instant::now());
+        }
+        // Robots of a host cut off are not asked: they miss.
+        let mut cut_off = 0;
         for (h, asked) in pending.iter_mut().enumerate() {
             if self.dead[h] {
+                continue;
+            }
+            if self.cut[h] > 0 {
+                for r in self.hosts[h].clone() {
+                    cut_off += usize::from(std::mem::replace(&mut waiting[r as usize], false));
+                }
                 continue;
             }
             let awaited: Vec<u32> = self.hosts[h].clone().filter(|&r| waiting[r as usize]).collect();
@@ -301,7 +424,7 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
             // Replies that are in already are taken, also once every host has answered.
             let now = Instant::now();
             let wait = if pending.iter().any(Option::is_some) && now < until { (until - now).min(SLICE) } else { Duration::ZERO };
-            match self.carrier.recv(wait).map_err(carried)? {
+            match self.recv(wait)? {
                 Some((host, _)) if host.checked_sub(1).and_then(|h| self.dead.get(h)).is_none_or(|&dead| dead) => {
                     tracing::debug!(host, "a message from a host that is gone, or none of the run's; ignored");
                 }
@@ -310,6 +433,11 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
                     self.hops.host_messages += 1;
                     self.hops.host_bytes += bytes.len() as u64;
                     let up: Up = wire::decode(&bytes).map_err(carried)?;
+                    if self.cut[host - 1] > 0 {
+                        // Sent before the cut (nothing is asked during it): kept until it heals.
+                        self.kept[host - 1].push(up);
+                        continue;
+                    }
                     let (replied, waited) = self.take(up, waiting, taken, &mut tally, &accept, came);
                     if replied == phase
                         && let Some(p) = host.checked_sub(1).and_then(|h| pending.get_mut(h))
@@ -339,7 +467,7 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
             }
             waiting_still();
         }
-        Ok(local + tally.0 + tally.1)
+        Ok(local + tally.0 + tally.1 + cut_off)
     }
 
     fn holds(&self, robot: RobotId) -> bool {
@@ -384,17 +512,54 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
     }
 
     /// A `host-kill`: tell the host to die, then wait (up to `KILL_PATIENCE`) until the
-    /// carrier finds it gone; its robots are gone from then on.
+    /// carrier finds it gone; its robots are gone from then on. A `host-partition` and a
+    /// `host-delay` start or end (see the module's account).
     fn host_fault(&mut self, fault: HostFault) -> Result<Option<Vec<RobotId>>, TransportError> {
         self.check()?;
-        let HostFault::Kill { host } = fault;
+        let (HostFault::Kill { host }
+        | HostFault::Partition { host }
+        | HostFault::Heal { host }
+        | HostFault::Delay { host, .. }
+        | HostFault::DelayEnd { host, .. }) = fault;
         let Some(h) = (host as usize).checked_sub(1).filter(|&h| h < self.hosts.len()) else { return Ok(None) };
         if self.dead[h] {
             return Ok(Some(Vec::new()));
         }
+        let robots = || self.hosts[h].clone().map(RobotId).collect();
+        match fault {
+            HostFault::Kill { .. } => {}
+            HostFault::Partition { .. } => {
+                self.cut[h] += 1;
+                if self.cut[h] == 1 {
+                    // What the end of the tick before made for it, the host gets when it heals.
+                    self.owed[h] = Some(self.sets.clone());
+                    tracing::info!(host, "the host is cut off");
+                }
+                return Ok(Some(robots()));
+            }
+            HostFault::Heal { .. } => {
+                self.cut[h] = self.cut[h].saturating_sub(1);
+                if self.cut[h] == 0 {
+                    self.backlog.append(&mut self.kept[h]);
+                    tracing::info!(host, "the host's partition heals");
+                }
+                return Ok(Some(Vec::new()));
+            }
+            HostFault::DelayEnd { ms, .. } => {
+                if let Some(i) = self.delays[h].iter().position(|&d| d == ms) {
+                    self.delays[h].remove(i);
+                }
+                return Ok(Some(Vec::new()));
+            }
+            HostFault::Delay { ms, .. } => {
+                self.delays[h].push(ms);
+                return Ok(Some(robots()));
+            }
+        }
         self.send(h + 1, &Down::Kill)?;
         let until = Instant::now() + KILL_PATIENCE;
         while !self.dead[h] {
+            self.flush()?;
             self.poll_lost();
             if !self.dead[h] && Instant::now() >= until {
                 tracing::warn!(
@@ -592,5 +757,96 @@ mod tests {
         let gone: Vec<u32> = split.take_gone().iter().map(|g| g.0.0).collect();
         assert_eq!(gone, [6, 7, 8]);
         assert!(split.finish().is_ok(), "the end goes to no dead host");
+    }
+
+    /// Host 1's next message, if one comes within `wait`.
+    fn next(host: &mut crate::carrier::MemoryHost, wait: Duration) -> Option<Down> {
+        use crate::carrier::HostCarrier;
+        host.recv(wait).ok().flatten().map(|b| wire::decode::<Down>(&b).expect("a Down"))
+    }
+
+    #[test]
+    fn a_host_cut_off_is_told_nothing_misses_and_on_healing_gets_the_sets_it_was_owed_and_its_answers() {
+        use crate::carrier::HostCarrier;
+        use protocol::CellId;
+        use protocol::msg::Command;
+        // Robots 0..3 here (none of them runs), 3..6 on host 1, 6..9 on host 2.
+        let shares: Vec<HostShare> = ["tcp/127.0.0.1:1=3", "tcp/127.0.0.1:2=3"].iter().map(|s| s.parse().expect("share")).collect();
+        let placement = Placement::of(9, &shares).expect("placement");
+        let (world_end, mut host_ends) = memory(2);
+        let (mut two, mut one) = (host_ends.pop().expect("host 2"), host_ends.pop().expect("host 1"));
+        let mut split = Split::new(Nobody, &placement, world_end);
+        let set = |round| RoundSet { cell: CellId(1), round, bids: Vec::new() };
+        let command = |robot, tick| Some(ToWorld::Command(Command::quiet(RobotId(robot), tick)));
+        // The end of tick 9 made round 9's set; host 1 is cut off from tick 10.
+        split.sets = vec![set(9)];
+        assert_eq!(split.host_fault(HostFault::Partition { host: 1 }).expect("cut"), Some((3..6).map(RobotId).collect()));
+        for r in 3..9 {
+            split.held[r] = Some(command(r as u32, 9));
+        }
+        let stop = AtomicBool::new(false);
+        let sample = |_: RobotId, _: Option<&ToWorld>| Some(ToRobot::Idle { tick: 10 });
+        let mut answered = vec![false; 9];
+        assert_eq!(split.answer_all(&mut answered, sample).expect("answers"), 3, "host 2's robots only");
+        assert_eq!(answered, [false, false, false, false, false, false, true, true, true]);
+        assert!(matches!(next(&mut two, Duration::from_secs(5)), Some(Down::Answer { sets, .. }) if sets == vec![set(9)]));
+        // Host 1's robots are not awaited: they miss at once, and host 1 is asked nothing.
+        let mut waiting = vec![false, false, false, true, true, true, false, false, false];
+        let mut taken: Vec<Option<()>> = vec![None; 9];
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let missing =
+            split.collect(&mut waiting, 3, deadline, &stop, &mut || {}, &mut taken, |_, _: Option<&ToWorld>| Some(())).expect("collect");
+        assert_eq!((missing, waiting.contains(&true)), (3, false));
+        assert_eq!(next(&mut one, Duration::ZERO), None, "a host cut off is sent nothing");
+        // A reply host 1 sent before the cut comes during it: kept, not taken.
+        let late = Up::Collected { phase: 0, messages: vec![(5, command(5, 10))], gone: Vec::new(), bids: Vec::new(), waited_us: 0 };
+        one.send(wire::encode(&late)).expect("send");
+        split.sets = vec![set(12)];
+        let mut waiting = vec![false; 9];
+        split.collect(&mut waiting, 0, Instant::now(), &stop, &mut || {}, &mut taken, |_, _: Option<&ToWorld>| Some(())).expect("collect");
+        assert_eq!(split.held[5], Some(command(5, 9)), "what came during the cut is not taken");
+        // Healed: its robots' requests are answered, and it gets round 9's set, not round 12's.
+        assert_eq!(split.host_fault(HostFault::Heal { host: 1 }).expect("heal"), Some(Vec::new()));
+        let mut waiting = vec![false; 9];
+        split.collect(&mut waiting, 0, Instant::now(), &stop, &mut || {}, &mut taken, |_, _: Option<&ToWorld>| Some(())).expect("collect");
+        assert_eq!(split.held[5], Some(command(5, 10)), "the kept reply stands once the host heals");
+        let mut answered = vec![false; 9];
+        assert_eq!(split.answer_all(&mut answered, sample).expect("answers"), 3, "host 1's robots (host 2's asked nothing new)");
+        match next(&mut one, Duration::from_secs(5)) {
+            Some(Down::Answer { sets, answers }) => {
+                assert_eq!(sets, vec![set(9)], "the sets owed from before the cut");
+                assert_eq!(answers.iter().map(|a| a.0).collect::<Vec<_>>(), [3, 4, 5]);
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(matches!(next(&mut two, Duration::from_secs(5)), Some(Down::Answer { sets, .. }) if sets == vec![set(12)]));
+    }
+
+    #[test]
+    fn a_host_delay_holds_every_message_each_way_in_order_and_ends() {
+        use crate::carrier::HostCarrier;
+        let shares: Vec<HostShare> = ["tcp/127.0.0.1:1=3"].iter().map(|s| s.parse().expect("share")).collect();
+        let placement = Placement::of(6, &shares).expect("placement");
+        let (world_end, mut host_ends) = memory(1);
+        let mut one = host_ends.pop().expect("host 1");
+        let mut split = Split::new(Nobody, &placement, world_end);
+        let delay = Duration::from_millis(300);
+        assert_eq!(split.host_fault(HostFault::Delay { host: 1, ms: 300 }).expect("delay"), Some((3..6).map(RobotId).collect()));
+        let sent = Instant::now();
+        split.send(1, &Down::Collect { phase: 1, waiting: vec![3], within_us: 0 }).expect("send");
+        split.send(1, &Down::Collect { phase: 2, waiting: vec![4], within_us: 0 }).expect("send");
+        assert_eq!(next(&mut one, Duration::ZERO), None, "held back");
+        // Messages to the host go out as they fall due while the world's side waits.
+        let up = |phase| wire::encode(&Up::Collected { phase, messages: Vec::new(), gone: Vec::new(), bids: Vec::new(), waited_us: 0 });
+        one.send(up(1)).expect("send");
+        let first = split.recv(Duration::from_secs(5)).expect("recv").expect("a reply");
+        assert!(sent.elapsed() >= delay, "the reply is held back as well");
+        assert_eq!(wire::decode::<Up>(&first.1).expect("up"), wire::decode::<Up>(&up(1)).expect("up"));
+        assert!(matches!(next(&mut one, Duration::ZERO), Some(Down::Collect { phase: 1, .. })));
+        assert!(matches!(next(&mut one, Duration::ZERO), Some(Down::Collect { phase: 2, .. })), "in order");
+        // Ended: messages go at once again.
+        split.host_fault(HostFault::DelayEnd { host: 1, ms: 300 }).expect("end");
+        split.send(1, &Down::End).expect("send");
+        assert_eq!(next(&mut one, Duration::ZERO), Some(Down::End));
     }
 }

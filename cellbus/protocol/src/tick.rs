@@ -538,6 +538,16 @@ pub trait WorldTransport {
 pub enum HostFault {
     /// The host's daemon and its robots die at once, as when the machine fails.
     Kill { host: u32 },
+    /// Nothing of the run crosses between the host and the others from this tick on (the
+    /// hit robots are the host's, none of them gone) ...
+    Partition { host: u32 },
+    /// ... until this tick: the partition heals (partitions of one host nest).
+    Heal { host: u32 },
+    /// Every message between the world's side and the host takes `ms` milliseconds more,
+    /// each way, from this tick on (the longest of a host's delays in force holds) ...
+    Delay { host: u32, ms: u64 },
+    /// ... until this tick: that delay ends.
+    DelayEnd { host: u32, ms: u64 },
 }
 
 /// Why the world's half of a transport failed.

@@ -20,7 +20,7 @@ use cellbus::protocol::{HostFault, PROTOCOL_VERSION, ToRobot, ToWorld, Transport
 use cellbus::{Order, RobotId};
 
 use scenario::Scenario;
-use scenario::fault::FaultKind;
+use scenario::fault::{Fault, FaultKind};
 use scenario::record::{Lost, Recorder, RunDir, Sink, Status, Summary, log_quarantine};
 use world::World;
 
@@ -177,6 +177,8 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     // Faults that end robots, as carried out: (index, when, robots).
     let mut injected: Vec<(usize, Instant, Vec<RobotId>)> = Vec::new();
     let mut status = Status::Completed;
+    // The tick whose host faults' ends were carried out.
+    let mut ends_done = None;
     let mut last_report = Instant::now();
     let mut timeline = run.profile_dir.map(|dir| Timeline::create(&dir.join("timeline.csv"))).transpose()?;
     // The process's own costs from its first tick (process runs only: in-process there is no
@@ -189,6 +191,12 @@ pub fn run<T: WorldTransport, H: Host<T>>(
             break;
         }
         let tick = world.tick();
+        // Host faults that last end first (a partition heals, a delay ends), so one that
+        // starts on the same tick holds.
+        for end in host_fault_ends(&scenario.faults, control_dt, scenario.t_end, |from, until| until == tick && from < until) {
+            transport.host_fault(end)?;
+        }
+        ends_done = Some(tick);
         for (i, fault) in scenario.faults.iter().enumerate().filter(|(_, f)| f.tick(control_dt) == tick) {
             let robots = fault.targets(i, scenario.seed, scenario.robots, |r| world.state().vehicles[r.index()].cell);
             if fault.kind.message().is_some() {
@@ -198,14 +206,19 @@ pub fn run<T: WorldTransport, H: Host<T>>(
             }
             if fault.kind.hits_host() {
                 // The transport over the hosts carries host faults out itself.
+                let host = fault.host.unwrap_or(0);
                 let host_fault = match fault.kind {
-                    FaultKind::HostKill => HostFault::Kill { host: fault.host.unwrap_or(0) },
+                    FaultKind::HostKill => HostFault::Kill { host },
+                    FaultKind::HostPartition => HostFault::Partition { host },
+                    FaultKind::HostDelay => HostFault::Delay { host, ms: fault.ms.unwrap_or(0) },
                     _ => unreachable!("hits_host is only true of host faults"),
                 };
                 let at = Instant::now();
                 match transport.host_fault(host_fault)? {
                     Some(hit) => {
-                        injected.push((i, at, hit.clone()));
+                        if fault.kind.ends_robots() {
+                            injected.push((i, at, hit.clone()));
+                        }
                         rec.fault(fault, tick, &hit, true);
                     }
                     None => {
@@ -339,8 +352,32 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         tick_p99_ms: stats.tick_ms(0.99),
         tick_max_ms: stats.tick_ms(1.0),
     });
+    // A partition or delay still in force ends with the run, so every robot hears `Stop`.
+    let last = world.tick();
+    let open = |from: u64, until: u64| from < last && (until > last || (until == last && ends_done != Some(last)));
+    for end in host_fault_ends(&scenario.faults, control_dt, scenario.t_end, open) {
+        if let Err(e) = transport.host_fault(end) {
+            tracing::warn!(error = %e, "cannot end a host fault at the end of the run");
+        }
+    }
     stop_robots(transport, n);
     Ok((summary, stats))
+}
+
+/// The ends of the host faults that last (`host-partition`, `host-delay`) whose ticks
+/// `[from, until)` pass `when`.
+fn host_fault_ends(faults: &[Fault], control_dt: f64, t_end: f64, when: impl Fn(u64, u64) -> bool) -> Vec<HostFault> {
+    faults
+        .iter()
+        .filter(|f| f.kind.hits_host() && f.kind.spans() && when(f.tick(control_dt), f.until_tick(control_dt, t_end)))
+        .map(|f| {
+            let host = f.host.unwrap_or(0);
+            match f.kind {
+                FaultKind::HostDelay => HostFault::DelayEnd { host, ms: f.ms.unwrap_or(0) },
+                _ => HostFault::Heal { host },
+            }
+        })
+        .collect()
 }
 
 /// Run `scenario` as the world process of the run in `ns`, with the robots in their own

@@ -48,11 +48,18 @@ pub enum FaultKind {
     /// A run across machines: extra host `host`'s daemon and its robots die at once (SIGKILL),
     /// as when a machine fails; the world counts its robots lost and the run goes on.
     HostKill,
+    /// A run across machines: from `at` until `until` nothing of the run crosses between
+    /// extra host `host` and the others (samples, commands, bids, sets); its robots miss
+    /// those ticks (u = 0) and are back in step when it heals. Played on ticks.
+    HostPartition,
+    /// A run across machines: from `at` until `until` every message between the world's side
+    /// and extra host `host` takes `ms` milliseconds of wall time more, each way.
+    HostDelay,
 }
 
 /// Every kind, the process and run faults first, the host faults last.
-const KINDS: [FaultKind; 15] = {
-    let mut kinds = [FaultKind::Kill; 15];
+const KINDS: [FaultKind; 17] = {
+    let mut kinds = [FaultKind::Kill; 17];
     let process = [FaultKind::Stall, FaultKind::Exit, FaultKind::Restart, FaultKind::KillWorld, FaultKind::Sigint, FaultKind::Sigterm];
     let mut i = 0;
     while i < process.len() {
@@ -64,13 +71,18 @@ const KINDS: [FaultKind; 15] = {
         kinds[1 + process.len() + m] = FaultKind::Message(MessageFaultKind::ALL[m]);
         m += 1;
     }
-    kinds[1 + process.len() + MessageFaultKind::ALL.len()] = FaultKind::HostKill;
+    let hosts = [FaultKind::HostKill, FaultKind::HostPartition, FaultKind::HostDelay];
+    let mut h = 0;
+    while h < hosts.len() {
+        kinds[1 + process.len() + MessageFaultKind::ALL.len() + h] = hosts[h];
+        h += 1;
+    }
     kinds
 };
 
 /// Every kind's name, as a scenario spells it (for serde's "expected one of" message).
-const KIND_NAMES: [&str; 15] = {
-    let mut names = [""; 15];
+const KIND_NAMES: [&str; 17] = {
+    let mut names = [""; 17];
     let mut i = 0;
     while i < KINDS.len() {
         names[i] = KINDS[i].name();
@@ -91,6 +103,8 @@ impl FaultKind {
             FaultKind::Sigterm => "sigterm",
             FaultKind::Message(m) => m.name(),
             FaultKind::HostKill => "host-kill",
+            FaultKind::HostPartition => "host-partition",
+            FaultKind::HostDelay => "host-delay",
         }
     }
 
@@ -116,7 +130,13 @@ impl FaultKind {
     /// Whether it hits a host of a run across machines (`host = K`), carried out by the
     /// world's transport rather than by the harness.
     pub fn hits_host(self) -> bool {
-        matches!(self, FaultKind::HostKill)
+        matches!(self, FaultKind::HostKill | FaultKind::HostPartition | FaultKind::HostDelay)
+    }
+
+    /// Whether it lasts from `at` to `until` (simulation time; the end of the run by
+    /// default): message faults, a host's partition and its delay.
+    pub fn spans(self) -> bool {
+        matches!(self, FaultKind::Message(_) | FaultKind::HostPartition | FaultKind::HostDelay)
     }
 
     /// Whether it hits the run as a whole rather than chosen robots.
@@ -163,7 +183,8 @@ pub struct Fault {
     /// long until the new process.
     #[serde(default, rename = "for", skip_serializing_if = "Option::is_none")]
     pub duration_s: Option<f64>,
-    /// Message faults: when the fault ends (simulation time). Default: the end of the run.
+    /// Message faults, host-partition and host-delay: when the fault ends (simulation time).
+    /// Default: the end of the run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub until: Option<f64>,
     /// drop-bids, drop-commands (and the other message faults): the chance a message is hit.
@@ -173,7 +194,7 @@ pub struct Fault {
     /// delay-bids: by how many control ticks.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ticks: Option<u64>,
-    /// delay-commands: by how many milliseconds.
+    /// delay-commands, host-delay: by how many milliseconds.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ms: Option<u64>,
     /// Host faults: which extra host of a run across machines (1 for the first `--host`).
@@ -185,6 +206,12 @@ impl Fault {
     /// The control tick the fault happens before.
     pub fn tick(&self, control_dt: f64) -> u64 {
         tick_at(self.at, control_dt)
+    }
+
+    /// The control tick a fault that spans ticks (`FaultKind::spans`) ends before: the first
+    /// at or after `until`, or the run's end (`t_end`).
+    pub fn until_tick(&self, control_dt: f64, t_end: f64) -> u64 {
+        tick_at(self.until.unwrap_or(t_end), control_dt)
     }
 
     /// The robots it hits, in id order: the listed ones, a seeded pick of `fraction` of all
@@ -218,6 +245,7 @@ impl Fault {
         self.check_message(t_end)?;
         let given = usize::from(!self.robots.is_empty()) + usize::from(self.fraction.is_some()) + usize::from(self.cell.is_some());
         if self.kind.hits_host() {
+            self.check_host(t_end)?;
             return match (self.host, given, self.duration_s) {
                 (Some(h), 0, None) if h >= 1 => Ok(()),
                 (Some(h), 0, None) => bad("host", h.to_string(), "extra hosts are numbered from 1, in the order of --host"),
@@ -272,9 +300,43 @@ impl Fault {
 }
 
 impl Fault {
+    /// The fields of a host fault: `until` for a partition and a delay, `ms` for a delay.
+    fn check_host(&self, t_end: f64) -> Result<(), (String, String, String)> {
+        let bad = |field: &str, value: String, allowed: &str| Err((field.to_string(), value, allowed.to_string()));
+        self.check_until(t_end)?;
+        for (field, given) in [("p", self.p.is_some()), ("ticks", self.ticks.is_some())] {
+            if given {
+                return bad(field, "given".into(), &format!("a {} does not take `{field}`", self.kind.name()));
+            }
+        }
+        match (self.kind, self.ms) {
+            (FaultKind::HostDelay, Some(1..=60_000)) => Ok(()),
+            (FaultKind::HostDelay, m) => bad("ms", format!("{m:?}"), "host-delay needs ms = 1..60000: milliseconds added each way"),
+            (_, Some(_)) => bad("ms", "given".into(), &format!("only host-delay takes `ms`; a {} does not", self.kind.name())),
+            (_, None) => Ok(()),
+        }
+    }
+
+    /// `until`, where the kind spans ticks; refused where it does not.
+    fn check_until(&self, t_end: f64) -> Result<(), (String, String, String)> {
+        let bad = |field: &str, value: String, allowed: &str| Err((field.to_string(), value, allowed.to_string()));
+        match self.until {
+            Some(_) if !self.kind.spans() => {
+                bad("until", "given".into(), &format!("a {} happens at once; remove `until`", self.kind.name()))
+            }
+            Some(u) if !(u.is_finite() && u > self.at && u <= t_end) => {
+                bad("until", u.to_string(), &format!("a simulation time after at = {} and at most t_end = {t_end}", self.at))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// The fields only message faults have, checked.
     fn check_message(&self, t_end: f64) -> Result<(), (String, String, String)> {
         let bad = |field: &str, value: String, allowed: &str| Err((field.to_string(), value, allowed.to_string()));
+        if self.kind.hits_host() {
+            return Ok(());
+        }
         let Some(kind) = self.kind.message() else {
             for (field, given) in
                 [("until", self.until.is_some()), ("p", self.p.is_some()), ("ticks", self.ticks.is_some()), ("ms", self.ms.is_some())]
@@ -285,11 +347,7 @@ impl Fault {
             }
             return Ok(());
         };
-        if let Some(u) = self.until
-            && !(u.is_finite() && u > self.at && u <= t_end)
-        {
-            return bad("until", u.to_string(), &format!("a simulation time after at = {} and at most t_end = {t_end}", self.at));
-        }
+        self.check_until(t_end)?;
         if let Some(p) = self.p
             && !(p > 0.0 && p <= 1.0)
         {
@@ -344,7 +402,7 @@ pub fn parse_cli(text: &str) -> Result<toml::Table, String> {
         format!(
             "--fault `{text}`: expected KIND:at=TIME[:key=value...], for example --fault kill:at=20:fraction=0.2 or \
              --fault stall:at=30:robots=3,7:for=5 (kinds: kill, stall, exit, restart, kill-world, sigint, sigterm, drop-bids, delay-bids, duplicate-bids, reorder-bids, drop-commands, \
-             delay-commands, partition, host-kill; keys: at, robots, fraction, cell, for, until, p, ticks, ms, host)"
+             delay-commands, partition, host-kill, host-partition, host-delay; keys: at, robots, fraction, cell, for, until, p, ticks, ms, host)"
         )
     };
     let mut parts = text.split(':');
@@ -415,6 +473,20 @@ mod tests {
         assert_eq!(field("kill:at=1:robots=1:host=1"), "host");
         assert_eq!(fault("host-kill:at=1:host=2").check(10, 16, 100.0), Ok(()));
         assert!(fault("host-kill:at=1:host=2").kind.hits_host() && FaultKind::HostKill.ends_robots());
+        assert_eq!(field("host-kill:at=1:host=1:until=5"), "until");
+        assert_eq!(field("host-partition:at=5:until=5:host=1"), "until");
+        assert_eq!(field("host-partition:at=5:until=200:host=1"), "until");
+        assert_eq!(field("host-partition:at=5:host=1:ms=20"), "ms");
+        assert_eq!(field("host-partition:at=5:host=1:p=0.5"), "p");
+        assert_eq!(field("host-delay:at=5:host=1"), "ms");
+        assert_eq!(field("host-delay:at=5:host=1:ms=0"), "ms");
+        assert_eq!(field("host-delay:at=5:until=9:ms=20"), "host");
+        assert_eq!(fault("host-partition:at=5:until=9:host=1").check(10, 16, 100.0), Ok(()));
+        assert_eq!(fault("host-delay:at=5:host=1:ms=20").check(10, 16, 100.0), Ok(()));
+        let cut = fault("host-partition:at=5:until=9:host=1");
+        assert_eq!((cut.tick(0.1), cut.until_tick(0.1, 100.0)), (50, 90));
+        assert_eq!(fault("host-delay:at=5:host=1:ms=20").until_tick(0.1, 100.0), 1000);
+        assert!(!FaultKind::HostPartition.ends_robots() && FaultKind::HostDelay.hits_host());
     }
 
     #[test]
