@@ -292,8 +292,9 @@ fn the_profile_runs_each_size_split_over_two_hosts_beside_one_host() {
     assert_eq!(split["shares"], serde_json::json!([10, 10]));
     assert!(split["tick"]["count"].as_u64().is_some_and(|c| c >= 40), "{split}");
     assert!(split["host_link"]["count"].as_u64().is_some_and(|c| c >= 40), "a round trip per phase: {split}");
-    // At least a host's answers, its gathering and its reply in every tick.
-    assert!(split["traffic"]["messages_per_tick"].as_f64().is_some_and(|m| m >= 3.0), "{split}");
+    // At least a host's answers (which ask it to gather the replies) and its reply in every
+    // tick.
+    assert!(split["traffic"]["messages_per_tick"].as_f64().is_some_and(|m| m >= 2.0), "{split}");
     assert!(sandbox.path().join("p/n20-hosts2/summary.json").exists());
 }
 

@@ -11,7 +11,7 @@ use crate::session::OFFER_KEY;
 
 /// The version of what a harness and a daemon say to each other; bumped at every change of
 /// `Offer` or `Answer`.
-pub const HOST_PROTOCOL_VERSION: u32 = 2;
+pub const HOST_PROTOCOL_VERSION: u32 = 3;
 
 /// What a harness offers a daemon: a share of a run, and everything its robots need.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

@@ -14,7 +14,7 @@ use protocol::relay::BidRelay;
 use protocol::tick::{ToRobot, ToWorld, TransportError, WorldTransport};
 
 use crate::carrier::{CarrierError, HostCarrier};
-use crate::wire::{self, Down, Up, WireError};
+use crate::wire::{self, Down, Gather, Up, WireError};
 
 /// How often the gateway asks `alive` whether to go on, busy or not (the world's side may
 /// still send while the harness is gone).
@@ -75,8 +75,10 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
             }
         }
         let Some(bytes) = got else { continue };
-        match wire::decode::<Down>(&bytes)? {
-            Down::Answer { sets, answers: given } => {
+        // A gathering's time counts from the arrival of what asked for it.
+        let started = Instant::now();
+        let (phase, within_us) = match wire::decode::<Down>(&bytes)? {
+            Down::Answer { sets, answers: given, gather } => {
                 if !sets.is_empty() {
                     link.publish_sets(&sets)?;
                 }
@@ -90,60 +92,64 @@ pub fn serve<T: WorldTransport + BidRelay, C: HostCarrier>(
                 link.answer_all(&mut answered, |robot: RobotId, _: Option<&ToWorld>| {
                     robot.0.checked_sub(first).and_then(|i| answers.get(i as usize).copied().flatten())
                 })?;
+                // Asked to gather as well: the robots just answered.
+                let Some(Gather { phase, within_us }) = gather else { continue };
+                waiting.copy_from_slice(&answered);
+                (phase, within_us)
             }
             Down::Collect { phase, waiting: awaited, within_us } => {
-                let started = Instant::now();
-                let deadline = started + Duration::from_micros(within_us);
                 waiting.fill(false);
                 for r in awaited {
                     if let Some(w) = r.checked_sub(first).and_then(|i| waiting.get_mut(i as usize)) {
                         *w = true;
                     }
                 }
-                let missing = waiting.iter().filter(|w| **w).count();
-                taken.fill(None);
-                // Every message is taken as it comes: the world's side judges it. A long wait
-                // still looks up: a signal, or the harness gone, ends it.
-                let quit = AtomicBool::new(false);
-                let mut looking = || {
-                    if stop.load(Ordering::Relaxed) || (asked.elapsed() >= IDLE && !alive()) {
-                        quit.store(true, Ordering::Relaxed);
-                    }
-                    if asked.elapsed() >= IDLE {
-                        asked = Instant::now();
-                    }
-                };
-                let outcome = link
-                    .collect(&mut waiting, missing, deadline, &quit, &mut looking, &mut taken, |_, m: Option<&ToWorld>| Some(m.copied()));
-                match outcome {
-                    Ok(_) => {}
-                    Err(TransportError::Stopped) if stop.load(Ordering::Relaxed) => return Ok(Served::Stopped),
-                    Err(TransportError::Stopped) => return Ok(Served::Abandoned),
-                    Err(e) => return Err(e.into()),
-                }
-                let waited_us = started.elapsed().as_micros().min(u128::from(u64::MAX)) as u64;
-                let mut messages = Vec::new();
-                for (i, t) in taken.iter_mut().enumerate() {
-                    match t.take() {
-                        Some(m) => messages.push((first + i as u32, m)),
-                        // Silent and holding nothing: still running?
-                        None if !link.holds(RobotId(first + i as u32)) => link.check_silent(RobotId(first + i as u32)),
-                        None => {}
-                    }
-                }
-                let now = Instant::now();
-                let gone = link
-                    .take_gone()
-                    .into_iter()
-                    .map(|(robot, at)| (robot.0, now.saturating_duration_since(at).as_micros().min(u128::from(u64::MAX)) as u64))
-                    .collect();
-                bids.clear();
-                link.drain_bids(&mut bids)?;
-                let up = Up::Collected { phase, messages, gone, bids: std::mem::take(&mut bids), waited_us };
-                carrier.send(wire::encode(&up))?;
+                (phase, within_us)
             }
             Down::End => return Ok(Served::Ended),
             Down::Kill => return Ok(Served::Killed),
+        };
+        let deadline = started + Duration::from_micros(within_us);
+        let missing = waiting.iter().filter(|w| **w).count();
+        taken.fill(None);
+        // Every message is taken as it comes: the world's side judges it. A long wait
+        // still looks up: a signal, or the harness gone, ends it.
+        let quit = AtomicBool::new(false);
+        let mut looking = || {
+            if stop.load(Ordering::Relaxed) || (asked.elapsed() >= IDLE && !alive()) {
+                quit.store(true, Ordering::Relaxed);
+            }
+            if asked.elapsed() >= IDLE {
+                asked = Instant::now();
+            }
+        };
+        let outcome =
+            link.collect(&mut waiting, missing, deadline, &quit, &mut looking, &mut taken, |_, m: Option<&ToWorld>| Some(m.copied()));
+        match outcome {
+            Ok(_) => {}
+            Err(TransportError::Stopped) if stop.load(Ordering::Relaxed) => return Ok(Served::Stopped),
+            Err(TransportError::Stopped) => return Ok(Served::Abandoned),
+            Err(e) => return Err(e.into()),
         }
+        let waited_us = started.elapsed().as_micros().min(u128::from(u64::MAX)) as u64;
+        let mut messages = Vec::new();
+        for (i, t) in taken.iter_mut().enumerate() {
+            match t.take() {
+                Some(m) => messages.push((first + i as u32, m)),
+                // Silent and holding nothing: still running?
+                None if !link.holds(RobotId(first + i as u32)) => link.check_silent(RobotId(first + i as u32)),
+                None => {}
+            }
+        }
+        let now = Instant::now();
+        let gone = link
+            .take_gone()
+            .into_iter()
+            .map(|(robot, at)| (robot.0, now.saturating_duration_since(at).as_micros().min(u128::from(u64::MAX)) as u64))
+            .collect();
+        bids.clear();
+        link.drain_bids(&mut bids)?;
+        let up = Up::Collected { phase, messages, gone, bids: std::mem::take(&mut bids), waited_us };
+        carrier.send(wire::encode(&up))?;
     }
 }

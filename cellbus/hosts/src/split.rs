@@ -35,7 +35,7 @@ use protocol::tick::{Gone, HostFault, ToRobot, ToWorld, TransportError, WorldTra
 
 use crate::carrier::{CarrierError, WorldCarrier};
 use crate::placement::Placement;
-use crate::wire::{self, Down, Up};
+use crate::wire::{self, Down, Gather, Up};
 
 /// How long past a phase's deadline the world's side still waits for a host's reply by
 /// default (`Split::grace`): the way back over the network.
@@ -92,6 +92,11 @@ pub struct Split<L, C> {
     outbox: Vec<VecDeque<(Instant, Vec<u8>)>>,
     /// Messages from each extra host held back by a delay.
     inbox: Vec<VecDeque<(Instant, Vec<u8>)>>,
+    /// The deadline of a phase: with it, answers ask the host to gather the replies at once
+    /// (`Gather`), so a phase needs no `Down::Collect`.
+    deadline: Option<Duration>,
+    /// Each host's gathering asked for with its answers: its phase, and when.
+    gathering: Vec<Option<(u64, Instant)>>,
 }
 
 fn carried(e: impl std::error::Error + Send + Sync + 'static) -> TransportError {
@@ -126,7 +131,17 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> Split<L, C> {
             delays: vec![Vec::new(); extra],
             outbox: vec![VecDeque::new(); extra],
             inbox: vec![VecDeque::new(); extra],
+            deadline: None,
+            gathering: vec![None; extra],
         }
+    }
+
+    /// Answers ask each host to gather its robots' replies at once, within `deadline` of
+    /// their arrival (the driver's command deadline): one message to a host per phase, not
+    /// two, and the host does not wait for the second.
+    pub fn gather_within(mut self, deadline: Duration) -> Self {
+        self.deadline = Some(deadline);
+        self
     }
 
     /// Send `down` to host `host`, counted (after what a delay holds for it, if any). A host
@@ -326,7 +341,9 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         answer: F,
     ) -> Result<usize, TransportError> {
         self.check()?;
-        let mut count = self.local.answer_all(&mut answered[..self.local_len], &answer)?;
+        // The extra hosts first: their robots' way is the longer one, and this machine's
+        // robots, once woken, take the cores.
+        let mut count = 0;
         for h in 0..self.hosts.len() {
             let mut answers = Vec::new();
             for r in self.hosts[h].clone() {
@@ -352,9 +369,21 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
             if answers.is_empty() && sets.is_empty() {
                 continue;
             }
-            self.send(h + 1, &Down::Answer { sets, answers })?;
+            // The replies are gathered at once, but to a `Stop` (none come).
+            let gather = match self.deadline {
+                Some(d) if !answers.is_empty() && !answers.iter().any(|(_, a)| matches!(a, ToRobot::Stop)) => {
+                    self.phase += 1;
+                    let within_us = d.as_micros().min(u128::from(u64::MAX)) as u64;
+                    Some(Gather { phase: self.phase, within_us })
+                }
+                _ => None,
+            };
+            let asked = Instant::now();
+            self.send(h + 1, &Down::Answer { sets, answers, gather })?;
+            self.gathering[h] = gather.map(|g| (g.phase, asked));
         }
         self.sets.clear();
+        count += self.local.answer_all(&mut answered[..self.local_len], &answer)?;
         Ok(count)
     }
 
@@ -374,8 +403,8 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         let within_us = deadline.saturating_duration_since(Instant::now()).as_micros().min(u128::from(u64::MAX)) as u64;
         // (awaited and not yet heard from, heard from but not taken) among the extra hosts'.
         let mut tally = (0usize, 0usize);
-        // Each host asked, and when.
-        let mut pending: Vec<Option<Instant>> = vec![None; self.hosts.len()];
+        // Each host asked: for which phase, and when.
+        let mut pending: Vec<Option<(u64, Instant)>> = vec![None; self.hosts.len()];
         // A healed host's replies from before (its robots' requests): taken first, their
         // bids (of rounds long past) left out.
         for mut up in std::mem::take(&mut self.backlog) {
@@ -386,6 +415,8 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
         // Robots of a host cut off are not asked: they miss.
         let mut cut_off = 0;
         for (h, asked) in pending.iter_mut().enumerate() {
+            // Asked with the answers already?
+            let gathering = self.gathering[h].take();
             if self.dead[h] {
                 continue;
             }
@@ -400,6 +431,11 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
                 continue;
             }
             let count = awaited.len();
+            if let Some(asked_with) = gathering {
+                tally.0 += count;
+                *asked = Some(asked_with);
+                continue;
+            }
             self.send(h + 1, &Down::Collect { phase, waiting: awaited, within_us })?;
             if self.dead[h] {
                 // Found gone as it was asked: its robots are not awaited.
@@ -407,7 +443,7 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
                 continue;
             }
             tally.0 += count;
-            *asked = Some(Instant::now());
+            *asked = Some((phase, Instant::now()));
         }
         let local_missing = waiting[..self.local_len].iter().filter(|w| **w).count();
         let local = self.local.collect(
@@ -439,10 +475,11 @@ impl<L: WorldTransport + BidRelay, C: WorldCarrier> WorldTransport for Split<L, 
                         continue;
                     }
                     let (replied, waited) = self.take(up, waiting, taken, &mut tally, &accept, came);
-                    if replied == phase
-                        && let Some(p) = host.checked_sub(1).and_then(|h| pending.get_mut(h))
-                        && let Some(asked) = p.take()
+                    if let Some(p) = host.checked_sub(1).and_then(|h| pending.get_mut(h))
+                        && let Some((wanted, asked)) = *p
+                        && replied == wanted
                     {
+                        *p = None;
                         let round = came.saturating_duration_since(asked);
                         let ns = |d: Duration| d.as_nanos().min(u128::from(u64::MAX)) as u64;
                         self.hops.host_round.record(ns(round));
@@ -643,7 +680,8 @@ mod tests {
                     scope.spawn(move || conformance_robot(ns, r, log, stop))
                 })
                 .collect();
-            let mut world = Split::new(local, &placement, world_end);
+            // Answers ask the other host to gather the replies at once, as in a real run.
+            let mut world = Split::new(local, &placement, world_end).gather_within(Duration::from_secs(20));
             let played = testing::play(&mut world, &log, Duration::from_secs(20));
             let finished = world.finish();
             if played.is_err() || finished.is_err() {
@@ -813,7 +851,7 @@ mod tests {
         let mut answered = vec![false; 9];
         assert_eq!(split.answer_all(&mut answered, sample).expect("answers"), 3, "host 1's robots (host 2's asked nothing new)");
         match next(&mut one, Duration::from_secs(5)) {
-            Some(Down::Answer { sets, answers }) => {
+            Some(Down::Answer { sets, answers, .. }) => {
                 assert_eq!(sets, vec![set(9)], "the sets owed from before the cut");
                 assert_eq!(answers.iter().map(|a| a.0).collect::<Vec<_>>(), [3, 4, 5]);
             }

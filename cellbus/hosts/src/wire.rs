@@ -16,8 +16,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Down {
     /// Publish `sets` to the host's cell members, then answer these robots (robot id, answer)
-    /// and wake them.
-    Answer { sets: Vec<RoundSet>, answers: Vec<(u32, ToRobot)> },
+    /// and wake them; with `gather`, then gather the replies of the robots answered as a
+    /// `Collect` would (one message fewer each phase, and no wait for it).
+    Answer { sets: Vec<RoundSet>, answers: Vec<(u32, ToRobot)>, gather: Option<Gather> },
     /// Gather the robots' messages until every robot of `waiting` has sent one or `within_us`
     /// microseconds have passed (on the host's own clock), then say what came
     /// (`Up::Collected` with this `phase`).
@@ -27,6 +28,14 @@ pub enum Down {
     /// A `host-kill` fault: the host's robots and its daemon die at once (SIGKILL), as when
     /// the machine fails.
     Kill,
+}
+
+/// A gathering asked for with the answers: reply as to `Collect { phase, within_us }` for
+/// the robots answered (the time counts from the message's arrival).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Gather {
+    pub phase: u64,
+    pub within_us: u64,
 }
 
 /// A host's gateway -> the world's side.
@@ -69,9 +78,11 @@ mod tests {
         let down = Down::Answer {
             sets: vec![RoundSet { cell: CellId(3), round: 4, bids: vec![bid] }],
             answers: vec![(7, ToRobot::Sample(sample)), (8, ToRobot::Go { tick: 40 }), (9, ToRobot::Stop)],
+            gather: Some(Gather { phase: 3, within_us: 5_000_000 }),
         };
         let back: Down = decode(&encode(&down)).expect("decodes");
-        let Down::Answer { sets, answers } = &back else { panic!("{back:?}") };
+        let Down::Answer { sets, answers, gather } = &back else { panic!("{back:?}") };
+        assert_eq!(*gather, Some(Gather { phase: 3, within_us: 5_000_000 }));
         assert_eq!(sets[0].bids[0].distance.to_bits(), awkward[3].to_bits(), "NaN's bits");
         assert!(matches!(answers[0], (7, ToRobot::Sample(s)) if s.flow[1].to_bits() == (-0.0f64).to_bits() && s.pos == sample.pos));
         let command = Command { robot: RobotId(7), tick: 41, mode: Mode::Leave, u: [0.1, -0.2] };

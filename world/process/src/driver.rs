@@ -426,7 +426,7 @@ pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carr
     let carrier = hosts::zenoh_carrier::ZenohWorld::open(&session, run_id, placement.hosts() - 1, deadlines.connect)
         .map_err(|e| failed(Box::new(e)))?;
     let local = WorldLink::create_for(ns, placement.robots_on(0), true, || host.report(Report::Ready)).map_err(|e| failed(Box::new(e)))?;
-    let mut split = hosts::split::Split::new(local, placement, carrier);
+    let mut split = hosts::split::Split::new(local, placement, carrier).gather_within(deadlines.command);
     let run_of = Run { scenario, source, deadlines, profile_dir: Some(out) };
     let ran = run(&run_of, world, &desired, &mut split, &mut sink, stop, host);
     if let Err(e) = split.finish() {
