@@ -1,12 +1,12 @@
 //! Runs across machines, on one machine (feature `multi-host`): each extra host is a
 //! `harness host` daemon in a mount namespace of its own with a private tmpfs on /dev/shm, so
-//! no shared memory can pass between hosts; they reach each other over loopback TCP. A
-//! split run must give the very files of the run on one host and of `--in-process`.
+//! no shared memory can pass between hosts. A split run must give the very files of the run
+//! on one host and of `--in-process`.
 //!
-//! The tests of credentials put a daemon in a network namespace of its own as well, joined to
-//! this one by a veth pair with addresses the test makes: it listens on its end's address
-//! (not loopback, so it needs a shared secret or mutual TLS, which the test makes too), and
-//! the harness reaches it there.
+//! A daemon as on a machine of its own (`Daemon::start`) is in a network namespace of its own
+//! as well, joined to this one by a veth pair with addresses the test makes: it listens on its
+//! end's address (not loopback, so it needs a shared secret or mutual TLS, which the test
+//! makes too), and the harness reaches it there. Others listen on loopback (`start_shared`).
 //!
 //! The daemons are ended by the PIDs this test started; their mount namespaces and tmpfs go
 //! with their last process, and each network namespace and veth pair is removed on drop
@@ -77,6 +77,17 @@ impl Drop for Net {
 struct Daemon {
     endpoint: String,
     process: Option<Spawned>,
+    /// Its network namespace, where it made its own (removed after the daemon has ended).
+    net: Option<Net>,
+}
+
+/// The shared secret of the sandbox's daemons (made at the first call).
+fn secret(sandbox: &Sandbox) -> std::path::PathBuf {
+    let path = sandbox.path().join("daemons-secret");
+    if !path.exists() {
+        hosts::credentials::testing::secret(&path);
+    }
+    path
 }
 
 fn free_port() -> u16 {
@@ -84,10 +95,17 @@ fn free_port() -> u16 {
 }
 
 impl Daemon {
-    /// A daemon on loopback, without credentials.
+    /// A daemon as on a machine of its own: its own mount namespace (a private /dev/shm) and
+    /// network namespace, listening on its end of a veth pair with the sandbox's secret
+    /// (`secret`), which every run that uses it presents.
     fn start(sandbox: &Sandbox) -> Daemon {
-        Daemon::start_at(sandbox, None, &format!("tcp/127.0.0.1:{}", free_port()), &[])
+        let net = Net::new();
+        let endpoint = format!("tcp/{}:7447", net.far);
+        let mut daemon = Daemon::start_at(sandbox, Some(&net), &endpoint, &args(&[&"--secret", &secret(sandbox)]));
+        daemon.net = Some(net);
+        daemon
     }
+
 
     /// A daemon listening on `endpoint`, inside `net` if given, with the extra arguments
     /// `extra` (its credentials).
@@ -108,7 +126,7 @@ impl Daemon {
             .args(extra)
             .current_dir(sandbox.path())
             .env("GYRESWARM_LOG", "warn");
-        Daemon { endpoint: endpoint.to_string(), process: Some(sandbox.spawn(&mut cmd)) }
+        Daemon { endpoint: endpoint.to_string(), process: Some(sandbox.spawn(&mut cmd)), net: None }
     }
 
     /// A daemon on loopback without a mount namespace, its robots' shared memory in `shm`
@@ -117,7 +135,7 @@ impl Daemon {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let mut cmd = sandbox.harness();
         cmd.args(["host", "--listen", &endpoint, "--shm"]).arg(shm);
-        Daemon { endpoint, process: Some(sandbox.spawn(&mut cmd)) }
+        Daemon { endpoint, process: Some(sandbox.spawn(&mut cmd)), net: None }
     }
 
     /// Wait for a daemon that is to end by itself, and take what it said.
@@ -227,10 +245,12 @@ fn args(list: &[&dyn AsRef<std::ffi::OsStr>]) -> Vec<OsString> {
 #[test]
 fn a_run_split_over_two_or_three_hosts_writes_the_files_of_one_host_and_of_in_process() {
     let sandbox = Sandbox::new();
+    // Each extra host as on a machine of its own (mount and network namespaces, the secret).
     let (a, b) = (Daemon::start(&sandbox), Daemon::start(&sandbox));
+    let key = secret(&sandbox);
     run::<&str>(&sandbox, "one", &[]);
-    run(&sandbox, "two", &["--host".into(), a.share(25)]);
-    run(&sandbox, "three", &["--host".into(), a.share(20), "--host".into(), b.share(15)]);
+    run(&sandbox, "two", &args(&[&"--host", &a.share(25), &"--secret", &key]));
+    run(&sandbox, "three", &args(&[&"--host", &a.share(20), &"--host", &b.share(15), &"--secret", &key]));
     let want = in_process(&sandbox);
     for run in ["one", "two", "three"] {
         assert_same(&sandbox, run, &want);
@@ -429,8 +449,10 @@ fn a_partitioned_host_misses_its_ticks_and_heals_the_same_whichever_hosts_the_ot
             format!("host-partition:at=35:host={host}"),
         ]
     };
-    run(&sandbox, "two", &[cut(1), vec!["--host".into(), a.share(15)]].concat());
-    run(&sandbox, "three", &[cut(2), vec!["--host".into(), a.share(20), "--host".into(), b.share(15)]].concat());
+    let key = secret(&sandbox).display().to_string();
+    run(&sandbox, "two", &[cut(1), vec!["--host".into(), a.share(15), "--secret".into(), key.clone()]].concat());
+    let three = vec!["--host".into(), a.share(20), "--host".into(), b.share(15), "--secret".into(), key];
+    run(&sandbox, "three", &[cut(2), three].concat());
     let two = results(&sandbox.path().join("two"));
     for ((file, got), (_, want)) in results(&sandbox.path().join("three")).iter().zip(&two) {
         assert!(got == want, "{file} of the partition on three hosts differs from the one on two");
@@ -449,7 +471,12 @@ fn a_delayed_host_takes_its_delay_longer_each_way_and_past_the_deadline_its_robo
     let sandbox = Sandbox::new();
     let daemon = Daemon::start(&sandbox);
     // 3 ms each way for the whole run: well within the deadline, so the same files.
-    run(&sandbox, "slow", &["--fault".into(), "host-delay:at=0:host=1:ms=3".into(), "--host".to_string(), daemon.share(15)]);
+    let key = secret(&sandbox).display().to_string();
+    run(
+        &sandbox,
+        "slow",
+        &["--fault".into(), "host-delay:at=0:host=1:ms=3".into(), "--host".to_string(), daemon.share(15), "--secret".into(), key.clone()],
+    );
     let want = in_process(&sandbox);
     for ((file, got), (_, expected)) in results(&sandbox.path().join("slow")).iter().zip(&want).take(3) {
         assert!(got == expected, "{file} of a run with a small host delay differs from the in-process run's");
@@ -467,6 +494,8 @@ fn a_delayed_host_takes_its_delay_longer_each_way_and_past_the_deadline_its_robo
         "host-delay:at=5:until=6:host=1:ms=400".into(),
         "--host".into(),
         daemon.share(15),
+        "--secret".into(),
+        key,
     ];
     run(&sandbox, "late", &late);
     let (robots, misses) = fault_misses(&sandbox, "late", "host-delay", 0);
