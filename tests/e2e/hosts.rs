@@ -106,7 +106,6 @@ impl Daemon {
         daemon
     }
 
-
     /// A daemon listening on `endpoint`, inside `net` if given, with the extra arguments
     /// `extra` (its credentials).
     fn start_at(sandbox: &Sandbox, net: Option<&Net>, endpoint: &str, extra: &[OsString]) -> Daemon {
@@ -556,4 +555,40 @@ fn a_daemon_whose_harness_freezes_ends_its_robots_within_about_a_second() {
     let said = daemon.stop();
     assert!(gyreswarm_tests::stdout(&said).contains("its harness is gone"), "{}", gyreswarm_tests::stdout(&said));
     assert_eq!(std::fs::read_dir(&shm).map(|d| d.count()).unwrap_or(0), 0, "the share's namespace is removed");
+}
+
+#[test]
+fn process_faults_on_a_hosts_robots_are_carried_out_by_its_daemon_as_on_one_host() {
+    let sandbox = Sandbox::new();
+    let daemon = Daemon::start(&sandbox);
+    let key = secret(&sandbox).display().to_string();
+    // Robots 45..60 run on the daemon's host: 50 and 51 are killed there (10 here), 55 leaves.
+    let faults = ["--fault", "kill:at=12:robots=10,50,51", "--fault", "exit:at=18:robots=55"].map(String::from);
+    run(&sandbox, "one", &faults);
+    run(&sandbox, "two", &[&faults[..], &["--host".into(), daemon.share(15), "--secret".into(), key.clone()]].concat());
+    for f in ["population.csv", "snapshots.csv", "positions_final.csv"] {
+        assert!(sandbox.read(format!("one/{f}")) == sandbox.read(format!("two/{f}")), "{f} differs from the faults on one host");
+    }
+    assert_eq!(summary_but_clocks_and_kinds(&sandbox.path().join("one")), summary_but_clocks_and_kinds(&sandbox.path().join("two")));
+    let lost: Vec<u64> =
+        sandbox.json("two/summary.json")["lost"].as_array().expect("lost").iter().filter_map(|l| l["robot"].as_u64()).collect();
+    assert_eq!(lost, [10, 50, 51, 55]);
+    let processes = sandbox.json("two/processes.json");
+    let of = |robot: u64| -> Vec<serde_json::Value> {
+        processes["processes"].as_array().expect("processes").iter().filter(|p| p["robot"] == robot).cloned().collect()
+    };
+    assert!(of(50)[0]["host"] == 1 && of(50)[0]["exit"]["signal"] == 9, "{:?}", of(50));
+    assert!(of(55)[0]["host"] == 1 && of(55)[0]["exit"]["code"] == 0, "{:?}", of(55));
+    // A restart and a stall there: the restarted robot rejoins with a new process.
+    let later = ["--fault", "restart:at=10:robots=52:for=1", "--fault", "stall:at=20:robots=53:for=1"].map(String::from);
+    run(&sandbox, "three", &[&later[..], &["--host".into(), daemon.share(15), "--secret".into(), key]].concat());
+    let summary = sandbox.json("three/summary.json");
+    let back = summary["lost"].as_array().expect("lost").iter().find(|l| l["robot"] == 52).cloned().unwrap_or_default();
+    assert!(back["rejoined_tick"].is_u64(), "robot 52 rejoined: {summary}");
+    let stall = summary["faults"].as_array().expect("faults").iter().find(|f| f["kind"] == "stall").cloned().unwrap_or_default();
+    assert!(stall["injected"] == true && stall["robots"] == serde_json::json!([53]), "{stall}");
+    let processes = sandbox.json("three/processes.json");
+    let of_52: Vec<&serde_json::Value> =
+        processes["processes"].as_array().expect("processes").iter().filter(|p| p["robot"] == 52).collect();
+    assert!(of_52.len() == 2 && of_52.iter().all(|p| p["host"] == 1), "two processes of robot 52 on host 1: {of_52:?}");
 }

@@ -3,7 +3,8 @@
 //! daemon without credentials on loopback (`endpoint`), the shared secret and mutual TLS
 //! that let it listen elsewhere (`credentials`), and the run's traffic between them:
 //! the world's side over every host (`split::Split`, a `WorldTransport`), each host's gateway
-//! (`serve`), what they say (`wire`) and what carries it (`carrier`).
+//! (`serve`), what they say (`wire`) and what carries it (`carrier`); and the process faults
+//! a harness orders a daemon to carry out on its robots (`orders`).
 //!
 //! Deployment only: nothing here is part of a scenario, and nothing here changes what a robot
 //! computes.
@@ -13,6 +14,8 @@ pub mod credentials;
 pub mod endpoint;
 #[cfg(feature = "multi-host")]
 pub mod offer;
+#[cfg(feature = "multi-host")]
+pub mod orders;
 pub mod placement;
 pub mod serve;
 #[cfg(feature = "multi-host")]

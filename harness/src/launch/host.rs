@@ -21,6 +21,7 @@ use agent::spec::AgentSpec;
 use anyhow::{Context, bail};
 use cellbus::ipc::{RunNamespace, WorldLink};
 use hosts::offer::{Answer, Offer};
+use hosts::orders::{FaultDone, Orders};
 use hosts::serve::Served;
 use hosts::session::{Presence, Session};
 use hosts::zenoh_carrier::ZenohHost;
@@ -119,6 +120,8 @@ fn start(shared: &Arc<Shared>, offer: &Offer) -> anyhow::Result<()> {
     }
     let carrier = ZenohHost::open(&shared.session, &offer.run, offer.host)?;
     let presence = Presence::watch(&shared.session, &offer.run).map_err(|e| anyhow::anyhow!("cannot watch the harness: {e}"))?;
+    let orders = Orders::take(&shared.session, &offer.run, offer.host)
+        .map_err(|e| anyhow::anyhow!("cannot take the harness's fault orders: {e}"))?;
     let ns = RunNamespace { id: namespace_id(), shm: shared.shm.clone(), robots: offer.robots, cells: offer.cells };
     if !ns.files().is_empty() {
         bail!("namespace `{}` is in use here", ns.id);
@@ -147,7 +150,7 @@ fn start(shared: &Arc<Shared>, offer: &Offer) -> anyhow::Result<()> {
         .name(format!("run-{}", offer.run))
         .spawn(move || {
             let run = share_of.run.clone();
-            match share_of.run(carrier, &presence, &stop) {
+            match share_of.run(carrier, &presence, &orders, &stop) {
                 Ok(served) => println!("harness host: run `{run}` ended ({})", describe(served)),
                 Err(e) => println!("harness host: run `{run}` failed: {e:#}"),
             }
@@ -178,7 +181,7 @@ struct Share {
 }
 
 impl Share {
-    fn run(self, mut carrier: ZenohHost, presence: &Presence, stop: &AtomicBool) -> anyhow::Result<Served> {
+    fn run(self, mut carrier: ZenohHost, presence: &Presence, orders: &Orders, stop: &AtomicBool) -> anyhow::Result<Served> {
         // From here on the swarm's drop ends every process and removes the namespace.
         let mut swarm = Swarm::new(self.ns.clone(), None);
         let mut link = WorldLink::create_for(&self.ns, self.robots.clone(), true, || {}).context("cannot make the robots' link")?;
@@ -192,7 +195,29 @@ impl Share {
         swarm.launcher = Some(launcher);
         swarm.write_pids();
         tracing::info!(run = %self.run, robots = self.robots.len(), "the share's robots run");
-        let served = hosts::serve::serve(&mut link, self.robots.clone(), &mut carrier, stop, &mut || !presence.gone(PRESENCE_PATIENCE))?;
+        // Between phases (at least every 100 ms): the harness's fault orders, the restarts
+        // they left due, and whether the harness is still there.
+        let mut between = || {
+            while let Some(pending) = orders.next() {
+                let done = match &pending.order {
+                    Ok(o) if hosts::orders::REMOTE_KINDS.contains(&o.kind.as_str()) => {
+                        let mine: Vec<u32> = o.robots.iter().copied().filter(|r| self.robots.contains(r)).collect();
+                        match super::inject::inject(&mut swarm, o.index, &o.kind, o.tick, o.seconds, &mine) {
+                            Ok(hit) => FaultDone::Hit(hit.into_iter().map(|r| r as u32).collect()),
+                            Err(e) => FaultDone::Failed(format!("{e:#}")),
+                        }
+                    }
+                    Ok(o) => {
+                        FaultDone::Failed(format!("a daemon carries out only {}, not `{}`", hosts::orders::REMOTE_KINDS.join(", "), o.kind))
+                    }
+                    Err(reason) => FaultDone::Failed(reason.clone()),
+                };
+                pending.answer(&done);
+            }
+            swarm.start_due_restarts();
+            !presence.gone(PRESENCE_PATIENCE)
+        };
+        let served = hosts::serve::serve(&mut link, self.robots.clone(), &mut carrier, stop, &mut between)?;
         if served == Served::Killed {
             // A `host-kill`: this machine fails, as far as the run can tell. Every robot here
             // and the daemon itself die at once, leaving their shared memory as a crash would

@@ -16,22 +16,52 @@ use rustix::process::Signal;
 use super::procs::Swarm;
 use crate::spawn;
 
+/// A fault for the robots of an extra host, for its daemon to carry out.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct RemoteFault<'a> {
+    pub index: usize,
+    pub kind: &'a str,
+    pub tick: u64,
+    pub seconds: f64,
+    pub robots: &'a [u32],
+}
+
+/// Orders a fault to the daemon of host `host` (1..) and gives the robots it hit.
+pub(super) type RemoteFaults = Box<dyn FnMut(usize, &RemoteFault<'_>) -> anyhow::Result<Vec<u32>>>;
+
 /// Carry out fault `index` the world announced (`Report::Fault`: its kind, its duration in
 /// seconds, its robots). Returns the robots hit: those whose process was running (a robot
-/// killed earlier, or between a restart's kill and its new process, is skipped).
+/// killed earlier, or between a restart's kill and its new process, is skipped). Robots of
+/// an extra host of a run across machines are that host's daemon's to hit
+/// (`Swarm::remote_faults`).
 pub(super) fn inject(swarm: &mut Swarm, index: usize, kind: &str, tick: u64, seconds: f64, robots: &[u32]) -> anyhow::Result<Vec<usize>> {
-    let robots: Vec<usize> = robots.iter().map(|&r| r as usize).collect();
-    let mut pids = Vec::new();
     let mut hit = Vec::new();
+    let mut here = Vec::new();
+    let mut there: std::collections::BTreeMap<usize, Vec<u32>> = std::collections::BTreeMap::new();
+    for &r in robots {
+        match swarm.host_of(r) {
+            0 => here.push(r),
+            host => there.entry(host).or_default().push(r),
+        }
+    }
+    for (host, theirs) in there {
+        let Some(order) = swarm.remote_faults.as_mut() else {
+            bail!("robots {theirs:?} run on host {host}, whose daemon this run cannot reach");
+        };
+        hit.extend(order(host, &RemoteFault { index, kind, tick, seconds, robots: &theirs })?.into_iter().map(|r| r as usize));
+    }
+    let robots = here;
+    let mut pids = Vec::new();
     for &r in &robots {
-        if let Some(a) = swarm.agents.get_mut(r)
+        if let Some(a) = swarm.agent_mut(r)
             && !a.poll()
         {
             a.faulted = true;
             pids.push(a.pid());
-            hit.push(r);
+            hit.push(r as usize);
         }
     }
+    hit.sort_unstable();
     tracing::info!(fault = index, kind, tick, robots = robots.len(), "injecting a fault");
     match kind {
         "kill" => pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL)),
@@ -39,7 +69,7 @@ pub(super) fn inject(swarm: &mut Swarm, index: usize, kind: &str, tick: u64, sec
         "restart" => {
             pids.iter().for_each(|&pid| spawn::signal(pid, Signal::KILL));
             let due = Instant::now() + Duration::from_secs_f64(seconds.clamp(0.0, 3600.0));
-            swarm.restarts.extend(robots.iter().map(|&r| (due, r)));
+            swarm.restarts.extend(robots.iter().map(|&r| (due, r as usize)));
         }
         "stall" => {
             pids.iter().for_each(|&pid| spawn::signal(pid, Signal::STOP));

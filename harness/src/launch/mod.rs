@@ -195,12 +195,6 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             f.host.unwrap_or(0)
         );
     }
-    if across && let Some(f) = s.faults.iter().find(|f| f.kind.message().is_none() && !f.kind.hits_host()) {
-        bail!(
-            "fault `{}` is a process fault, which runs across machines do not play yet; run without --host, or keep only message faults",
-            f.kind.name()
-        );
-    }
     let credentials = if across {
         let credentials = hosts::Credentials::load(&opts.credentials)?;
         let endpoints: Vec<hosts::Endpoint> = opts.hosts.iter().map(|h| h.endpoint.clone()).collect();
@@ -252,6 +246,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     } else {
         None
     };
+    #[cfg(feature = "multi-host")]
+    if let Some(remote) = &_remote {
+        swarm.remote_faults = Some(remote.faults(&run_id));
+    }
     #[cfg(not(feature = "multi-host"))]
     let _ = credentials;
 

@@ -245,6 +245,8 @@ pub(super) struct Swarm {
     /// reported, for `processes.json`.
     pub hosts: Vec<HostRecord>,
     pub remote: Vec<ProcessRecord>,
+    /// A run across machines: how a fault reaches the robots of an extra host.
+    pub remote_faults: Option<super::inject::RemoteFaults>,
     written: bool,
 }
 
@@ -263,6 +265,7 @@ impl Swarm {
             ended: None,
             hosts: Vec::new(),
             remote: Vec::new(),
+            remote_faults: None,
             written: false,
         }
     }
@@ -428,6 +431,17 @@ impl Swarm {
         None
     }
 
+    /// Robot `robot`'s process (`agents` holds this machine's robots in id order, from the
+    /// first id it runs).
+    pub fn agent_mut(&mut self, robot: u32) -> Option<&mut Proc> {
+        agent_in(&mut self.agents, robot)
+    }
+
+    /// The host robot `robot` runs on: 0 for this machine (also where no hosts are listed).
+    pub fn host_of(&self, robot: u32) -> usize {
+        self.hosts.iter().find(|h| (h.robots[0]..h.robots[1]).contains(&robot)).map_or(0, |h| h.host)
+    }
+
     /// Start again the robots of `restart` faults whose delay is over; the old process
     /// (killed, and found dead by the world) is kept in the records. A robot whose process
     /// runs (a later restart of it came first) is not started twice: two processes of one
@@ -441,7 +455,7 @@ impl Swarm {
         self.restarts.retain(|(at, _)| *at > now);
         for r in due {
             let Some(launcher) = self.launcher.as_ref() else { return };
-            if let Some(running) = self.agents.get_mut(r)
+            if let Some(running) = agent_in(&mut self.agents, r as u32)
                 && !running.poll()
             {
                 tracing::warn!(robot = r, pid = running.pid(), "a restart is due but the robot runs already; not started twice");
@@ -449,7 +463,7 @@ impl Swarm {
             }
             match launcher.start(r as u32) {
                 Ok(new) => {
-                    if let Some(slot) = self.agents.get_mut(r) {
+                    if let Some(slot) = agent_in(&mut self.agents, r as u32) {
                         let mut old = std::mem::replace(slot, new);
                         old.poll();
                         self.retired.push(old);
@@ -461,6 +475,12 @@ impl Swarm {
         }
         self.write_pids();
     }
+}
+
+/// Robot `robot`'s process in `agents` (in id order).
+fn agent_in(agents: &mut [Proc], robot: u32) -> Option<&mut Proc> {
+    let i = agents.binary_search_by_key(&Some(robot), |p| p.robot).ok()?;
+    agents.get_mut(i)
 }
 
 impl Drop for Swarm {

@@ -25,7 +25,30 @@ pub(super) struct Remote {
     held: Vec<(usize, Session, Announced, Reports)>,
 }
 
+/// How long a daemon has to carry out a fault order (the world waits 30 s in all).
+const ORDER_PATIENCE: Duration = Duration::from_secs(20);
+
 impl Remote {
+    /// How the harness's faults reach the robots of run `run`'s extra hosts: an order to the
+    /// host's daemon over its control session (`hosts::orders`).
+    pub(super) fn faults(&self, run: &str) -> super::inject::RemoteFaults {
+        let sessions: Vec<(usize, Session)> = self.held.iter().map(|(h, s, ..)| (*h, s.clone())).collect();
+        let run = run.to_string();
+        Box::new(move |host, fault| {
+            let Some((_, session)) = sessions.iter().find(|(h, _)| *h == host) else {
+                anyhow::bail!("this run has no host {host}");
+            };
+            let order = hosts::orders::FaultOrder {
+                index: fault.index,
+                kind: fault.kind.to_string(),
+                tick: fault.tick,
+                seconds: fault.seconds,
+                robots: fault.robots.to_vec(),
+            };
+            Ok(hosts::orders::order(session, &run, host, &order, ORDER_PATIENCE)?)
+        })
+    }
+
     /// Put what each extra host reports of its share into `swarm`'s records; a host that
     /// does not report in time, or one of `killed` (by a `host-kill`), stays `reported: false`.
     pub(super) fn gather(&self, swarm: &mut Swarm, killed: &[usize]) {
