@@ -16,8 +16,10 @@ use rustix::process::Signal;
 use super::procs::Swarm;
 use crate::spawn;
 
-/// A fault for the robots of an extra host, for its daemon to carry out.
+/// A fault for the robots of an extra host, for its daemon to carry out (read only by the
+/// orders of a build with `multi-host`).
 #[derive(Debug, Clone, Copy)]
+#[cfg_attr(not(feature = "multi-host"), allow(dead_code))]
 pub(super) struct RemoteFault<'a> {
     pub index: usize,
     pub kind: &'a str,
