@@ -86,8 +86,23 @@ fn parse_args() -> Result<Args, String> {
     }
 }
 
-/// Run the agent process from its command line; the process's exit code.
+/// Run the agent process from its command line with the built-in policies; the process's
+/// exit code.
 pub fn main() -> ExitCode {
+    run_cli()
+}
+
+/// Run the agent process from its command line with the policies of `registry` (the
+/// built-in ones and a user's crate's own): a user's agent program's whole `main`.
+pub fn main_with(registry: crate::policy::Registry) -> ExitCode {
+    if let Err(e) = crate::policy::install(registry) {
+        eprintln!("agent: {e}");
+        return ExitCode::from(1);
+    }
+    run_cli()
+}
+
+fn run_cli() -> ExitCode {
     let args = match parse_args() {
         Ok(a) => a,
         Err(msg) if msg.starts_with("agent ") => {

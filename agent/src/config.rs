@@ -4,9 +4,9 @@ use serde::{Deserialize, Serialize};
 
 pub use cellbus::schedule::{Schedule, ScheduleError};
 
-/// Which policy a robot runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+/// Which policy a robot runs: a built-in one, or one a user's crate registered by name
+/// (`crate::policy::Registry`).
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Policy {
     /// The paper's auction controller: Algorithm 1 with the hybrid law of eq. (3).
     Auction,
@@ -15,6 +15,47 @@ pub enum Policy {
     /// The paper's comparison: a centrally precomputed optimal allocation, each robot tracking
     /// a straight line to its target cell's centre with a PID follower (`[controller.baseline]`).
     Baseline,
+    /// A policy of a user's own, registered under this name; it runs on the auction schedule
+    /// (`T_a`, `T_c`) and reads `[controller.settings]`.
+    Named(String),
+}
+
+impl Policy {
+    /// The built-in policy of that name.
+    pub fn builtin(name: &str) -> Option<Policy> {
+        match name {
+            "auction" => Some(Policy::Auction),
+            "passive" => Some(Policy::Passive),
+            "baseline" => Some(Policy::Baseline),
+            _ => None,
+        }
+    }
+
+    /// Its name, as a scenario writes it.
+    pub fn name(&self) -> &str {
+        match self {
+            Policy::Auction => "auction",
+            Policy::Passive => "passive",
+            Policy::Baseline => "baseline",
+            Policy::Named(name) => name,
+        }
+    }
+}
+
+impl Serialize for Policy {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Policy {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Policy, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        if name.is_empty() {
+            return Err(serde::de::Error::custom("a policy needs a name: auction, passive, baseline, or one a crate registered"));
+        }
+        Ok(Policy::builtin(&name).unwrap_or(Policy::Named(name)))
+    }
 }
 
 /// The scenario's `[controller]` table. Times are in the flow's time units ("s" in the paper).
@@ -40,6 +81,10 @@ pub struct ControllerConfig {
     pub flow_floor: f64,
     /// The baseline's trajectory follower (used when `policy = "baseline"`).
     pub baseline: BaselineConfig,
+    /// A registered policy's own settings (`[controller.settings]`), which it reads itself
+    /// (`Prior::settings`); the built-in policies take none.
+    #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
+    pub settings: serde_json::Map<String, serde_json::Value>,
 }
 
 /// The `[controller.baseline]` table: a straight line from the robot's start to its target
@@ -65,7 +110,7 @@ impl ControllerConfig {
     /// rule the robots and the world share for which ticks are auction ticks.
     pub fn auction_schedule(&self, control_dt: f64) -> Result<Option<Schedule>, ScheduleError> {
         match self.policy {
-            Policy::Auction => Schedule::new(self.t_a, self.t_c, control_dt).map(Some),
+            Policy::Auction | Policy::Named(_) => Schedule::new(self.t_a, self.t_c, control_dt).map(Some),
             Policy::Passive | Policy::Baseline => Ok(None),
         }
     }
@@ -87,6 +132,7 @@ impl Default for ControllerConfig {
             d_min: 8.0,
             flow_floor: 1e-9,
             baseline: BaselineConfig::default(),
+            settings: serde_json::Map::new(),
         }
     }
 }
@@ -100,4 +146,7 @@ pub enum ControllerError {
     /// A baseline robot was built without the target cell the plan gives it.
     #[error("the baseline controller of robot {0} needs its planned target cell")]
     BaselineTarget(u32),
+    /// A registered policy is unknown here, or could not be built.
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
 }

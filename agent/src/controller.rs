@@ -15,18 +15,20 @@ use std::sync::Arc;
 use cellbus::{Bid, CellId, Command, Mode, RobotId, Sample};
 use cellmap::{CellMap, Point};
 
-use crate::config::{ControllerConfig, ControllerError, Policy, Schedule};
+use crate::config::{ControllerConfig, ControllerError, Policy as Named, Schedule};
+use crate::policy::{self, Custom, Policy, Prior};
 
 /// What one step produces (the protocol's `Decision`).
 pub type Output = cellbus::Decision;
 
-/// One robot's controller. A closed set of policies: the world and the transports drive any
-/// of them the same way.
-#[derive(Debug, Clone)]
+/// One robot's controller: a built-in policy, or one a user's crate registered
+/// (`crate::policy`). The world and the transports drive any of them the same way.
+#[derive(Debug)]
 pub enum Controller {
     Auction(Auction),
     Passive(Passive),
     Baseline(Baseline),
+    Custom(Custom),
 }
 
 impl Controller {
@@ -41,8 +43,8 @@ impl Controller {
         desired: Arc<[u32]>,
         target: Option<CellId>,
     ) -> Result<Controller, ControllerError> {
-        Ok(match config.policy {
-            Policy::Auction => {
+        Ok(match &config.policy {
+            Named::Auction => {
                 let schedule = Schedule::new(config.t_a, config.t_c, control_dt)?;
                 Controller::Auction(Auction {
                     robot,
@@ -57,8 +59,21 @@ impl Controller {
                     cell: None,
                 })
             }
-            Policy::Passive => Controller::Passive(Passive { robot }),
-            Policy::Baseline => {
+            Named::Passive => Controller::Passive(Passive { robot }),
+            Named::Named(name) => {
+                let prior = Prior {
+                    robot,
+                    schedule: config.auction_schedule(control_dt)?,
+                    control_dt,
+                    settings: config.settings.clone(),
+                    config: config.clone(),
+                    map,
+                    desired,
+                    target,
+                };
+                Controller::Custom(Custom { robot, policy: policy::registry().build(name, &prior)? })
+            }
+            Named::Baseline => {
                 let target = target.filter(|c| c.index() < map.len()).ok_or(ControllerError::BaselineTarget(robot.0))?;
                 Controller::Baseline(Baseline {
                     robot,
@@ -79,6 +94,7 @@ impl Controller {
             Controller::Auction(a) => a.step(sample, bids),
             Controller::Passive(p) => p.step(sample),
             Controller::Baseline(b) => b.step(sample),
+            Controller::Custom(c) => c.policy.step(sample, bids),
         }
     }
 
@@ -88,7 +104,26 @@ impl Controller {
             Controller::Auction(a) => a.robot,
             Controller::Passive(p) => p.robot,
             Controller::Baseline(b) => b.robot,
+            Controller::Custom(c) => c.robot,
         }
+    }
+}
+
+impl Policy for Auction {
+    fn step(&mut self, sample: &Sample, bids: &[Bid]) -> Output {
+        Auction::step(self, sample, bids)
+    }
+}
+
+impl Policy for Passive {
+    fn step(&mut self, sample: &Sample, _bids: &[Bid]) -> Output {
+        Passive::step(self, sample)
+    }
+}
+
+impl Policy for Baseline {
+    fn step(&mut self, sample: &Sample, _bids: &[Bid]) -> Output {
+        Baseline::step(self, sample)
     }
 }
 
@@ -518,7 +553,7 @@ mod tests {
 
     #[test]
     fn a_passive_drifter_never_actuates_or_bids() {
-        let config = ControllerConfig { policy: Policy::Passive, ..ControllerConfig::default() };
+        let config = ControllerConfig { policy: Named::Passive, ..ControllerConfig::default() };
         let mut c = Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), None).expect("passive");
         for tick in 0..200 {
             let out = c.step(&sample(3, tick, [39.0, 39.0], [1.0, 0.0]), &[]);
@@ -531,7 +566,7 @@ mod tests {
     fn the_baseline_tracks_its_line_into_its_target_cell_and_holds_there() {
         // Still water, exact kinematics: x += u dt. From the bottom-left cell to cell 10's
         // centre (50, 50).
-        let config = ControllerConfig { policy: Policy::Baseline, ..ControllerConfig::default() };
+        let config = ControllerConfig { policy: Named::Baseline, ..ControllerConfig::default() };
         let mut c = Controller::new(RobotId(3), &config, DT, map(), vec![0; 16].into(), Some(CellId(10))).expect("target given");
         let mut pos = Point::new(5.0, 5.0);
         let mut modes = Vec::new();

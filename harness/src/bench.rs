@@ -91,7 +91,7 @@ pub fn floor(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec<Tim
     for _ in 0..repeat.max(1) {
         let scenario::Setup { map, desired, mut world } = s.setup()?;
         world.set_gang(gang.clone());
-        let targets = scenario::plan::targets(s.controller.policy, &world, &desired)?;
+        let targets = scenario::plan::targets(&s.controller.policy, &world, &desired)?;
         let mut controllers = (0..s.robots)
             .map(|r| {
                 let target = targets.get(r as usize).copied();

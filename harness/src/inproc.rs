@@ -138,12 +138,13 @@ pub fn run_in_process(
     stop: &AtomicBool,
 ) -> Result<Summary, RunError> {
     refuse_host_faults(scenario)?;
+    refuse_unknown_policy(scenario)?;
     let scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let gang = gang(threads)?;
     world.set_gang(gang.clone());
     let control_dt = scenario.physics.control_dt();
     let schedule = scenario.controller.auction_schedule(control_dt)?;
-    let targets = scenario::plan::targets(scenario.controller.policy, &world, &desired)?;
+    let targets = scenario::plan::targets(&scenario.controller.policy, &world, &desired)?;
     let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
     let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults) };
     let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
@@ -154,6 +155,21 @@ pub fn run_in_process(
     let run = Run { scenario, source, deadlines, profile_dir: None };
     let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
     Ok(summary)
+}
+
+/// An in-process run builds every robot's policy from this process's registry
+/// (`agent::policy`): a policy it does not know is refused before anything is written.
+pub fn refuse_unknown_policy(scenario: &Scenario) -> Result<(), RunError> {
+    let registry = agent::policy::registry();
+    match &scenario.controller.policy {
+        agent::Policy::Named(name) if !registry.knows(name) => {
+            Err(RunError::Controller(agent::ControllerError::Policy(agent::policy::PolicyError::Unknown {
+                name: name.clone(),
+                known: registry.names().join(", "),
+            })))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// An in-process run refuses a scenario with host faults (`host-kill`): it has no hosts.

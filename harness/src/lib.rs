@@ -8,8 +8,9 @@
 //! never call back into `command/`.
 //!
 //! `command/` has one module per subcommand: its arguments, and a `run` that parses what clap
-//! left as text, calls the pieces and prints; `cli` assembles them. `main.rs` only parses
-//! arguments, sets up logging and calls `run`, which tests can call too.
+//! left as text, calls the pieces and prints; `cli` assembles them. `main` parses arguments,
+//! sets up logging and calls `run`, which tests can call too; `main.rs` only calls `main`,
+//! and a user's crate calls `main_with` with its own policies registered.
 
 pub mod analysis;
 pub mod bench;
@@ -41,6 +42,43 @@ pub mod exit {
     pub const USAGE: u8 = 2;
     /// The run was stopped by SIGINT or SIGTERM; the results so far are kept.
     pub const INTERRUPTED: u8 = 130;
+}
+
+/// The `harness` program with the built-in policies: parse the command line, set up
+/// logging, run, and turn an error into its message and exit code.
+pub fn main() -> ExitCode {
+    use clap::Parser;
+    use tracing_subscriber::Layer;
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+
+    let cli = Cli::parse();
+    // Logs go to stderr; the level comes from GYRESWARM_LOG (default: warnings and errors). A
+    // host daemon also tells every connection it refuses.
+    let filter = tracing_subscriber::EnvFilter::new(world_process::cli::log_filter());
+    let logs = tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_filter(filter);
+    #[cfg(feature = "multi-host")]
+    let refusals = matches!(cli.command, cli::Command::Host(_)).then(launch::host::refusals);
+    #[cfg(not(feature = "multi-host"))]
+    let refusals: Option<tracing_subscriber::layer::Identity> = None;
+    tracing_subscriber::registry().with(logs).with(refusals).init();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("harness: error: {e:#}");
+            ExitCode::from(exit::ERROR)
+        }
+    }
+}
+
+/// The `harness` program with the policies of `registry` as well (a user's crate's own
+/// harness: its in-process runs and sweeps run them; `agent::policy`).
+pub fn main_with(registry: agent::policy::Registry) -> ExitCode {
+    if let Err(e) = agent::policy::install(registry) {
+        eprintln!("harness: error: {e}");
+        return ExitCode::from(exit::ERROR);
+    }
+    main()
 }
 
 /// Run a parsed command line.

@@ -113,3 +113,14 @@ fn bad_command_line_values_give_a_usage_or_input_error_and_never_a_panic() {
         assert!(!err.contains("panicked") && !err.is_empty(), "args {args:?}: {err}");
     }
 }
+
+#[test]
+fn a_policy_this_build_does_not_know_is_refused_before_anything_is_written() {
+    let sb = Sandbox::new();
+    let policy = "controller.policy=\"station-keeping\"";
+    let base = ["run", "ring", "--robots", "10", "--set", "t_end=2", "--set", policy, "--quiet", "--no-plot"];
+    fails_with(&sb, &[&base[..], &["--in-process", "--out", "ip"]].concat(), &["no policy `station-keeping`", "Your own controller"]);
+    fails_with(&sb, &[&base[..], &["--out", "mp"]].concat(), &["policy `station-keeping` is not built in", "--in-process"]);
+    assert!(!sb.path().join("ip").exists() && !sb.path().join("mp").exists(), "no run directory is made");
+    fails_with(&sb, &["run", "ring", "--set", "controller.policy=\"\"", "--in-process"], &["controller.policy", "needs a name"]);
+}

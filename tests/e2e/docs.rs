@@ -98,7 +98,7 @@ const LAYERS: &[&[&str]] = &[
     &["scenario"],
     &["world-process"],
     &["harness"],
-    &["gyreswarm-tests"],
+    &["gyreswarm-tests", "station-keeping"],
 ];
 
 #[test]

@@ -76,6 +76,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let (summary, mode) = if args.in_process {
         inproc::refuse_host_faults(s)?;
+        inproc::refuse_unknown_policy(s).with_context(|| format!("run of scenario `{}`", resolved.source))?;
         let cells = s.cell_map()?.len();
         let mut sink = RunDir::create(&dir, s, cells)?;
         let threads = args.threads.unwrap_or_else(inproc::all_cores);

@@ -144,7 +144,7 @@ fn namespace(opts: &Options, robots: u32, cells: u32) -> anyhow::Result<RunNames
 fn write_spec(path: &Path, s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts: &Options) -> anyhow::Result<()> {
     // The baseline's plan needs the initial positions: the same initial World the world
     // process builds.
-    let targets: Vec<u32> = scenario::plan::targets(s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
+    let targets: Vec<u32> = scenario::plan::targets(&s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
     let spec = AgentSpec {
         targets,
         message_faults: scenario::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
@@ -181,6 +181,11 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let s = &resolved.scenario;
     if opts.out.exists() && std::fs::read_dir(&opts.out).map(|mut d| d.next().is_some()).unwrap_or(false) {
         bail!("output directory `{}` is not empty (it may hold an earlier run); choose another --out or remove it", opts.out.display());
+    }
+    if let agent::Policy::Named(name) = &s.controller.policy {
+        bail!(
+            "policy `{name}` is not built in: a multi-process run starts the built-in `agent` program, which cannot run it; run it with --in-process (from a harness built with it registered: README, \"Your own controller\")"
+        );
     }
     let placement = hosts::Placement::of(s.robots, &opts.hosts)?;
     let across = placement.hosts() > 1;

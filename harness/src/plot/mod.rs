@@ -251,10 +251,11 @@ pub fn compare_runs(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Vec<PathBuf>
 /// The controller in a few words, for legends.
 pub fn controller_label(scenario: &Scenario) -> String {
     let c = &scenario.controller;
-    match c.policy {
+    match &c.policy {
         agent::config::Policy::Auction => format!("auction, T_c = {}, T_a = {}", c.t_c, c.t_a),
         agent::config::Policy::Passive => "passive (no control)".into(),
         agent::config::Policy::Baseline => "baseline (planned allocation, PID)".into(),
+        agent::config::Policy::Named(name) => format!("{name}, T_c = {}, T_a = {}", c.t_c, c.t_a),
     }
 }
 

@@ -7,11 +7,12 @@ use cellmap::{AssignError, CellId};
 
 use world::world::World;
 
-/// The plan for `policy`: robot i's target cell for the baseline, nothing for the others.
-pub fn targets(policy: agent::Policy, world: &World, desired: &[u32]) -> Result<Vec<CellId>, AssignError> {
+/// The plan for `policy`: robot i's target cell for the baseline, nothing for the others
+/// (a registered policy gets none: it plans nothing centrally).
+pub fn targets(policy: &agent::Policy, world: &World, desired: &[u32]) -> Result<Vec<CellId>, AssignError> {
     match policy {
         agent::Policy::Baseline => baseline_targets(world, desired),
-        agent::Policy::Auction | agent::Policy::Passive => Ok(Vec::new()),
+        agent::Policy::Auction | agent::Policy::Passive | agent::Policy::Named(_) => Ok(Vec::new()),
     }
 }
 
