@@ -213,6 +213,7 @@ pub fn measure(
             profile: true,
             hosts: Vec::new(),
             credentials: hosts::CredentialFiles::default(),
+            agent: None,
         };
         let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {

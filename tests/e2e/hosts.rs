@@ -175,22 +175,9 @@ fn is_root() -> bool {
         .unwrap_or(false)
 }
 
-/// The run's files that must agree, with `summary.json`'s wall-clock figures blanked.
+/// The run's files that must agree (`summary.json` without its wall-clock figure).
 fn results(dir: &Path) -> Vec<(String, String)> {
-    ["population.csv", "snapshots.csv", "positions_final.csv", "summary.json"]
-        .iter()
-        .map(|f| {
-            let text = std::fs::read_to_string(dir.join(f)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(f).display()));
-            let text = if *f == "summary.json" {
-                let mut v: serde_json::Value = serde_json::from_str(&text).expect("summary.json");
-                v["wall_s"] = serde_json::Value::Null;
-                serde_json::to_string_pretty(&v).expect("json")
-            } else {
-                text
-            };
-            (f.to_string(), text)
-        })
-        .collect()
+    gyreswarm_tests::result_files(dir)
 }
 
 /// A scenario with cells whose members end up on every host, and message faults, which the

@@ -10,6 +10,7 @@ mod gridded;
 mod hosts;
 mod in_process;
 mod plot;
+mod policy;
 mod profile;
 mod reproduce;
 mod swarm;

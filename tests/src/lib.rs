@@ -246,3 +246,23 @@ pub fn ended(pid: u32) -> bool {
 pub fn pids_of(processes: &serde_json::Value) -> Vec<u32> {
     processes["processes"].as_array().map(|a| a.iter().filter_map(|p| p["pid"].as_u64()).map(|p| p as u32).collect()).unwrap_or_default()
 }
+
+/// A run's files that two modes (or two layouts of one run) must agree on, as (name, text):
+/// `population.csv`, `snapshots.csv`, `positions_final.csv`, and `summary.json` with its
+/// wall-clock figure blanked.
+pub fn result_files(dir: &Path) -> Vec<(String, String)> {
+    ["population.csv", "snapshots.csv", "positions_final.csv", "summary.json"]
+        .iter()
+        .map(|f| {
+            let text = std::fs::read_to_string(dir.join(f)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(f).display()));
+            let text = if *f == "summary.json" {
+                let mut v: serde_json::Value = serde_json::from_str(&text).expect("summary.json");
+                v["wall_s"] = serde_json::Value::Null;
+                serde_json::to_string_pretty(&v).expect("json")
+            } else {
+                text
+            };
+            (f.to_string(), text)
+        })
+        .collect()
+}

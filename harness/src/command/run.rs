@@ -29,6 +29,12 @@ pub struct Args {
     /// Default: every core.
     #[arg(long, requires = "in_process", value_parser = super::threads)]
     pub threads: Option<usize>,
+    /// Multi-process runs: the program every robot runs instead of the built-in `agent`, with
+    /// its first arguments, split into words as a POSIX shell would (quotes, backslashes; no
+    /// expansions). Each robot is a process of it, started with `--spec FILE --robot ID
+    /// --world-pid PID` appended (README, "Your own controller").
+    #[arg(long, value_name = "COMMAND", value_parser = agent_command, conflicts_with = "in_process")]
+    pub agent: Option<AgentCommand>,
     /// Multi-process runs: how long a robot's command may take in a tick before it counts as
     /// missed (u = 0 that tick), in ms.
     #[arg(long, value_name = "MS", default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
@@ -101,6 +107,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             profile: args.profile,
             hosts: args.hosts.clone(),
             credentials: args.credentials.files(),
+            agent: args.agent.as_ref().map(|a| a.0.clone()),
         };
         let outcome = match launch::run(&resolved, &opts, &stop) {
             Ok(o) => o,
@@ -165,4 +172,33 @@ fn print_summary(s: &Summary, mode: &str, cols: Option<u32>, dir: &std::path::Pa
         println!("   {line}");
     }
     println!("  results in {}", dir.display());
+}
+
+/// `--agent 'COMMAND'`: its words.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AgentCommand(pub Vec<String>);
+
+/// `--agent 'COMMAND'` split into words as a POSIX shell splits them (without expansions).
+fn agent_command(text: &str) -> Result<AgentCommand, String> {
+    let words = shell_words::split(text).map_err(|e| format!("`{text}` cannot be split into words ({e}): close its quotes"))?;
+    if words.is_empty() {
+        return Err("give the program to run, e.g. --agent 'target/release/my-agent --flag'".into());
+    }
+    Ok(AgentCommand(words))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_agent_command_is_split_into_words_as_a_shell_would_without_expansions() {
+        let words = |t: &str| agent_command(t).map(|c| c.0);
+        assert_eq!(
+            words("prog --a 'b c' \"d \\\" e\" f\\ g $HOME"),
+            Ok(vec!["prog", "--a", "b c", "d \" e", "f g", "$HOME"].into_iter().map(String::from).collect())
+        );
+        assert!(words("prog 'open").is_err_and(|e| e.contains("quotes")));
+        assert!(words("   ").is_err());
+    }
 }

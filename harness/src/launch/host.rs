@@ -185,7 +185,7 @@ impl Share {
         // From here on the swarm's drop ends every process and removes the namespace.
         let mut swarm = Swarm::new(self.ns.clone(), None);
         let mut link = WorldLink::create_for(&self.ns, self.robots.clone(), true, || {}).context("cannot make the robots' link")?;
-        let launcher = Launcher { bin: self.agent.clone(), spec: self.spec.clone(), world_pid: std::process::id() };
+        let launcher = Launcher { bin: self.agent.clone(), program: None, spec: self.spec.clone(), world_pid: std::process::id() };
         swarm.forking = Some(launcher.fork(self.robots.clone())?);
         swarm.write_pids();
         let patience = Duration::from_secs(20) + Duration::from_millis(20 * self.robots.len() as u64);

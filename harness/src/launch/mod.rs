@@ -69,6 +69,10 @@ pub struct Options {
     /// What the harness and the world process present to the extra hosts' daemons (a shared
     /// secret, mutual TLS); none for daemons on loopback without credentials.
     pub credentials: hosts::CredentialFiles,
+    /// The robots' program and its first arguments (`--agent`), instead of the built-in
+    /// `agent`: each robot is its own process of it, started with `--spec FILE --robot ID
+    /// --world-pid PID` appended.
+    pub agent: Option<Vec<String>>,
 }
 
 /// What a run across machines says in a build without them.
@@ -182,13 +186,20 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     if opts.out.exists() && std::fs::read_dir(&opts.out).map(|mut d| d.next().is_some()).unwrap_or(false) {
         bail!("output directory `{}` is not empty (it may hold an earlier run); choose another --out or remove it", opts.out.display());
     }
-    if let agent::Policy::Named(name) = &s.controller.policy {
+    if let agent::Policy::Named(name) = &s.controller.policy
+        && opts.agent.is_none()
+    {
         bail!(
-            "policy `{name}` is not built in: a multi-process run starts the built-in `agent` program, which cannot run it; run it with --in-process (from a harness built with it registered: README, \"Your own controller\")"
+            "policy `{name}` is not built in: a multi-process run starts the built-in `agent` program, which cannot run it; give the program that runs it with --agent, or run it with --in-process (from a harness built with it registered: README, \"Your own controller\")"
         );
     }
     let placement = hosts::Placement::of(s.robots, &opts.hosts)?;
     let across = placement.hosts() > 1;
+    if across && opts.agent.is_some() {
+        bail!(
+            "--agent with --host: the extra hosts' daemons start their own installed `agent` program; runs across machines take no agent program of a user's yet"
+        );
+    }
     if across && !cfg!(feature = "multi-host") {
         bail!(NO_MULTI_HOST);
     }
@@ -291,9 +302,11 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     swarm.write_pids();
     // The robots' processes are forked from one launcher while the world makes its services,
     // and released once they exist.
-    let launcher = Launcher { bin: agent_bin.clone(), spec: spec_path.clone(), world_pid };
-    swarm.forking = Some(launcher.fork(placement.robots_on(0))?);
-    swarm.write_pids();
+    let launcher = Launcher { bin: agent_bin.clone(), program: opts.agent.clone(), spec: spec_path.clone(), world_pid };
+    if launcher.program.is_none() {
+        swarm.forking = Some(launcher.fork(placement.robots_on(0))?);
+        swarm.write_pids();
+    }
 
     // The world's services must exist before robots open them.
     let mut follow = Follow::new(lines, Progress::new(opts.progress, s.ticks()), world_process::control::stuck_after(s.robots));
@@ -307,7 +320,13 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
     }
     tracing::debug!(ms = started.elapsed().as_millis() as u64, "the world is ready");
-    match swarm.release(Instant::now() + connect, stop) {
+    // A program of the user's: each robot started on its own, now that the services exist.
+    let released = if launcher.program.is_some() {
+        swarm.start_each(&launcher, placement.robots_on(0), stop)
+    } else {
+        swarm.release(Instant::now() + connect, stop)
+    };
+    match released {
         Ok(true) => {}
         Ok(false) => {
             swarm.write_pids();

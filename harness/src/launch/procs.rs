@@ -28,6 +28,9 @@ use crate::spawn;
 /// restart (`start`).
 pub(super) struct Launcher {
     pub bin: PathBuf,
+    /// A program of the user's and its first arguments (`--agent`), run instead of `bin`;
+    /// it starts one robot per process (it need not know `--fork`).
+    pub program: Option<Vec<String>>,
     pub spec: PathBuf,
     pub world_pid: u32,
 }
@@ -49,7 +52,14 @@ impl Launcher {
     }
 
     pub fn start(&self, robot: u32) -> anyhow::Result<Proc> {
-        let mut cmd = Command::new(&self.bin);
+        let mut cmd = match self.program.as_deref() {
+            Some([program, args @ ..]) => {
+                let mut c = Command::new(program);
+                c.args(args);
+                c
+            }
+            _ => Command::new(&self.bin),
+        };
         cmd.arg("--spec")
             .arg(&self.spec)
             .arg("--robot")
@@ -59,7 +69,8 @@ impl Launcher {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());
-        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {robot} (`{}`)", self.bin.display()))?;
+        let program = self.program.as_ref().map_or_else(|| self.bin.display().to_string(), |p| p.join(" "));
+        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {robot} (`{program}`)"))?;
         Ok(Proc::new("agent", Some(robot), child))
     }
 }
@@ -431,6 +442,20 @@ impl Swarm {
         None
     }
 
+    /// Start each robot of `robots` as a process of its own with `launcher` (a program of the
+    /// user's, which need not fork): the robots are this process's children, in `agents` by
+    /// id. Ok(false) if stopped.
+    pub fn start_each(&mut self, launcher: &Launcher, robots: Range<u32>, stop: &AtomicBool) -> anyhow::Result<bool> {
+        for r in robots {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(false);
+            }
+            let p = launcher.start(r)?;
+            self.agents.push(p);
+        }
+        Ok(true)
+    }
+
     /// Robot `robot`'s process (`agents` holds this machine's robots in id order, from the
     /// first id it runs).
     pub fn agent_mut(&mut self, robot: u32) -> Option<&mut Proc> {
@@ -567,7 +592,7 @@ mod tests {
     fn a_due_restart_starts_a_dead_robot_again_and_never_a_second_process_of_a_live_one() {
         let (_dir, mut swarm) = released_swarm("restart");
         // `true --spec .. --robot 1 ..` stands in for a restarted agent.
-        swarm.launcher = Some(Launcher { bin: PathBuf::from("true"), spec: PathBuf::from("spec.json"), world_pid: 0 });
+        swarm.launcher = Some(Launcher { bin: PathBuf::from("true"), program: None, spec: PathBuf::from("spec.json"), world_pid: 0 });
         let before: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
         spawn::signal(before[1], Signal::KILL);
         assert!(wait_for(|| swarm.agents[1].poll()), "robot 1 ended");
