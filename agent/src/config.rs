@@ -21,6 +21,9 @@ pub enum Policy {
 }
 
 impl Policy {
+    /// The built-in policies' names.
+    pub const BUILTIN: [&'static str; 3] = ["auction", "passive", "baseline"];
+
     /// The built-in policy of that name.
     pub fn builtin(name: &str) -> Option<Policy> {
         match name {

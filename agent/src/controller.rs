@@ -65,7 +65,6 @@ impl Controller {
                     robot,
                     schedule: config.auction_schedule(control_dt)?,
                     control_dt,
-                    settings: config.settings.clone(),
                     config: config.clone(),
                     map,
                     desired,

@@ -70,9 +70,9 @@ pub struct Prior {
     pub schedule: Option<Schedule>,
     /// The control period, in the flow's time units.
     pub control_dt: f64,
-    /// The policy's own settings: `[controller.settings]` (empty when not given).
-    pub settings: serde_json::Map<String, serde_json::Value>,
-    /// The scenario's whole `[controller]` table (the built-in policies read theirs there).
+    /// The scenario's whole `[controller]` table: the policy's own settings are its
+    /// `settings` (`[controller.settings]`, empty when not given; `Prior::settings` reads
+    /// them as the policy's type).
     pub config: ControllerConfig,
     /// The cell a centrally planned allocation gives this robot (the baseline's), if any.
     pub target: Option<CellId>,
@@ -82,7 +82,7 @@ impl Prior {
     /// The policy's settings as its own type (unknown fields are the type's business:
     /// `#[serde(deny_unknown_fields)]` refuses them, naming the field).
     pub fn settings<T: DeserializeOwned>(&self) -> Result<T, String> {
-        serde_json::from_value(serde_json::Value::Object(self.settings.clone())).map_err(|e| format!("[controller.settings]: {e}"))
+        serde_json::from_value(serde_json::Value::Object(self.config.settings.clone())).map_err(|e| format!("[controller.settings]: {e}"))
     }
 }
 
@@ -127,7 +127,7 @@ impl Registry {
 
     /// Every name it knows, the built-in ones first.
     pub fn names(&self) -> Vec<String> {
-        ["auction", "passive", "baseline"].iter().map(|s| s.to_string()).chain(self.entries.iter().map(|(n, _)| n.clone())).collect()
+        crate::config::Policy::BUILTIN.iter().map(|s| s.to_string()).chain(self.entries.iter().map(|(n, _)| n.clone())).collect()
     }
 
     /// Whether it knows `name`.

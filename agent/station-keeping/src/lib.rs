@@ -122,16 +122,8 @@ mod tests {
             serde_json::Value::Object(m) => m,
             other => panic!("{other}"),
         };
-        Prior {
-            robot: RobotId(7),
-            map,
-            desired: desired.into(),
-            schedule: None,
-            control_dt: 0.1,
-            settings,
-            config: ControllerConfig::default(),
-            target: None,
-        }
+        let config = ControllerConfig { settings, ..ControllerConfig::default() };
+        Prior { robot: RobotId(7), map, desired: desired.into(), schedule: None, control_dt: 0.1, config, target: None }
     }
 
     fn sample(tick: u64, pos: [f64; 2], flow: [f64; 2]) -> Sample {

@@ -163,17 +163,8 @@ pub fn make(session: &Session, offer: &Offer, patience: Duration) -> Result<(), 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::endpoint::Endpoint;
     use crate::session;
-
-    /// A daemon's session listening on a free loopback port, and a harness's connected to it.
-    fn pair() -> (Session, Session) {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
-        let at: Endpoint = format!("tcp/127.0.0.1:{port}").parse().expect("endpoint");
-        let daemon = session::open(std::slice::from_ref(&at), &[], &crate::Credentials::default()).expect("daemon session");
-        let harness = session::open(&[], &[at], &crate::Credentials::default()).expect("harness session");
-        (daemon, harness)
-    }
+    use crate::session::testing::pair;
 
     #[test]
     fn a_daemon_answers_offers_of_its_own_build_and_refuses_other_versions_naming_both() {

@@ -56,13 +56,23 @@ fn key(run: &str, host: usize) -> String {
 }
 
 /// Order host `host`'s daemon (the one `session` reaches) to carry out `order` in run `run`;
-/// wait up to `patience` for the robots it hit.
+/// wait up to `patience` for the robots it hit. Where no daemon takes it yet (its
+/// declaration still on its way), it is asked again every 100 ms until then, as an offer is.
 pub fn order(session: &Session, run: &str, host: usize, order: &FaultOrder, patience: Duration) -> Result<Vec<u32>, OrderError> {
     let body = serde_json::to_vec(order).map_err(|e| OrderError::Unreadable { host, what: e.to_string() })?;
-    let replies =
-        session.get(key(run, host)).payload(body).timeout(patience).wait().map_err(|source| OrderError::Zenoh { host, source })?;
     let started = std::time::Instant::now();
-    let reply = replies.recv().map_err(|_| OrderError::NoAnswer { host, waited_ms: started.elapsed().as_millis() as u64 })?;
+    let reply = loop {
+        let left = patience.saturating_sub(started.elapsed()).max(Duration::from_millis(1));
+        let replies =
+            session.get(key(run, host)).payload(body.clone()).timeout(left).wait().map_err(|source| OrderError::Zenoh { host, source })?;
+        if let Ok(reply) = replies.recv() {
+            break reply;
+        }
+        if started.elapsed() >= patience {
+            return Err(OrderError::NoAnswer { host, waited_ms: started.elapsed().as_millis() as u64 });
+        }
+        std::thread::sleep(Duration::from_millis(100).min(patience.saturating_sub(started.elapsed())));
+    };
     let sample = reply.result().map_err(|e| OrderError::Unreadable { host, what: format!("{:?}", e.payload().try_to_string()) })?;
     match serde_json::from_slice::<FaultDone>(&sample.payload().to_bytes()) {
         Ok(FaultDone::Hit(hit)) => Ok(hit),
@@ -132,17 +142,12 @@ impl Orders {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::endpoint::Endpoint;
-    use crate::session;
 
     #[test]
     fn an_order_reaches_its_hosts_daemon_only_and_comes_back_with_the_robots_hit() {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
-        let at: Endpoint = format!("tcp/127.0.0.1:{port}").parse().expect("endpoint");
-        let daemon = session::open(std::slice::from_ref(&at), &[], &crate::Credentials::default()).expect("daemon session");
+        let (daemon, harness) = crate::session::testing::pair();
         let one = Orders::take(&daemon, "r1", 1).expect("host 1's orders");
         let other = Orders::take(&daemon, "r2", 1).expect("another run's");
-        let harness = session::open(&[], &[at], &crate::Credentials::default()).expect("harness session");
         let kill = FaultOrder { index: 3, kind: "kill".into(), tick: 200, seconds: 0.0, robots: vec![41, 44] };
         let serving = std::thread::spawn(move || {
             for _ in 0..1000 {
@@ -155,12 +160,9 @@ mod tests {
             }
             false
         });
-        // A daemon that is just declaring its queryable may miss the first ask.
-        let mut hit = order(&harness, "r1", 1, &kill, Duration::from_secs(5));
-        if matches!(hit, Err(OrderError::NoAnswer { .. })) {
-            hit = order(&harness, "r1", 1, &kill, Duration::from_secs(5));
-        }
-        assert_eq!(hit.expect("answered"), vec![41]);
+        // The daemon's queryable was declared after the harness connected: the order is asked
+        // again until its declaration has come.
+        assert_eq!(order(&harness, "r1", 1, &kill, Duration::from_secs(10)).expect("answered"), vec![41]);
         assert!(serving.join().expect("daemon thread"), "another run's orders hear nothing");
         let nobody = order(&harness, "r1", 2, &kill, Duration::from_millis(300)).expect_err("no host 2");
         assert!(matches!(nobody, OrderError::NoAnswer { host: 2, .. }), "{nobody}");

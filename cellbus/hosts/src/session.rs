@@ -233,8 +233,29 @@ impl Presence {
     }
 }
 
+/// Sessions for the crate's tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::*;
+
+    /// A free TCP port on loopback.
+    pub(crate) fn free_port() -> u16 {
+        std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port()
+    }
+
+    /// A daemon's session listening on a free loopback port, and a harness's connected to it
+    /// (no credentials).
+    pub(crate) fn pair() -> (Session, Session) {
+        let at: Endpoint = format!("tcp/127.0.0.1:{}", free_port()).parse().expect("endpoint");
+        let daemon = open(std::slice::from_ref(&at), &[], &Credentials::default()).expect("daemon session");
+        let harness = open(&[], &[at], &Credentials::default()).expect("harness session");
+        (daemon, harness)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::testing::free_port;
     use super::*;
 
     #[test]
@@ -286,10 +307,6 @@ mod tests {
         assert!(presence.gone(patience), "gone once the announcement is");
         assert!(!never.gone(patience) && never.gone(Duration::ZERO), "a harness never seen is gone after the patience");
     }
-    fn free_port() -> u16 {
-        std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port()
-    }
-
     /// A scratch directory, removed on drop.
     fn dir() -> tempfile::TempDir {
         tempfile::Builder::new().prefix("gs-session-").tempdir().expect("scratch dir")

@@ -168,19 +168,14 @@ impl HostCarrier for ZenohHost {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::endpoint::Endpoint;
-    use crate::session;
 
     #[test]
     fn messages_cross_between_the_world_and_two_hosts_in_order_and_only_within_their_run() {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
-        let at: Endpoint = format!("tcp/127.0.0.1:{port}").parse().expect("endpoint");
         // Both hosts' gateways in one daemon session; the world's session connects to it.
-        let daemon = session::open(std::slice::from_ref(&at), &[], &crate::Credentials::default()).expect("daemon session");
+        let (daemon, harness) = crate::session::testing::pair();
         let mut one = ZenohHost::open(&daemon, "r1", 1).expect("host 1");
         let mut two = ZenohHost::open(&daemon, "r1", 2).expect("host 2");
         let mut other_run = ZenohHost::open(&daemon, "r2", 1).expect("another run's host 1");
-        let harness = session::open(&[], &[at], &crate::Credentials::default()).expect("world session");
         let mut world = ZenohWorld::open(&harness, "r1", 2, Duration::from_secs(10)).expect("world side");
         for i in 0..50u8 {
             world.send(1, vec![1, i]).expect("send");
