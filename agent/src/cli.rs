@@ -21,14 +21,15 @@ use crate::fork::Forked;
 use crate::process::End;
 
 const USAGE: &str = "usage: agent --spec FILE --robot ID [--world-pid PID]
-       agent --spec FILE --fork FIRST..END [--world-pid PID]
+       agent --spec FILE --fork FIRST..END[,FIRST..END...] [--world-pid PID]
 
 One robot of a multi-process swarm, started by `harness run`, not by hand.
   --spec FILE         the run's agent spec (JSON, written by the harness)
   --robot ID          this robot's id, 0..N
-  --fork FIRST..END   fork a process for each robot FIRST to END-1, print `ROBOT PID` for
-                      each, wait for `go` on stdin, release them and exit; the robots become
-                      children of this process's parent, which must be a child subreaper
+  --fork FIRST..END   fork a process for each robot FIRST to END-1 (several ranges: comma
+                      separated, ascending), print `ROBOT PID` for each, wait for `go` on
+                      stdin, release them and exit; the robots become children of this
+                      process's parent, which must be a child subreaper
   --world-pid PID     the world process, checked whenever the world is silent for a while";
 
 /// The command line. Parsed by hand, not with clap: every robot process would carry clap's
@@ -46,18 +47,26 @@ enum Robots {
     /// This one, itself.
     One(u32),
     /// These, each in a process forked from this one.
-    Fork(Range<u32>),
+    Fork(Vec<Range<u32>>),
 }
 
-/// `FIRST..END`, END above FIRST.
-fn parse_range(text: &str) -> Result<Range<u32>, String> {
-    let bad = || format!("--fork: `{text}` is not FIRST..END (robot ids, END above FIRST, e.g. 0..100)");
-    let (first, end) = text.split_once("..").ok_or_else(bad)?;
-    let (first, end) = (first.parse::<u32>().map_err(|_| bad())?, end.parse::<u32>().map_err(|_| bad())?);
-    if end <= first {
-        return Err(bad());
+/// `FIRST..END[,FIRST..END...]`: each END above its FIRST, the ranges ascending and apart.
+fn parse_ranges(text: &str) -> Result<Vec<Range<u32>>, String> {
+    let bad = || {
+        format!(
+            "--fork: `{text}` is not FIRST..END[,FIRST..END...] (robot ids, END above FIRST, ranges ascending, e.g. 0..100 or 0..10,12..20)"
+        )
+    };
+    let mut ranges: Vec<Range<u32>> = Vec::new();
+    for part in text.split(',') {
+        let (first, end) = part.split_once("..").ok_or_else(bad)?;
+        let (first, end) = (first.parse::<u32>().map_err(|_| bad())?, end.parse::<u32>().map_err(|_| bad())?);
+        if end <= first || ranges.last().is_some_and(|r| r.end > first) {
+            return Err(bad());
+        }
+        ranges.push(first..end);
     }
-    Ok(first..end)
+    Ok(ranges)
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -71,7 +80,7 @@ fn parse_args() -> Result<Args, String> {
         match flag.as_str() {
             "--spec" => spec = Some(PathBuf::from(value()?)),
             "--robot" => robot = Some(value()?.parse::<u32>().map_err(|e| format!("--robot: {e}"))?),
-            "--fork" => fork = Some(parse_range(&value()?)?),
+            "--fork" => fork = Some(parse_ranges(&value()?)?),
             "--world-pid" => world_pid = Some(value()?.parse::<u32>().map_err(|e| format!("--world-pid: {e}"))?),
             "--help" | "-h" => return Err(String::new()),
             "--version" | "-V" => return Err(format!("agent {}", env!("CARGO_PKG_VERSION"))),
@@ -134,16 +143,16 @@ fn run_cli() -> ExitCode {
 
 /// The launcher: read the spec once, fork the robots, and run the one this process turns out
 /// to be (in a child) or exit (in the launcher).
-fn launch(spec: &Path, range: Range<u32>, world_pid: Option<u32>) -> ExitCode {
+fn launch(spec: &Path, ranges: Vec<Range<u32>>, world_pid: Option<u32>) -> ExitCode {
     let prepared = match crate::process::Prepared::read(spec) {
         Ok(p) => p,
         Err(e) => return failed(&e),
     };
-    if range.end > prepared.robots() {
+    if let Some(range) = ranges.iter().find(|r| r.end > prepared.robots()) {
         eprintln!("agent: --fork {}..{}: the run has robots 0..{} only\n{USAGE}", range.start, range.end, prepared.robots());
         return ExitCode::from(2);
     }
-    match crate::fork::fork_robots(range) {
+    match crate::fork::fork_robots(&ranges) {
         Ok(Forked::Launcher) => ExitCode::SUCCESS,
         Ok(Forked::Robot(robot)) => run_robot(robot, |stop| prepared.run(cellbus::RobotId(robot), world_pid, stop)),
         Ok(Forked::Abandoned { robot, why }) => {
@@ -198,10 +207,12 @@ mod tests {
 
     #[test]
     fn a_fork_range_is_first_dot_dot_end_with_end_above_first() {
-        assert_eq!(parse_range("0..2000"), Ok(0..2000));
-        assert_eq!(parse_range("7..8"), Ok(7..8));
-        for bad in ["", "5", "3..3", "4..2", "a..b", "-1..3", "0..", "..9", "0...9"] {
-            let err = parse_range(bad).expect_err(bad);
+        let one = |r: Range<u32>| Ok(std::iter::once(r).collect::<Vec<_>>());
+        assert_eq!(parse_ranges("0..2000"), one(0..2000));
+        assert_eq!(parse_ranges("7..8"), one(7..8));
+        assert_eq!(parse_ranges("0..10,12..13,13..20"), Ok(vec![0..10, 12..13, 13..20]));
+        for bad in ["", "5", "3..3", "4..2", "a..b", "-1..3", "0..", "..9", "0...9", "0..10,5..12", "0..3,", "4..6,0..2"] {
+            let err = parse_ranges(bad).expect_err(bad);
             assert!(err.contains("--fork") && err.contains("FIRST..END"), "{bad}: {err}");
         }
     }

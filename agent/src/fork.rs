@@ -88,9 +88,9 @@ fn threads() -> std::io::Result<usize> {
     Ok(std::fs::read_dir("/proc/self/task")?.count())
 }
 
-/// Fork one process per robot of `robots`, as described above. Returns in the launcher once
+/// Fork one process per robot of `robots` (ranges of ids), as described above. Returns in the launcher once
 /// every child is reported and released, and in each child once it may run (or must not).
-pub fn fork_robots(robots: Range<u32>) -> Result<Forked, ForkError> {
+pub fn fork_robots(robots: &[Range<u32>]) -> Result<Forked, ForkError> {
     let harness = rustix::process::getppid().ok_or_else(|| setup("find the parent process")(std::io::ErrorKind::NotFound.into()))?;
     let threads = threads().map_err(setup("count the launcher's threads in /proc/self/task"))?;
     if threads != 1 {
@@ -103,7 +103,7 @@ pub fn fork_robots(robots: Range<u32>) -> Result<Forked, ForkError> {
     let (release, mut release_in) = std::io::pipe().map_err(setup("make the release pipe"))?;
     let mut stdout = std::io::stdout();
     let mut forked = 0usize;
-    for robot in robots {
+    for robot in robots.iter().flat_map(Clone::clone) {
         // Nothing buffered may be copied into a child, which would write it out again.
         stdout.flush().map_err(|source| ForkError::Report { robot, source })?;
         // SAFETY: this process runs one thread (checked above, and nothing since has started
@@ -190,7 +190,7 @@ mod tests {
         // process, however the test runner runs it.
         let (tx, rx) = std::sync::mpsc::channel::<()>();
         let other = std::thread::spawn(move || rx.recv());
-        let result = fork_robots(0..1);
+        let result = fork_robots(std::slice::from_ref(&(0..1)));
         let _ = tx.send(());
         let _ = other.join();
         match result {

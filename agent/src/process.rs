@@ -67,8 +67,7 @@ impl Prepared {
         let target = spec.targets.get(robot.index()).map(|&c| CellId(c));
         let controller = Controller::new(robot, &spec.controller, spec.control_dt, Arc::clone(&map), desired, target)
             .map_err(|source| AgentError::Controller { robot: r, source })?;
-        let schedule =
-            spec.controller.auction_schedule(spec.control_dt).map_err(|e| AgentError::Controller { robot: r, source: e.into() })?;
+        let schedule = spec.barrier().map_err(|e| AgentError::Controller { robot: r, source: e.into() })?;
         let cells = map.len() as u32;
         let mut side = RobotSide::new(robot, controller, Arc::clone(&map), schedule, Arc::new(spec.message_faults.clone()));
         let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells };

@@ -19,6 +19,10 @@ pub struct AgentSpec {
     /// The control period, in time units.
     pub control_dt: f64,
     pub controller: ControllerConfig,
+    /// Whether the run holds auctions (some robot's policy does): then every robot meets the
+    /// world's barrier on the auction ticks of `controller.T_a` and `T_c`, whatever its own
+    /// policy (one that holds none bids nothing there).
+    pub auctions: bool,
     /// The cell grid: columns, rows and the workspace's bounds.
     pub cols: u32,
     pub rows: u32,
@@ -69,6 +73,15 @@ impl AgentSpec {
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
         std::fs::write(path, json)
+    }
+
+    /// The ticks on which this robot meets the world's barrier (`auctions`).
+    pub fn barrier(&self) -> Result<Option<crate::config::Schedule>, crate::config::ScheduleError> {
+        if self.auctions {
+            crate::config::Schedule::new(self.controller.t_a, self.controller.t_c, self.control_dt).map(Some)
+        } else {
+            Ok(None)
+        }
     }
 
     pub fn cell_map(&self, path: &Path) -> Result<CellMap, SpecError> {

@@ -83,7 +83,7 @@ pub fn measure(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Measu
 pub fn floor(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec<Timing>, RunError> {
     let s = &resolved.scenario;
     let control_dt = s.physics.control_dt();
-    let schedule = s.controller.auction_schedule(control_dt)?;
+    let schedule = s.auction_schedule()?;
     let gang = inproc::gang(threads)?;
     let n = s.robots as usize;
     let lane_len = gang.as_ref().and_then(|g| g.chunk_len(n));
@@ -91,7 +91,7 @@ pub fn floor(resolved: &Resolved, repeat: u32, threads: usize) -> Result<Vec<Tim
     for _ in 0..repeat.max(1) {
         let scenario::Setup { map, desired, mut world } = s.setup()?;
         world.set_gang(gang.clone());
-        let targets = scenario::plan::targets(&s.controller.policy, &world, &desired)?;
+        let targets = scenario::plan::targets(s, &world, &desired)?;
         let mut controllers = (0..s.robots)
             .map(|r| {
                 let target = targets.get(r as usize).copied();

@@ -49,6 +49,14 @@ pub enum RunError {
         "fault {index} (`{kind}`) hits a host of a run across machines, and an in-process run has no hosts: run it with `--host ENDPOINT=COUNT` (a build with the cargo feature `multi-host`), or remove the fault"
     )]
     HostFault { index: usize, kind: &'static str },
+    /// The scenario gives some robots a program of their own.
+    #[error(
+        "agent[{table}] runs its robots with the program `{program}`, and an in-process run starts no programs: its robots are this process's own controllers; run it without --in-process (one process per robot), or remove the table's `program` to run its policy in this process"
+    )]
+    External { table: usize, program: String },
+    /// The scenario's `[[agent]]` tables name one robot twice (checked when it is resolved).
+    #[error("agent[{first}] and agent[{second}] both name robot {robot}: a robot runs one program")]
+    Overlap { first: usize, second: usize, robot: u32 },
     /// The run itself failed; what was written before stays.
     #[error(transparent)]
     Run(#[from] SwarmError),
@@ -62,14 +70,16 @@ struct Robots<'a> {
     targets: Vec<CellId>,
     schedule: Option<Schedule>,
     faults: Arc<MessageFaults>,
+    /// Robot by robot, its `[[agent]]` table.
+    of: Vec<Option<usize>>,
 }
 
 impl Robots<'_> {
     fn side(&self, robot: RobotId) -> Result<RobotSide<Controller>, agent::ControllerError> {
         let control_dt = self.scenario.physics.control_dt();
         let target = self.targets.get(robot.index()).copied();
-        let controller =
-            Controller::new(robot, &self.scenario.controller, control_dt, Arc::clone(&self.map), Arc::clone(&self.desired), target)?;
+        let config = self.scenario.controller_of(&self.of, robot.index());
+        let controller = Controller::new(robot, &config, control_dt, Arc::clone(&self.map), Arc::clone(&self.desired), target)?;
         Ok(RobotSide::new(robot, controller, Arc::clone(&self.map), self.schedule, Arc::clone(&self.faults)))
     }
 }
@@ -138,15 +148,17 @@ pub fn run_in_process(
     stop: &AtomicBool,
 ) -> Result<Summary, RunError> {
     refuse_host_faults(scenario)?;
+    refuse_external(scenario)?;
     refuse_unknown_policy(scenario)?;
     let scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let gang = gang(threads)?;
     world.set_gang(gang.clone());
     let control_dt = scenario.physics.control_dt();
-    let schedule = scenario.controller.auction_schedule(control_dt)?;
-    let targets = scenario::plan::targets(&scenario.controller.policy, &world, &desired)?;
+    let schedule = scenario.auction_schedule()?;
+    let targets = scenario::plan::targets(scenario, &world, &desired)?;
     let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
-    let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults) };
+    let of = scenario.agent_of(world.cells()).map_err(|o| RunError::Overlap { first: o.first, second: o.second, robot: o.robot })?;
+    let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults), of };
     let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
     let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_gang(gang);
     let mut host = InProcess { robots, signalled: false };
@@ -161,14 +173,25 @@ pub fn run_in_process(
 /// (`agent::policy`): a policy it does not know is refused before anything is written.
 pub fn refuse_unknown_policy(scenario: &Scenario) -> Result<(), RunError> {
     let registry = agent::policy::registry();
-    match &scenario.controller.policy {
-        agent::Policy::Named(name) if !registry.knows(name) => {
-            Err(RunError::Controller(agent::ControllerError::Policy(agent::policy::PolicyError::Unknown {
+    for policy in scenario.policies() {
+        if let agent::Policy::Named(name) = &policy
+            && !registry.knows(name)
+        {
+            return Err(RunError::Controller(agent::ControllerError::Policy(agent::policy::PolicyError::Unknown {
                 name: name.clone(),
                 known: registry.names().join(", "),
-            })))
+            })));
         }
-        _ => Ok(()),
+    }
+    Ok(())
+}
+
+/// An in-process run refuses a scenario whose `[[agent]]` tables name programs: it starts
+/// none.
+pub fn refuse_external(scenario: &Scenario) -> Result<(), RunError> {
+    match scenario.agents.iter().enumerate().find_map(|(i, t)| t.command_line().map(|c| (i, c))) {
+        Some((table, program)) => Err(RunError::External { table, program }),
+        None => Ok(()),
     }
 }
 
@@ -263,6 +286,42 @@ mod tests {
         }
         assert!(!one.lost.is_empty(), "the kill must have hit");
         assert!(one.faults.iter().all(|f| f.injected), "{:?}", one.faults);
+    }
+
+    #[test]
+    fn the_robots_of_an_agent_table_run_its_policy() {
+        // Every robot in a table of passive drifters: the passive swarm's rows, bit for bit
+        // (meeting the barrier on auction ticks changes nothing in memory).
+        let all = ["t_end=40", "agent=[{ fraction = 1.0, policy = \"passive\" }]"];
+        let (tabled, tabled_rows) = run("ring", 120, &all);
+        let (passive, passive_rows) = run("ring", 120, &["t_end=40", "controller.policy=\"passive\""]);
+        assert_eq!(tabled_rows.rows, passive_rows.rows);
+        assert_eq!((tabled.effort_mean, passive.effort_mean), (0.0, 0.0));
+        // Half of them: the other half runs the auction, on any number of threads alike.
+        let half = ["t_end=40", "agent=[{ fraction = 0.5, policy = \"passive\" }]"];
+        let (mixed, mixed_rows) = run_on("ring", 120, &half, &[], 1);
+        let (mixed2, mixed2_rows) = run_on("ring", 120, &half, &[], 2);
+        assert_eq!((timeless(&mixed), &mixed_rows.rows), (timeless(&mixed2), &mixed2_rows.rows));
+        let (auction, _) = run("ring", 120, &["t_end=40"]);
+        assert!(
+            0.0 < mixed.effort_mean && mixed.effort_mean < auction.effort_mean,
+            "{} against {}",
+            mixed.effort_mean,
+            auction.effort_mean
+        );
+        assert_eq!(mixed.effort_p50, 0.0, "half the robots never actuate");
+        let groups: Vec<(Option<usize>, &str, u32)> = mixed.agents.iter().map(|g| (g.table, g.policy.as_str(), g.count)).collect();
+        assert_eq!(groups, [(None, "auction", 60), (Some(0), "passive", 60)]);
+        assert_eq!(mixed.agents[1].robots[0], [1, 2], "a fraction takes every other robot");
+    }
+
+    #[test]
+    fn an_in_process_run_refuses_a_table_with_a_program() {
+        let r = resolve(None, &Overrides { set: vec!["agent=[{ program = \"my-agent\", ids = [1] }]".into()], ..Overrides::default() })
+            .expect("valid scenario");
+        let e =
+            run_in_process(&r.scenario, &r.source, 1, &mut Memory::default(), &AtomicBool::new(false)).expect_err("refused").to_string();
+        assert!(e.contains("agent[0]") && e.contains("my-agent") && e.contains("without --in-process"), "{e}");
     }
 
     #[test]

@@ -123,4 +123,29 @@ fn a_policy_this_build_does_not_know_is_refused_before_anything_is_written() {
     fails_with(&sb, &[&base[..], &["--out", "mp"]].concat(), &["policy `station-keeping` is not built in", "--in-process"]);
     assert!(!sb.path().join("ip").exists() && !sb.path().join("mp").exists(), "no run directory is made");
     fails_with(&sb, &["run", "ring", "--set", "controller.policy=\"\"", "--in-process"], &["controller.policy", "needs a name"]);
+    // A table's built-in robots with a policy the built-in agent does not know.
+    let table = "agent=[{ ids = [1, 2], policy = \"station-keeping\" }]";
+    fails_with(
+        &sb,
+        &["run", "ring", "--robots", "10", "--set", "t_end=2", "--set", table, "--out", "mp2"],
+        &["agent[0]", "give the table the `program`"],
+    );
+    assert!(!sb.path().join("mp2").exists(), "no run directory is made");
+}
+
+#[test]
+fn agent_tables_that_overlap_or_name_programs_in_process_are_refused_naming_them() {
+    let sb = Sandbox::new();
+    let base = ["run", "ring", "--robots", "10", "--set", "t_end=2", "--quiet", "--no-plot"];
+    let overlap = "agent=[{ ids = [\"0..4\"], policy = \"passive\" }, { fraction = 0.5 }]";
+    fails_with(&sb, &[&base[..], &["--set", overlap, "--in-process"]].concat(), &["agent[1]", "robot 1", "agent[0]", "disjoint"]);
+    let external = "agent=[{ program = \"my-agent --fast\", ids = [3] }]";
+    fails_with(
+        &sb,
+        &[&base[..], &["--set", external, "--in-process", "--out", "ip"]].concat(),
+        &["agent[0]", "my-agent", "without --in-process"],
+    );
+    assert!(!sb.path().join("ip").exists(), "no run directory is made");
+    fails_with(&sb, &[&base[..], &["--set", "agent=[{ cells = [] }]"]].concat(), &["agent[0].cells", "at least one cell"]);
+    fails_with(&sb, &[&base[..], &["--set", "agent=[{ ids = [\"5..2\"] }]"]].concat(), &["agent[0].ids", "\"A..B\""]);
 }

@@ -18,7 +18,7 @@ use gyreswarm_tests::{Namespace, Sandbox, code, stderr};
 const DEADLINE: Duration = Duration::from_secs(240);
 
 /// The build that made the goldens, named in failures.
-const MADE_WITH: &str = "main after b1881d8 (issue 14: the flow's own sin and cos), on x86-64 with Debian glibc 2.36";
+const MADE_WITH: &str = "main after b1881d8 (issue 14: the flow's own sin and cos), on x86-64 with Debian glibc 2.36; summary.json made again at issue 16 for its new `agents` field alone";
 
 /// Fields of `summary.json` measured on the wall clock, which no two runs share: blanked
 /// before the comparison, wherever they stand (`wall_s` at the top, `detected_ms` in `lost`,

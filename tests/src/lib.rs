@@ -266,3 +266,21 @@ pub fn result_files(dir: &Path) -> Vec<(String, String)> {
         })
         .collect()
 }
+
+/// `result_files`, with `summary.json`'s account of which program each robot ran (`agents`)
+/// left out: for runs that must agree although their robots ran other programs (a user's
+/// program and the in-process harness of its crate, the built-in agent forked or started as
+/// `--agent`).
+pub fn result_files_any_program(dir: &Path) -> Vec<(String, String)> {
+    result_files(dir)
+        .into_iter()
+        .map(|(f, text)| {
+            if f != "summary.json" {
+                return (f, text);
+            }
+            let mut v: serde_json::Value = serde_json::from_str(&text).expect("summary.json");
+            v["agents"] = serde_json::Value::Null;
+            (f, serde_json::to_string_pretty(&v).expect("json"))
+        })
+        .collect()
+}

@@ -82,6 +82,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let (summary, mode) = if args.in_process {
         inproc::refuse_host_faults(s)?;
+        inproc::refuse_external(s)?;
         inproc::refuse_unknown_policy(s).with_context(|| format!("run of scenario `{}`", resolved.source))?;
         let cells = s.cell_map()?.len();
         let mut sink = RunDir::create(&dir, s, cells)?;

@@ -34,6 +34,10 @@ pub(super) struct ProcessRecord {
     pub host: usize,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robot: Option<u32>,
+    /// A robot's program: the built-in `agent` binary's path, or the command line of its
+    /// `[[agent]]` table (or `--agent`), before the arguments the harness appends.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub program: Option<String>,
     /// Its pid on its host.
     pub pid: u32,
     /// `{"code": n}`, `{"signal": n}`, or null if it could not be reaped.
@@ -227,7 +231,7 @@ mod tests {
     #[test]
     fn processes_json_lists_every_process_and_how_it_ended() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let record = |role: &str, host, robot, pid, exit| ProcessRecord { role: role.into(), host, robot, pid, exit };
+        let record = |role: &str, host, robot, pid, exit| ProcessRecord { role: role.into(), host, robot, program: None, pid, exit };
         let processes = vec![
             record("world", 0, None, 10, Some(ExitRecord::Signal(9))),
             record("agent", 0, Some(0), 11, Some(ExitRecord::Code(0))),

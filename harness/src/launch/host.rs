@@ -185,8 +185,8 @@ impl Share {
         // From here on the swarm's drop ends every process and removes the namespace.
         let mut swarm = Swarm::new(self.ns.clone(), None);
         let mut link = WorldLink::create_for(&self.ns, self.robots.clone(), true, || {}).context("cannot make the robots' link")?;
-        let launcher = Launcher { bin: self.agent.clone(), program: None, spec: self.spec.clone(), world_pid: std::process::id() };
-        swarm.forking = Some(launcher.fork(self.robots.clone())?);
+        let launcher = Launcher::builtin(self.agent.clone(), self.spec.clone(), std::process::id());
+        swarm.forking = Some(launcher.fork(self.robots.clone().collect())?);
         swarm.write_pids();
         let patience = Duration::from_secs(20) + Duration::from_millis(20 * self.robots.len() as u64);
         if !swarm.release(Instant::now() + patience, stop)? {
@@ -240,7 +240,14 @@ impl Share {
         drop(link);
         swarm.end_all(Duration::from_secs(2));
         let mut processes = swarm.records(self.host);
-        processes.push(ProcessRecord { role: "daemon".into(), host: self.host, robot: None, pid: std::process::id(), exit: None });
+        processes.push(ProcessRecord {
+            role: "daemon".into(),
+            host: self.host,
+            robot: None,
+            program: None,
+            pid: std::process::id(),
+            exit: None,
+        });
         let report = HostReport { namespace: self.ns.id.clone(), processes };
         match serde_json::to_vec(&report) {
             Ok(bytes) => {

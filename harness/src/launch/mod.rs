@@ -42,7 +42,7 @@ pub use files::TickTimes;
 pub use follow::ProgressMode;
 use follow::{Broken, Follow, Followed, Progress, Waited};
 pub use limits::check_limits;
-use procs::{Launcher, Proc, Swarm, describe};
+use procs::{Launcher, Proc, Program, Swarm, describe};
 use scenario::Resolved;
 use scenario::record::Summary;
 
@@ -144,18 +144,20 @@ fn namespace(opts: &Options, robots: u32, cells: u32) -> anyhow::Result<RunNames
     Ok(ns)
 }
 
-/// Write `agent.json`, what every robot process knows before the run, to `path`.
-fn write_spec(path: &Path, s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts: &Options) -> anyhow::Result<()> {
+/// What every robot process knows before the run, with `[controller]`'s settings: what
+/// `agent.json` holds (a table's spec differs in its controller alone).
+fn spec(s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts: &Options) -> anyhow::Result<AgentSpec> {
     // The baseline's plan needs the initial positions: the same initial World the world
     // process builds.
-    let targets: Vec<u32> = scenario::plan::targets(&s.controller.policy, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
-    let spec = AgentSpec {
+    let targets: Vec<u32> = scenario::plan::targets(s, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
+    Ok(AgentSpec {
         targets,
         message_faults: scenario::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
         profile: opts.profile,
         robots: s.robots,
         control_dt: s.physics.control_dt(),
         controller: s.controller.clone(),
+        auctions: s.auction_schedule()?.is_some(),
         cols: s.flow.cols,
         rows: s.flow.rows,
         bounds: s.flow.bounds(),
@@ -167,8 +169,53 @@ fn write_spec(path: &Path, s: &scenario::Scenario, setup: &scenario::Setup, ns: 
         // still answers in time.
         set_wait_ms: (opts.deadline / 2).as_millis() as u64,
         patience_ms: 500,
+    })
+}
+
+/// The robots' programs and their specs, written into `root`: the built-in agent with
+/// `agent.json` first, then each `[[agent]]` table's program with `agent-K.json` (its policy
+/// and settings); and robot by robot, its program. A robot the built-in agent would run
+/// with a policy it does not know is refused.
+fn programs(s: &scenario::Scenario, setup: &scenario::Setup, root: &Path, base: &AgentSpec) -> anyhow::Result<(Vec<Program>, Vec<usize>)> {
+    let tables = s.agent_of(setup.world.cells()).map_err(|o| {
+        anyhow::anyhow!(
+            "agent[{}] and agent[{}] both name robot {}: a robot runs one program; make the tables' robots disjoint",
+            o.first,
+            o.second,
+            o.robot
+        )
+    })?;
+    let mut programs = Vec::with_capacity(s.agents.len() + 1);
+    let write = |name: String, controller: agent::ControllerConfig| -> anyhow::Result<PathBuf> {
+        let path = root.join(name);
+        AgentSpec { controller, ..base.clone() }.write(&path).with_context(|| format!("cannot write `{}`", path.display()))?;
+        Ok(path)
     };
-    spec.write(path).with_context(|| format!("cannot write `{}`", path.display()))
+    programs.push(Program { command: None, spec: write("agent.json".into(), s.controller.clone())? });
+    for (t, table) in s.agents.iter().enumerate() {
+        let command = table.program.as_ref().map(|p| std::iter::once(p.clone()).chain(table.args.iter().cloned()).collect());
+        programs.push(Program { command, spec: write(format!("agent-{t}.json"), table.controller(&s.controller))? });
+    }
+    let of: Vec<usize> = tables.iter().map(|t| t.map_or(0, |t| t + 1)).collect();
+    for (i, program) in programs.iter().enumerate() {
+        let policy = match i {
+            0 => s.controller.policy.clone(),
+            t => s.agents[t - 1].controller(&s.controller).policy,
+        };
+        let used = of.contains(&i);
+        if let (agent::Policy::Named(name), None, true) = (&policy, &program.command, used) {
+            match i {
+                0 => bail!(
+                    "policy `{name}` is not built in: a multi-process run starts the built-in `agent` program for the robots no [[agent]] table names, and it cannot run it; give the program that runs it with --agent or an [[agent]] table's `program`, or run it with --in-process (from a harness built with it registered: README, \"Your own controller\")"
+                ),
+                t => bail!(
+                    "agent[{}] runs policy `{name}` with the built-in `agent` program, which cannot run it: give the table the `program` that runs it (README, \"Your own controller\")",
+                    t - 1
+                ),
+            }
+        }
+    }
+    Ok((programs, of))
 }
 
 /// The world process, with its stdin (where the harness confirms the faults it carried out)
@@ -186,18 +233,21 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     if opts.out.exists() && std::fs::read_dir(&opts.out).map(|mut d| d.next().is_some()).unwrap_or(false) {
         bail!("output directory `{}` is not empty (it may hold an earlier run); choose another --out or remove it", opts.out.display());
     }
-    if let agent::Policy::Named(name) = &s.controller.policy
-        && opts.agent.is_none()
-    {
-        bail!(
-            "policy `{name}` is not built in: a multi-process run starts the built-in `agent` program, which cannot run it; give the program that runs it with --agent, or run it with --in-process (from a harness built with it registered: README, \"Your own controller\")"
-        );
-    }
+    // `--agent` stands for one table that gives every robot its program; the scenario the world
+    // reads (and the run directory keeps) says so.
+    let overridden;
+    let s = match &opts.agent {
+        Some(words) => {
+            overridden = scenario::Scenario { agents: vec![scenario::agents::AgentTable::every(words)], ..s.clone() };
+            &overridden
+        }
+        None => s,
+    };
     let placement = hosts::Placement::of(s.robots, &opts.hosts)?;
     let across = placement.hosts() > 1;
-    if across && opts.agent.is_some() {
+    if across && !s.agents.is_empty() {
         bail!(
-            "--agent with --host: the extra hosts' daemons start their own installed `agent` program; runs across machines take no agent program of a user's yet"
+            "--agent or [[agent]] tables with --host: the extra hosts' daemons start their own installed built-in `agent` program for every robot; runs across machines take no program of a user's and no [[agent]] tables yet"
         );
     }
     if across && !cfg!(feature = "multi-host") {
@@ -249,8 +299,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
 
     let scenario_path = root.join("scenario.toml");
     std::fs::write(&scenario_path, s.to_toml()).with_context(|| format!("cannot write `{}`", scenario_path.display()))?;
-    let spec_path = root.join("agent.json");
-    write_spec(&spec_path, s, &setup, &ns, opts)?;
+    let base = spec(s, &setup, &ns, opts)?;
+    let (programs, of) = programs(s, &setup, &root, &base)?;
+    #[cfg(feature = "multi-host")]
+    let spec_path = programs[0].spec.clone();
     // A run across machines: every extra host takes its share first, so its gateway is there
     // when the world process connects. The run's id is this machine's namespace and the
     // time, so runs of two harnesses never share a key.
@@ -302,9 +354,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     swarm.write_pids();
     // The robots' processes are forked from one launcher while the world makes its services,
     // and released once they exist.
-    let launcher = Launcher { bin: agent_bin.clone(), program: opts.agent.clone(), spec: spec_path.clone(), world_pid };
-    if launcher.program.is_none() {
-        swarm.forking = Some(launcher.fork(placement.robots_on(0))?);
+    let launcher = Launcher { bin: agent_bin.clone(), world_pid, programs, of };
+    let (forked, each): (Vec<u32>, Vec<u32>) = placement.robots_on(0).partition(|&r| launcher.forks(r));
+    if !forked.is_empty() {
+        swarm.forking = Some(launcher.fork(forked)?);
         swarm.write_pids();
     }
 
@@ -320,12 +373,13 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
     }
     tracing::debug!(ms = started.elapsed().as_millis() as u64, "the world is ready");
-    // A program of the user's: each robot started on its own, now that the services exist.
-    let released = if launcher.program.is_some() {
-        swarm.start_each(&launcher, placement.robots_on(0), stop)
-    } else {
-        swarm.release(Instant::now() + connect, stop)
-    };
+    // The forked robots are released; every other one (a program of the user's, or a table's
+    // policy) is started on its own, now that the services exist.
+    let released = match swarm.forking.is_some() {
+        true => swarm.release(Instant::now() + connect, stop),
+        false => Ok(true),
+    }
+    .and_then(|released| if released { swarm.start_each(&launcher, each, stop) } else { Ok(false) });
     match released {
         Ok(true) => {}
         Ok(false) => {

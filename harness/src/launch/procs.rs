@@ -24,44 +24,81 @@ use rustix::process::Signal;
 use super::files::{self, Ending, ExitRecord, HostRecord, ProcessRecord};
 use crate::spawn;
 
-/// How robots' processes are started: all at once by forking (`fork`), one again for a
-/// restart (`start`).
+/// How robots' processes are started: the built-in agent's all at once by forking (`fork`),
+/// the others and a restart one by one (`start`).
 pub(super) struct Launcher {
+    /// The built-in `agent` binary.
     pub bin: PathBuf,
-    /// A program of the user's and its first arguments (`--agent`), run instead of `bin`;
-    /// it starts one robot per process (it need not know `--fork`).
-    pub program: Option<Vec<String>>,
-    pub spec: PathBuf,
     pub world_pid: u32,
+    /// The programs the robots run: the first is the built-in agent with the run's own spec
+    /// (`agent.json`), then one per `[[agent]]` table (or `--agent`).
+    pub programs: Vec<Program>,
+    /// Robot by robot, its program in `programs`; a robot past its end runs the first.
+    pub of: Vec<usize>,
+}
+
+/// One program robots run: its command (None: the built-in `agent`) and the spec it reads.
+pub(super) struct Program {
+    pub command: Option<Vec<String>>,
+    pub spec: PathBuf,
 }
 
 impl Launcher {
-    /// Start `agent --fork FIRST..END` for `robots`, which forks each of those robots'
-    /// processes now and releases them when told (`Swarm::release`); the harness becomes a
-    /// child subreaper first, so they become its children then.
-    pub fn fork(&self, robots: Range<u32>) -> anyhow::Result<Forking> {
-        spawn::become_subreaper().context("cannot make the harness a child subreaper (needed to adopt the forked robots)")?;
-        let mut cmd = Command::new(&self.bin);
-        cmd.arg("--spec")
-            .arg(&self.spec)
-            .arg("--fork")
-            .arg(format!("{}..{}", robots.start, robots.end))
-            .arg("--world-pid")
-            .arg(self.world_pid.to_string());
-        Forking::start(&mut cmd, robots).with_context(|| format!("cannot start the robots' launcher (`{} --fork`)", self.bin.display()))
+    /// Every robot runs the built-in agent with the spec at `spec` (a host daemon's share).
+    #[cfg_attr(not(any(feature = "multi-host", test)), allow(dead_code))]
+    pub fn builtin(bin: PathBuf, spec: PathBuf, world_pid: u32) -> Launcher {
+        Launcher { bin, world_pid, programs: vec![Program { command: None, spec }], of: Vec::new() }
     }
 
+    /// Robot `robot`'s program.
+    pub fn program_of(&self, robot: u32) -> &Program {
+        let i = self.of.get(robot as usize).copied().unwrap_or(0);
+        self.programs.get(i).unwrap_or(&self.programs[0])
+    }
+
+    /// Whether robot `robot` is one of those the built-in agent forks (`fork`): those of the
+    /// first program.
+    pub fn forks(&self, robot: u32) -> bool {
+        self.of.get(robot as usize).copied().unwrap_or(0) == 0 && self.programs[0].command.is_none()
+    }
+
+    /// A program's command line, as messages and `processes.json` name it.
+    pub fn line(&self, program: &Program) -> String {
+        program.command.as_ref().map_or_else(|| self.bin.display().to_string(), shell_words::join)
+    }
+
+    /// Start `agent --fork RANGES` for `robots` (ascending ids), which forks each of those
+    /// robots' processes now and releases them when told (`Swarm::release`); the harness
+    /// becomes a child subreaper first, so they become its children then.
+    pub fn fork(&self, robots: Vec<u32>) -> anyhow::Result<Forking> {
+        spawn::become_subreaper().context("cannot make the harness a child subreaper (needed to adopt the forked robots)")?;
+        let ranges: Vec<String> = spans(&robots).iter().map(|r| format!("{}..{}", r.start, r.end)).collect();
+        let mut cmd = Command::new(&self.bin);
+        cmd.arg("--spec")
+            .arg(&self.programs[0].spec)
+            .arg("--fork")
+            .arg(ranges.join(","))
+            .arg("--world-pid")
+            .arg(self.world_pid.to_string());
+        let program = self.bin.display().to_string();
+        Forking::start(&mut cmd, robots, program)
+            .with_context(|| format!("cannot start the robots' launcher (`{} --fork`)", self.bin.display()))
+    }
+
+    /// Start robot `robot`'s process on its own: its program, with `--spec FILE --robot ID
+    /// --world-pid PID` appended.
     pub fn start(&self, robot: u32) -> anyhow::Result<Proc> {
-        let mut cmd = match self.program.as_deref() {
-            Some([program, args @ ..]) => {
-                let mut c = Command::new(program);
+        let program = self.program_of(robot);
+        let mut cmd = match program.command.as_deref() {
+            Some([first, args @ ..]) => {
+                let mut c = Command::new(first);
                 c.args(args);
                 c
             }
             _ => Command::new(&self.bin),
         };
         cmd.arg("--spec")
-            .arg(&self.spec)
+            .arg(&program.spec)
             .arg("--robot")
             .arg(robot.to_string())
             .arg("--world-pid")
@@ -69,10 +106,24 @@ impl Launcher {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());
-        let program = self.program.as_ref().map_or_else(|| self.bin.display().to_string(), |p| p.join(" "));
-        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {robot} (`{program}`)"))?;
-        Ok(Proc::new("agent", Some(robot), child))
+        let line = self.line(program);
+        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {robot} (`{line}`)"))?;
+        let mut p = Proc::new("agent", Some(robot), child);
+        p.program = Some(line);
+        Ok(p)
     }
+}
+
+/// Ascending ids as ranges of consecutive ones.
+fn spans(ids: &[u32]) -> Vec<Range<u32>> {
+    let mut out: Vec<Range<u32>> = Vec::new();
+    for &id in ids {
+        match out.last_mut() {
+            Some(last) if last.end == id => last.end = id + 1,
+            _ => out.push(id..id + 1),
+        }
+    }
+    out
 }
 
 /// The robots' launcher while its robots wait to be released: the process, its stdin (where
@@ -81,7 +132,10 @@ pub(super) struct Forking {
     proc: Proc,
     stdin: Option<ChildStdin>,
     lines: mpsc::Receiver<String>,
-    robots: Range<u32>,
+    /// Its robots, ascending.
+    robots: Vec<u32>,
+    /// The program they run, for `processes.json`.
+    program: String,
     /// The robots reported so far: (robot, pid).
     reported: Vec<(u32, u32)>,
 }
@@ -107,9 +161,16 @@ pub(super) fn spawn_piped(cmd: &mut Command) -> std::io::Result<(Child, Option<C
 
 impl Forking {
     /// Start `cmd`, a launcher of robots `robots`, with its stdin and stdout piped.
-    fn start(cmd: &mut Command, robots: Range<u32>) -> std::io::Result<Forking> {
+    fn start(cmd: &mut Command, robots: Vec<u32>, program: String) -> std::io::Result<Forking> {
         let (child, stdin, lines) = spawn_piped(cmd)?;
-        Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, reported: Vec::new() })
+        Ok(Forking { proc: Proc::new("launcher", None, child), stdin, lines, robots, program, reported: Vec::new() })
+    }
+
+    /// Robot `robot`'s process `pid`, as it reported it.
+    fn proc(&self, robot: u32, pid: u32) -> Proc {
+        let mut p = Proc::forked(robot, pid);
+        p.program = Some(self.program.clone());
+        p
     }
 
     /// Take the lines that have come, until `until` (or at once if it has passed); true once
@@ -123,7 +184,7 @@ impl Forking {
             };
             let parsed = line.split_once(' ').and_then(|(r, p)| Some((r.parse::<u32>().ok()?, p.parse::<u32>().ok()?)));
             match parsed {
-                Some((robot, pid)) if self.robots.contains(&robot) && pid > 0 => self.reported.push((robot, pid)),
+                Some((robot, pid)) if self.robots.binary_search(&robot).is_ok() && pid > 0 => self.reported.push((robot, pid)),
                 _ => bail!("the robots' launcher (pid {}) said `{line}`, not `ROBOT PID`", self.proc.pid()),
             }
         }
@@ -146,16 +207,18 @@ pub(super) struct Proc {
     lost: bool,
     /// A fault of the schedule was injected into it (its end is expected).
     pub faulted: bool,
+    /// A robot's program (its command line), for `processes.json`.
+    pub program: Option<String>,
 }
 
 impl Proc {
     pub fn new(role: &'static str, robot: Option<u32>, child: Child) -> Proc {
-        Proc { role, robot, handle: Handle::Spawned(child), exit: None, lost: false, faulted: false }
+        Proc { role, robot, handle: Handle::Spawned(child), exit: None, lost: false, faulted: false, program: None }
     }
 
     /// Robot `robot`'s process `pid`, forked by the launcher, which has exited.
     fn forked(robot: u32, pid: u32) -> Proc {
-        Proc { role: "agent", robot: Some(robot), handle: Handle::Forked(pid), exit: None, lost: false, faulted: false }
+        Proc { role: "agent", robot: Some(robot), handle: Handle::Forked(pid), exit: None, lost: false, faulted: false, program: None }
     }
 
     pub fn pid(&self) -> u32 {
@@ -320,13 +383,16 @@ impl Swarm {
         }
         let mut forking = self.forking.take().expect("checked above");
         forking.reported.sort_unstable();
-        self.agents = forking.reported.iter().map(|&(robot, pid)| Proc::forked(robot, pid)).collect();
+        let forked: Vec<Proc> = forking.reported.iter().map(|&(robot, pid)| forking.proc(robot, pid)).collect();
+        let ids_match = forked.len() == forking.robots.len() && forked.iter().zip(&forking.robots).all(|(p, &r)| p.robot == Some(r));
+        let reported = forked.len();
+        self.agents.extend(forked);
+        self.agents.sort_by_key(|p| p.robot);
         if !forking.proc.exited_cleanly() {
             bail!("the robots' launcher (pid {launcher}) {} (its message, if any, is above)", describe(forking.proc.exit));
         }
-        let ids_match = self.agents.iter().zip(forking.robots.clone()).all(|(p, r)| p.robot == Some(r));
-        if self.agents.len() != forking.robots.len() || !ids_match {
-            bail!("the robots' launcher (pid {launcher}) reported {} robots of {}, or some twice", self.agents.len(), forking.robots.len());
+        if !ids_match {
+            bail!("the robots' launcher (pid {launcher}) reported {reported} robots of {}, or some twice", forking.robots.len());
         }
         Ok(true)
     }
@@ -342,7 +408,9 @@ impl Swarm {
         }
         // Its stdout ends with it (each robot put its own on /dev/null at once).
         let _ = forking.take_lines(Instant::now() + Duration::from_secs(1));
-        self.agents.extend(forking.reported.iter().map(|&(robot, pid)| Proc::forked(robot, pid)));
+        let forked: Vec<Proc> = forking.reported.iter().map(|&(robot, pid)| forking.proc(robot, pid)).collect();
+        self.agents.extend(forked);
+        self.agents.sort_by_key(|p| p.robot);
     }
 
     /// Ask every live process to end (SIGTERM), wait up to `grace`, then SIGKILL the rest,
@@ -393,7 +461,14 @@ impl Swarm {
             .iter()
             .chain(self.agents.iter())
             .chain(self.retired.iter())
-            .map(|p| ProcessRecord { role: p.role.to_string(), host, robot: p.robot, pid: p.pid(), exit: p.exit.map(ExitRecord::of) })
+            .map(|p| ProcessRecord {
+                role: p.role.to_string(),
+                host,
+                robot: p.robot,
+                program: p.program.clone(),
+                pid: p.pid(),
+                exit: p.exit.map(ExitRecord::of),
+            })
             .collect()
     }
 
@@ -445,15 +520,19 @@ impl Swarm {
     /// Start each robot of `robots` as a process of its own with `launcher` (a program of the
     /// user's, which need not fork): the robots are this process's children, in `agents` by
     /// id. Ok(false) if stopped.
-    pub fn start_each(&mut self, launcher: &Launcher, robots: Range<u32>, stop: &AtomicBool) -> anyhow::Result<bool> {
-        for r in robots {
-            if stop.load(Ordering::Relaxed) {
-                return Ok(false);
+    pub fn start_each(&mut self, launcher: &Launcher, robots: impl IntoIterator<Item = u32>, stop: &AtomicBool) -> anyhow::Result<bool> {
+        let started = (|| {
+            for r in robots {
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(false);
+                }
+                let p = launcher.start(r)?;
+                self.agents.push(p);
             }
-            let p = launcher.start(r)?;
-            self.agents.push(p);
-        }
-        Ok(true)
+            Ok(true)
+        })();
+        self.agents.sort_by_key(|p| p.robot);
+        started
     }
 
     /// Robot `robot`'s process (`agents` holds this machine's robots in id order, from the
@@ -544,7 +623,7 @@ mod tests {
     fn fake_launcher(swarm: &mut Swarm, then: &str) {
         spawn::become_subreaper().expect("subreaper");
         let script = format!("sleep 30 & echo \"0 $!\"; sleep 30 & echo \"1 $!\"; {then}");
-        let forking = Forking::start(Command::new("sh").arg("-c").arg(script), 0..2).expect("sh");
+        let forking = Forking::start(Command::new("sh").arg("-c").arg(script), vec![0, 1], "sh".into()).expect("sh");
         swarm.forking = Some(forking);
     }
 
@@ -592,7 +671,7 @@ mod tests {
     fn a_due_restart_starts_a_dead_robot_again_and_never_a_second_process_of_a_live_one() {
         let (_dir, mut swarm) = released_swarm("restart");
         // `true --spec .. --robot 1 ..` stands in for a restarted agent.
-        swarm.launcher = Some(Launcher { bin: PathBuf::from("true"), program: None, spec: PathBuf::from("spec.json"), world_pid: 0 });
+        swarm.launcher = Some(Launcher::builtin(PathBuf::from("true"), PathBuf::from("spec.json"), 0));
         let before: Vec<u32> = swarm.agents.iter().map(Proc::pid).collect();
         spawn::signal(before[1], Signal::KILL);
         assert!(wait_for(|| swarm.agents[1].poll()), "robot 1 ended");
@@ -636,7 +715,8 @@ mod tests {
     fn a_launcher_that_says_anything_but_robot_and_pid_is_an_error() {
         let (_dir, mut swarm) = scratch_swarm("bad");
         spawn::become_subreaper().expect("subreaper");
-        swarm.forking = Some(Forking::start(Command::new("sh").arg("-c").arg("echo hello; read line"), 0..2).expect("sh"));
+        swarm.forking =
+            Some(Forking::start(Command::new("sh").arg("-c").arg("echo hello; read line"), vec![0, 1], "sh".into()).expect("sh"));
         let stop = AtomicBool::new(false);
         let err = swarm.release(Instant::now() + Duration::from_secs(20), &stop).expect_err("no start");
         assert!(err.to_string().contains("said `hello`, not `ROBOT PID`"), "{err}");

@@ -140,7 +140,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
 ) -> Result<(Summary, LinkStats), SwarmError> {
     let scenario = run.scenario;
     let control_dt = scenario.physics.control_dt();
-    let schedule = scenario.controller.auction_schedule(control_dt)?;
+    let schedule = scenario.auction_schedule()?;
     let n = scenario.robots as usize;
 
     let started = Instant::now();

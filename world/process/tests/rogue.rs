@@ -85,6 +85,7 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
         robots: 2,
         control_dt: scenario.physics.control_dt(),
         controller: scenario.controller.clone(),
+        auctions: true,
         cols: scenario.flow.cols,
         rows: scenario.flow.rows,
         bounds: scenario.flow.bounds(),

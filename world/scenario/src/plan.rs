@@ -7,13 +7,11 @@ use cellmap::{AssignError, CellId};
 
 use world::world::World;
 
-/// The plan for `policy`: robot i's target cell for the baseline, nothing for the others
-/// (a registered policy gets none: it plans nothing centrally).
-pub fn targets(policy: &agent::Policy, world: &World, desired: &[u32]) -> Result<Vec<CellId>, AssignError> {
-    match policy {
-        agent::Policy::Baseline => baseline_targets(world, desired),
-        agent::Policy::Auction | agent::Policy::Passive | agent::Policy::Named(_) => Ok(Vec::new()),
-    }
+/// The plan for `scenario`: robot i's target cell for the baseline when some robot runs it
+/// (planned for the whole swarm, as if every robot did; each baseline robot takes its own),
+/// nothing otherwise (a registered policy gets none: it plans nothing centrally).
+pub fn targets(scenario: &crate::Scenario, world: &World, desired: &[u32]) -> Result<Vec<CellId>, AssignError> {
+    if scenario.policies().any(|p| p == agent::Policy::Baseline) { baseline_targets(world, desired) } else { Ok(Vec::new()) }
 }
 
 /// Robot i's target cell, for the initial state of `world` and the desired counts `desired`.

@@ -90,6 +90,11 @@ pub struct Summary {
     /// vehicle drifts with u = 0 from its tick on. Absent in older summaries.
     #[serde(default)]
     pub lost: Vec<Lost>,
+    /// Which program and policy each robot ran: the robots no `[[agent]]` table names (the
+    /// built-in controller with `[controller]`), then each table's (`scenario::agents`).
+    /// Absent in older summaries.
+    #[serde(default)]
+    pub agents: Vec<crate::agents::AgentGroup>,
     /// The faults injected (`[[fault]]`), each with what it did; absent in older summaries.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<FaultReport>,
@@ -247,6 +252,8 @@ pub struct Recorder<'s> {
     regimes: Option<RegimeMetrics>,
     pop: Population,
     leaving: u32,
+    /// Which program and policy each robot runs.
+    agents: Vec<crate::agents::AgentGroup>,
     started: Instant,
 }
 
@@ -297,6 +304,11 @@ impl<'s> Recorder<'s> {
             regimes,
             pop,
             leaving: 0,
+            agents: {
+                // The scenario was validated, so its tables do not overlap.
+                let of = scenario.agent_of(world.cells()).unwrap_or_else(|_| vec![None; scenario.robots as usize]);
+                crate::agents::groups(&scenario.agents, &scenario.controller, &of)
+            },
             started: Instant::now(),
         };
         rec.write_row(world)?;
@@ -497,6 +509,7 @@ impl<'s> Recorder<'s> {
             regimes: self.regimes.as_ref().map(RegimeMetrics::counts),
             quarantined: world.state().quarantines.clone(),
             lost: self.lost.clone(),
+            agents: self.agents.clone(),
             faults: self.fault_reports(),
             ended: None,
             wall_s: self.started.elapsed().as_secs_f64(),
@@ -682,6 +695,7 @@ mod tests {
             regimes: None,
             quarantined: Vec::new(),
             lost: Vec::new(),
+            agents: Vec::new(),
             faults: Vec::new(),
             ended: None,
             wall_s: 0.0,

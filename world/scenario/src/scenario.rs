@@ -47,6 +47,10 @@ pub struct Scenario {
     /// Faults to inject, in `[[fault]]` tables (see `scenario::fault`). Default none.
     #[serde(rename = "fault", skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<crate::fault::Fault>,
+    /// Which program runs which robots, in `[[agent]]` tables (see `scenario::agents`).
+    /// Default none: every robot runs the built-in agent with `[controller]`.
+    #[serde(rename = "agent", skip_serializing_if = "Vec::is_empty")]
+    pub agents: Vec<crate::agents::AgentTable>,
 }
 
 /// The desired distribution as written in a scenario: a pattern name or a list of counts.
@@ -110,6 +114,7 @@ impl Default for Scenario {
             physics: PhysicsConfig::default(),
             controller: ControllerConfig::default(),
             faults: Vec::new(),
+            agents: Vec::new(),
         }
     }
 }
@@ -235,18 +240,22 @@ pub fn resolve(name: Option<&str>, overrides: &Overrides) -> Result<Resolved, Sc
     Ok(Resolved { scenario, source })
 }
 
-/// Fill in what a scenario leaves to its data: a gridded record's relative paths are taken
-/// from `dir` (the scenario file's directory; made absolute, so the run directory's copy
-/// reads the same files), and its workspace defaults to the record's extent.
+/// Fill in what a scenario leaves to its data: a gridded record's relative paths and an
+/// `[[agent]]` program's relative path are taken from `dir` (the scenario file's directory;
+/// made absolute, so the run directory's copy reads the same files and starts the same
+/// programs), and a record's workspace defaults to the record's extent.
 pub fn complete(source: &str, s: &mut Scenario, dir: Option<&Path>) -> Result<(), ScenarioError> {
-    if s.flow.kind != crate::flow::FlowKind::Gridded {
-        return Ok(());
-    }
-    let Some(data) = s.flow.data.as_mut() else { return Ok(()) };
     let base = match dir.filter(|d| !d.as_os_str().is_empty()) {
         Some(d) => d.canonicalize().unwrap_or_else(|_| d.to_path_buf()),
         None => std::env::current_dir().unwrap_or_default(),
     };
+    for table in &mut s.agents {
+        table.anchor(&base);
+    }
+    if s.flow.kind != crate::flow::FlowKind::Gridded {
+        return Ok(());
+    }
+    let Some(data) = s.flow.data.as_mut() else { return Ok(()) };
     data.anchor(&base);
     if data.workspace.is_none() {
         let (flow, _) = data.load().map_err(|message| ScenarioError::Invalid {
@@ -375,6 +384,41 @@ impl Scenario {
         let world =
             world::World::new(flow, Arc::clone(&map), self.noise.clone(), self.physics.clone(), self.robots, self.seed, &self.initial)?;
         Ok(Setup { map, desired, world })
+    }
+
+    /// Robot by robot, the `[[agent]]` table that runs it (None: the built-in agent with
+    /// `[controller]`), given where each robot starts (`World::cells` of the initial world;
+    /// only `cells` tables read it).
+    pub fn agent_of(&self, start: &[Option<cellmap::CellId>]) -> Result<Vec<Option<usize>>, crate::agents::Overlap> {
+        crate::agents::assign(&self.agents, self.robots, start)
+    }
+
+    /// Robot `robot`'s controller table: `[controller]` with its `[[agent]]` table's policy
+    /// and settings, given `agent_of`'s result.
+    pub fn controller_of(&self, of: &[Option<usize>], robot: usize) -> ControllerConfig {
+        match of.get(robot).copied().flatten() {
+            Some(t) => self.agents[t].controller(&self.controller),
+            None => self.controller.clone(),
+        }
+    }
+
+    /// Every policy some robot may run: `[controller]`'s and each table's.
+    pub fn policies(&self) -> impl Iterator<Item = agent::Policy> + '_ {
+        std::iter::once(self.controller.policy.clone()).chain(self.agents.iter().map(|t| t.controller(&self.controller).policy))
+    }
+
+    /// The run's auction schedule: `[controller]`'s T_a and T_c if any robot's policy holds
+    /// auctions, else None. Every robot meets the world's barrier on its auction ticks, also a
+    /// robot whose own policy holds none (it then bids nothing).
+    pub fn auction_schedule(&self) -> Result<Option<Schedule>, protocol::ScheduleError> {
+        let control_dt = self.physics.control_dt();
+        for policy in self.policies() {
+            let c = ControllerConfig { policy, ..self.controller.clone() };
+            if let Some(s) = c.auction_schedule(control_dt)? {
+                return Ok(Some(s));
+            }
+        }
+        Ok(None)
     }
 
     /// Number of control ticks in the run.
@@ -602,6 +646,28 @@ pub fn validate(source: &str, s: &Scenario) -> Result<(), ScenarioError> {
             return Err(bad(&format!("fault[{i}].{field}"), &value, &allowed));
         }
     }
+    for (i, t) in s.agents.iter().enumerate() {
+        if let Err((field, value, allowed)) = t.check(s.robots, map.len()) {
+            return Err(bad(&format!("agent[{i}].{field}"), &value, &allowed));
+        }
+    }
+    if !s.agents.is_empty() {
+        // Where each robot starts matters only to a `cells` table: then the initial world is
+        // built here, as the run builds it.
+        let start = if s.agents.iter().any(|t| t.cells.is_some()) {
+            let setup = s.setup().map_err(|e| bad("agent", &"(the initial positions)", &format!("cannot place the robots: {e}")))?;
+            setup.world.cells().to_vec()
+        } else {
+            Vec::new()
+        };
+        s.agent_of(&start).map_err(|o| {
+            bad(
+                &format!("agent[{}]", o.second),
+                &format!("robot {}", o.robot),
+                &format!("is also named by agent[{}]; a robot runs one program: make the tables' robots disjoint", o.first),
+            )
+        })?;
+    }
     Ok(())
 }
 
@@ -684,6 +750,58 @@ mod tests {
         let e = resolve(None, &Overrides { seed: Some(u64::MAX), ..Overrides::default() }).expect_err("seed range").to_string();
         assert!(e.contains("seed") && e.contains("9223372036854775807"), "{e}");
         assert!(matches!(with(&["novalue"]), Err(ScenarioError::SetSyntax(_))));
+    }
+
+    fn with_tables(tables: &str) -> Result<Resolved, ScenarioError> {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("mixed.toml");
+        std::fs::write(&path, format!("robots = 40\nt_end = 20\n{tables}")).expect("write");
+        resolve(path.to_str(), &Overrides::default())
+    }
+
+    #[test]
+    fn agent_tables_resolve_anchor_their_programs_and_round_trip_through_toml() {
+        let r = with_tables(
+            "[[agent]]\nprogram = \"bin/my-agent\"\nargs = [\"--fast\"]\nfraction = 0.25\npolicy = \"mine\"\n[agent.settings]\nradius = 3.0\n\n[[agent]]\nprogram = \"python3\"\nids = [0, \"4..7\"]\n",
+        )
+        .expect("valid tables");
+        let s = &r.scenario;
+        assert_eq!(s.agents.len(), 2);
+        let program = s.agents[0].program.as_deref().expect("a program");
+        assert!(Path::new(program).is_absolute() && program.ends_with("bin/my-agent"), "{program}");
+        assert_eq!(s.agents[1].program.as_deref(), Some("python3"), "a bare name is looked up on PATH, not anchored");
+        let back = parse("scenario.toml", &s.to_toml(), &Overrides::default()).expect("round trip");
+        assert_eq!(&back, s);
+        let of = s.agent_of(&[]).expect("disjoint");
+        assert_eq!(&of[..8], [Some(1), None, None, Some(0), Some(1), Some(1), Some(1), Some(0)]);
+        let c = s.controller_of(&of, 3);
+        assert_eq!(c.policy, agent::Policy::Named("mine".into()));
+        assert_eq!(c.settings.get("radius"), Some(&serde_json::json!(3.0)));
+        assert_eq!(s.controller_of(&of, 0), s.controller, "robot 0 is the second table's, with [controller]");
+        assert_eq!(s.controller_of(&of, 1), s.controller, "robot 1 is no table's");
+    }
+
+    #[test]
+    fn overlapping_agent_tables_are_refused_naming_both() {
+        let e = with_tables("[[agent]]\nids = [\"0..10\"]\n[[agent]]\nfraction = 0.5\n").expect_err("robot 1 twice").to_string();
+        assert!(e.contains("agent[1]") && e.contains("agent[0]") && e.contains("robot 1") && e.contains("disjoint"), "{e}");
+        // Cells against ids: only the initial positions tell, and they are computed.
+        let start = with_tables("").expect("plain").scenario.setup().expect("setup").world.cells()[7].expect("inside").0;
+        let e = with_tables(&format!("[[agent]]\nids = [7]\n[[agent]]\ncells = [{start}]\n")).expect_err("robot 7 twice").to_string();
+        assert!(e.contains("agent[1]") && e.contains("agent[0]") && e.contains("robot 7"), "{e}");
+        let e = with_tables("[[agent]]\nids = [50]\n").expect_err("no robot 50").to_string();
+        assert!(e.contains("agent[0].ids") && e.contains("0..40"), "{e}");
+        let e = with_tables("[[agent]]\nprogram = \"x\"\n").expect_err("no robots").to_string();
+        assert!(e.contains("exactly one of"), "{e}");
+    }
+
+    #[test]
+    fn a_run_holds_auctions_when_any_robot_runs_a_policy_that_does() {
+        let passive = with(&["controller.policy=passive"]).expect("valid").scenario;
+        assert_eq!(passive.auction_schedule().expect("fits"), None);
+        let mixed =
+            with_tables("[controller]\npolicy = \"passive\"\n[[agent]]\nfraction = 0.5\npolicy = \"auction\"\n").expect("valid").scenario;
+        assert!(mixed.auction_schedule().expect("fits").is_some());
     }
 
     #[test]
