@@ -12,6 +12,7 @@ mod in_process;
 mod plot;
 mod policy;
 mod profile;
+mod python;
 mod reproduce;
 mod swarm;
 mod sweep;

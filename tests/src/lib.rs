@@ -284,3 +284,45 @@ pub fn result_files_any_program(dir: &Path) -> Vec<(String, String)> {
         })
         .collect()
 }
+
+/// The Python agent (`agent/gyreswarm-agent`) installed in a virtual environment of the
+/// tests' own (`target/<profile>/python-agent/venv`), made at the first call of a test
+/// process and brought up to date with this checkout's sources at the first call of each;
+/// the environment's `python`. Needs `python3` (3.9 or newer, with `venv`) and PyPI, where
+/// `iceoryx2` 0.10.0 comes from; without them it fails saying so (never skips).
+pub fn python_agent() -> PathBuf {
+    static MADE: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    MADE.get_or_init(make_python_agent).clone().unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn make_python_agent() -> Result<PathBuf, String> {
+    let dir = bin_dir().join("python-agent");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot make `{}`: {e}", dir.display()))?;
+    // Test processes of several builds may share the directory: one at a time.
+    let lock = std::fs::File::create(dir.join("lock")).map_err(|e| format!("cannot make the lock in `{}`: {e}", dir.display()))?;
+    lock.lock().map_err(|e| format!("cannot lock `{}`: {e}", dir.display()))?;
+    let venv = dir.join("venv");
+    let python = venv.join("bin/python");
+    let run = |what: &str, cmd: &mut Command| -> Result<(), String> {
+        let out = cmd.output().map_err(|e| format!("{what}: cannot run `{:?}`: {e}", cmd.get_program()))?;
+        if out.status.success() {
+            return Ok(());
+        }
+        Err(format!("{what} failed ({}): {}{}", out.status, String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+    };
+    if !python.exists() {
+        run(
+            "making the Python agent's virtual environment (the tests of robots in Python need python3 3.9 or newer with its venv module: Debian's python3 and python3-venv)",
+            Command::new("python3").args(["-m", "venv"]).arg(&venv),
+        )?;
+    }
+    let package = Path::new(env!("CARGO_MANIFEST_DIR")).join("../agent/gyreswarm-agent");
+    let pip = |args: &[&str]| {
+        let mut c = Command::new(&python);
+        c.args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"]).args(args);
+        c
+    };
+    run("installing iceoryx2 0.10.0 from PyPI into the Python agent's environment", &mut pip(&["iceoryx2==0.10.0"]))?;
+    run("installing the Python agent (agent/gyreswarm-agent) from this checkout", pip(&["--no-deps", "--force-reinstall"]).arg(&package))?;
+    Ok(python)
+}

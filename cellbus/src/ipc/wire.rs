@@ -245,9 +245,76 @@ impl UpWire {
     }
 }
 
+/// One wire layout as another language must lay it out: its name, iceoryx2 type name, size,
+/// alignment and fields (name, offset, size), for the Python agent's check
+/// (`agent/gyreswarm-agent/tests/vectors/wire.json`, written by `agent/tests/python.rs`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    pub name: &'static str,
+    pub type_name: &'static str,
+    pub size: usize,
+    pub align: usize,
+    pub fields: Vec<(&'static str, usize, usize)>,
+}
+
+macro_rules! layout {
+    ($ty:ident, $type_name:literal, [$(($field:ident, $fty:ty)),* $(,)?]) => {
+        Layout {
+            name: stringify!($ty),
+            type_name: $type_name,
+            size: std::mem::size_of::<$ty>(),
+            align: std::mem::align_of::<$ty>(),
+            fields: vec![$((stringify!($field), std::mem::offset_of!($ty, $field), std::mem::size_of::<$fty>())),*],
+        }
+    };
+}
+
+/// Every wire layout, with the type name its `#[type_name]` gives it (a test checks the two
+/// agree).
+pub fn layouts() -> Vec<Layout> {
+    vec![
+        layout!(
+            WireSample,
+            "gyreswarm::Sample/1",
+            [(tick, u64), (sent_ns, u64), (robot, u32), (_pad, u32), (t, f64), (pos, [f64; 2]), (flow, [f64; 2])]
+        ),
+        layout!(WireBid, "gyreswarm::Bid/1", [(tick, u64), (sent_ns, u64), (robot, u32), (cell, u32), (round, u64), (distance, f64)]),
+        layout!(WireCommand, "gyreswarm::Command/1", [(tick, u64), (sent_ns, u64), (robot, u32), (mode, u32), (u, [f64; 2])]),
+        layout!(ToRobotWire, "gyreswarm::ToRobot/1", [(kind, u32), (_pad, u32), (sample, WireSample)]),
+        layout!(ToWorldWire, "gyreswarm::ToWorld/3", [(kind, u32), (pid, u32), (version, u32), (_pad, u32), (command, WireCommand)]),
+        layout!(DownWire, "gyreswarm::Down/1", [(answers, u64), (up, u32), (_pad, u32), (message, ToRobotWire)]),
+        layout!(UpWire, "gyreswarm::Up/1", [(seq, u64), (message, ToWorldWire)]),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    #[allow(unsafe_code)]
+    fn the_layouts_name_the_type_names_the_types_carry() {
+        // SAFETY: `type_name` only returns the string the derive was given; the layouts it
+        // vouches for are these types' own.
+        let carried = unsafe {
+            use iceoryx2::prelude::ZeroCopySend as Z;
+            [
+                <WireSample as Z>::type_name(),
+                <WireBid as Z>::type_name(),
+                <WireCommand as Z>::type_name(),
+                <ToRobotWire as Z>::type_name(),
+                <ToWorldWire as Z>::type_name(),
+                <DownWire as Z>::type_name(),
+                <UpWire as Z>::type_name(),
+            ]
+        };
+        let named: Vec<&str> = layouts().iter().map(|l| l.type_name).collect();
+        assert_eq!(named, carried);
+        for l in layouts() {
+            let covered: usize = l.fields.iter().map(|f| f.2).sum();
+            assert_eq!(covered, l.size, "{}: its fields cover it whole, with no hidden padding", l.name);
+        }
+    }
 
     #[test]
     fn wire_layouts_have_fixed_sizes_without_hidden_padding() {

@@ -1,0 +1,86 @@
+//! Robots in Python (`agent/gyreswarm-agent`, installed into the tests' own virtual
+//! environment): the package's own tests (its wire layouts, message fates and auction
+//! decisions against the vectors the Rust side computes), and swarms in which half the robots
+//! run the Python auction giving the files of the all-Rust run, byte for byte, at N = 40 and
+//! N = 200, with message faults of every kind.
+
+use std::time::Duration;
+
+use gyreswarm_tests::{Namespace, Sandbox, code, stderr};
+
+const DEADLINE: Duration = Duration::from_secs(300);
+
+#[test]
+fn the_python_agents_own_tests_pass() {
+    let python = gyreswarm_tests::python_agent();
+    let tests = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../agent/gyreswarm-agent/tests");
+    let sb = Sandbox::new();
+    let mut cmd = std::process::Command::new(&python);
+    cmd.args(["-m", "unittest", "discover", "-v", "-s"]).arg(&tests).current_dir(sb.path());
+    let done = sb.run(&mut cmd, DEADLINE);
+    let report = stderr(&done);
+    assert_eq!(code(&done.status), Some(0), "{report}");
+    assert!(report.contains("OK") && report.contains("test_every_decision_is_the_rust_ones_bit_for_bit"), "{report}");
+}
+
+/// Message faults of every kind the robots play, early in the run.
+const FAULTS: &[&str] = &[
+    "drop-bids:at=5:until=25:fraction=0.3:p=0.5",
+    "delay-bids:at=5:until=30:fraction=0.2:ticks=2",
+    "duplicate-bids:at=10:until=30:fraction=0.3",
+    "reorder-bids:at=10:until=30:fraction=0.3",
+    "drop-commands:at=3:until=30:fraction=0.2:p=0.3",
+    "delay-commands:at=12:until=14:fraction=0.1:ms=5",
+    "partition:at=15:until=25:cell=5",
+];
+
+fn half_in_python(robots: &str, t_end: &str, faults: bool) {
+    let python = gyreswarm_tests::python_agent();
+    let sb = Sandbox::new();
+    let table = format!("agent=[{{ program = '{}', args = ['-m', 'gyreswarm_agent'], fraction = 0.5 }}]", python.display());
+    let mut common = vec!["run", "ring", "--robots", robots, "--seed", "5", "--set", t_end, "--quiet", "--no-plot"];
+    if faults {
+        common.extend(FAULTS.iter().flat_map(|f| ["--fault", f]));
+    }
+    let ns = Namespace::new();
+    let mut mixed = sb.harness();
+    mixed.args(&common).args(["--set", &table, "--out", "mixed", "--namespace", ns.id()]);
+    let done = sb.run(&mut mixed, DEADLINE);
+    assert_eq!(code(&done.status), Some(0), "{}", stderr(&done));
+    assert!(ns.files().is_empty(), "the run left shared memory: {:?}", ns.files());
+    let mut rust = sb.harness();
+    rust.args(&common).args(["--in-process", "--out", "rust"]);
+    let done = sb.run(&mut rust, DEADLINE);
+    assert_eq!(code(&done.status), Some(0), "{}", stderr(&done));
+    for ((file, got), (_, want)) in gyreswarm_tests::result_files_any_program(&sb.path().join("mixed"))
+        .iter()
+        .zip(gyreswarm_tests::result_files_any_program(&sb.path().join("rust")).iter())
+    {
+        assert!(got == want, "{file} of the half-Python swarm differs from the all-Rust run's (N = {robots}, faults: {faults})");
+    }
+    // Half the robots did run Python, and the auction did move robots.
+    let summary = sb.json("mixed/summary.json");
+    let python_group = &summary["agents"][1];
+    assert_eq!(python_group["count"].as_u64(), Some(robots.parse::<u64>().expect("N") / 2), "{summary}");
+    assert!(python_group["program"].as_str().is_some_and(|p| p.contains("gyreswarm_agent")), "{python_group}");
+    let processes = sb.json("mixed/processes.json");
+    let ran_python = processes["processes"]
+        .as_array()
+        .expect("processes")
+        .iter()
+        .filter(|p| p["role"] == "agent" && p["program"].as_str().is_some_and(|c| c.contains("gyreswarm_agent")))
+        .count();
+    assert_eq!(ran_python as u64, robots.parse::<u64>().expect("N") / 2);
+    assert!(summary["effort_mean"].as_f64().is_some_and(|e| e > 0.0), "the auction actuated: {summary}");
+}
+
+#[test]
+fn half_a_swarm_of_40_in_python_gives_the_all_rust_files_also_with_message_faults() {
+    half_in_python("40", "t_end=40", false);
+    half_in_python("40", "t_end=40", true);
+}
+
+#[test]
+fn half_a_swarm_of_200_in_python_gives_the_all_rust_files_with_message_faults() {
+    half_in_python("200", "t_end=30", true);
+}
