@@ -65,6 +65,61 @@ pub struct Row {
     /// The same size split over several hosts (`--hosts`), beside the one-host run.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub split: Option<SplitRow>,
+    /// What a robot of each program cost (a mixed swarm, `--agent`, `[[agent]]` tables).
+    pub programs: Vec<ProgramCost>,
+}
+
+/// What the robots of one program cost, each from its own reading (`resources.csv`).
+#[derive(Debug, Serialize)]
+pub struct ProgramCost {
+    /// The program, as `processes.json` names it.
+    pub program: String,
+    /// Its robots that reported (those that ran to the end).
+    pub robots: u32,
+    /// One robot's CPU (user + system) per tick, from its first sample: median and largest,
+    /// in ms.
+    pub cpu_per_tick_ms_p50: f64,
+    pub cpu_per_tick_ms_max: f64,
+    /// One robot's peak RSS: median and largest, in MiB.
+    pub peak_rss_mib_p50: f64,
+    pub peak_rss_mib_max: f64,
+}
+
+/// Each program's robots' costs in the profiled run in `dir`, over `ticks` ticks.
+fn program_costs(dir: &Path, ticks: u64) -> anyhow::Result<Vec<ProgramCost>> {
+    let processes: serde_json::Value = read_json(&dir.join("processes.json"))?;
+    let program_of: std::collections::HashMap<u64, String> = processes["processes"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|p| p["role"] == "agent")
+        .filter_map(|p| Some((p["robot"].as_u64()?, p["program"].as_str()?.to_string())))
+        .collect();
+    let csv = std::fs::read_to_string(dir.join("resources.csv"))
+        .with_context(|| format!("cannot read `{}`", dir.join("resources.csv").display()))?;
+    let mut by: std::collections::BTreeMap<String, (Vec<f64>, Vec<f64>)> = std::collections::BTreeMap::new();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (Some(&"agent"), Some(robot), Some(cpu), Some(peak)) = (f.first(), f.get(1), f.get(4), f.get(5)) else { continue };
+        let (Ok(robot), Ok(cpu), Ok(peak)) = (robot.parse::<u64>(), cpu.parse::<f64>(), peak.parse::<f64>()) else { continue };
+        let program = program_of.get(&robot).cloned().unwrap_or_else(|| "(unknown)".into());
+        let entry = by.entry(program).or_default();
+        entry.0.push(cpu * 1000.0 / ticks.max(1) as f64);
+        entry.1.push(peak / 1024.0);
+    }
+    let median_max = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (v[v.len() / 2], v[v.len() - 1])
+    };
+    Ok(by
+        .into_iter()
+        .map(|(program, (cpu, rss))| {
+            let robots = cpu.len() as u32;
+            let (cpu_per_tick_ms_p50, cpu_per_tick_ms_max) = median_max(cpu);
+            let (peak_rss_mib_p50, peak_rss_mib_max) = median_max(rss);
+            ProgramCost { program, robots, cpu_per_tick_ms_p50, cpu_per_tick_ms_max, peak_rss_mib_p50, peak_rss_mib_max }
+        })
+        .collect())
 }
 
 /// One swarm size split over several hosts: each extra host a local `harness host` daemon
@@ -175,7 +230,8 @@ fn bare_percentiles(tick_us: &[u32]) -> Percentiles {
 /// Profile `scenario` (with `overrides`) at each of `sizes` robots, `ticks` control ticks
 /// per run and per bare fan-out, the runs' directories under `out` (created). With `hosts`
 /// above 1, each size also runs split evenly over that many hosts (`hosts - 1` local
-/// daemons). None if `stop` was set (SIGINT, SIGTERM) before every size was done.
+/// daemons). `agent` is `--agent`'s program for every robot (the scenario's `[[agent]]`
+/// tables otherwise). None if `stop` was set (SIGINT, SIGTERM) before every size was done.
 #[allow(clippy::too_many_arguments)]
 pub fn measure(
     scenario: Option<&str>,
@@ -183,6 +239,7 @@ pub fn measure(
     sizes: &[u32],
     ticks: u32,
     hosts: u32,
+    agent: Option<&[String]>,
     out: &Path,
     stop: &AtomicBool,
 ) -> anyhow::Result<Option<Profile>> {
@@ -213,7 +270,7 @@ pub fn measure(
             profile: true,
             hosts: Vec::new(),
             credentials: hosts::CredentialFiles::default(),
-            agent: None,
+            agent: agent.map(<[String]>::to_vec),
         };
         let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {
@@ -264,6 +321,7 @@ pub fn measure(
             bare,
             hops: latency.hops,
             split,
+            programs: program_costs(&dir, o.summary.ticks)?,
         });
     }
     Ok(Some(Profile { scenario: base.source.clone(), machine: Machine::here(), rows }))
@@ -384,6 +442,21 @@ pub fn table(p: &Profile, hop: Option<&str>) -> String {
         );
     }
     let _ = writeln!(t, "(agent columns: median/largest over the robots)");
+    let _ = writeln!(t, "per program (one robot, median/largest; CPU from its first sample):");
+    let _ = writeln!(t, "{:>6} {:>7} {:>20} {:>20}  program", "N", "robots", "CPU/tick", "peak RSS");
+    for r in &p.rows {
+        for c in &r.programs {
+            let _ = writeln!(
+                t,
+                "{:>6} {:>7} {:>20} {:>20}  {}",
+                r.robots,
+                c.robots,
+                format!("{} / {}", ms(c.cpu_per_tick_ms_p50 * 1000.0), ms(c.cpu_per_tick_ms_max * 1000.0)),
+                format!("{:.1} / {:.1} MiB", c.peak_rss_mib_p50, c.peak_rss_mib_max),
+                c.program
+            );
+        }
+    }
     if p.rows.iter().any(|r| r.split.is_some()) {
         let _ = writeln!(t, "split over hosts (each extra host a local daemon; round trips, since two machines' clocks never compare):");
         let _ = writeln!(

@@ -84,3 +84,26 @@ fn half_a_swarm_of_40_in_python_gives_the_all_rust_files_also_with_message_fault
 fn half_a_swarm_of_200_in_python_gives_the_all_rust_files_with_message_faults() {
     half_in_python("200", "t_end=30", true);
 }
+
+#[test]
+fn a_profile_of_a_half_python_swarm_gives_each_programs_cost_per_robot() {
+    let python = gyreswarm_tests::python_agent();
+    let sb = Sandbox::new();
+    let table = format!("agent=[{{ program = '{}', args = ['-m', 'gyreswarm_agent'], fraction = 0.5 }}]", python.display());
+    let out =
+        sb.run(sb.harness().args(["profile", "--robots", "10", "--ticks", "60", "--set", &table, "--out", "p", "--no-plot"]), DEADLINE);
+    assert_eq!(code(&out.status), Some(0), "stderr: {}", stderr(&out));
+    let row = &sb.json("p/profile.json")["rows"][0];
+    let programs = row["programs"].as_array().expect("programs");
+    assert_eq!(programs.len(), 2, "{row}");
+    for p in programs {
+        assert_eq!(p["robots"], 5, "every robot of both programs reported: {p}");
+        for k in ["cpu_per_tick_ms_p50", "peak_rss_mib_p50"] {
+            assert!(p[k].as_f64().is_some_and(|v| v > 0.0), "{k}: {p}");
+        }
+    }
+    assert!(programs.iter().any(|p| p["program"].as_str().is_some_and(|c| c.contains("gyreswarm_agent"))), "{row}");
+    // The Python robots' hops are in the merged histograms too: all ten robots reported.
+    assert_eq!(sb.json("p/n10/latency.json")["robots_reporting"], 10);
+    assert!(gyreswarm_tests::stdout(&out).contains("per program"), "{}", gyreswarm_tests::stdout(&out));
+}

@@ -53,6 +53,10 @@ pub struct Args {
     /// `harness host` daemon (needs the cargo feature `multi-host`); 1: this machine only.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub hosts: u32,
+    /// The program every robot runs instead of the built-in `agent`, as for `run` (the
+    /// scenario's `[[agent]]` tables, also given with --set, are the other way).
+    #[arg(long, value_name = "COMMAND", value_parser = super::run::agent_command)]
+    pub agent: Option<super::run::AgentCommand>,
 }
 
 fn sizes(text: &str) -> anyhow::Result<Vec<u32>> {
@@ -74,7 +78,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
-    let Some(profile) = profile::measure(args.scenario.as_deref(), &overrides, &sizes, args.ticks, args.hosts, &out, &stop)? else {
+    let Some(profile) = profile::measure(
+        args.scenario.as_deref(),
+        &overrides,
+        &sizes,
+        args.ticks,
+        args.hosts,
+        args.agent.as_ref().map(|a| a.0.as_slice()),
+        &out,
+        &stop,
+    )?
+    else {
         return Ok(ExitCode::from(crate::exit::INTERRUPTED));
     };
     let (json, csv) = profile::write_files(&profile, &out)?;

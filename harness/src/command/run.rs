@@ -180,7 +180,7 @@ fn print_summary(s: &Summary, mode: &str, cols: Option<u32>, dir: &std::path::Pa
 pub struct AgentCommand(pub Vec<String>);
 
 /// `--agent 'COMMAND'` split into words as a POSIX shell splits them (without expansions).
-fn agent_command(text: &str) -> Result<AgentCommand, String> {
+pub(crate) fn agent_command(text: &str) -> Result<AgentCommand, String> {
     let words = shell_words::split(text).map_err(|e| format!("`{text}` cannot be split into words ({e}): close its quotes"))?;
     if words.is_empty() {
         return Err("give the program to run, e.g. --agent 'target/release/my-agent --flag'".into());

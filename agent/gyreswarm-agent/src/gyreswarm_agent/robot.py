@@ -42,13 +42,16 @@ def _send(link, robot, msg):
         link.send(wire.to_world(wire.TO_WORLD_COMMAND, robot, c.tick, mode=c.mode, u=(c.u[0], c.u[1])))
 
 
-def run(side, link, cellmap, bus, patience, set_wait, stopping, alive):
+def run(side, link, cellmap, bus, patience, set_wait, stopping, alive, profile=None):
     """Run `side` over `link` and the cell buses of `bus` until the world stops it (STOPPED),
-    `stopping()` says so (SIGNALLED), or the world is gone (an error)."""
+    `stopping()` says so (SIGNALLED), or the world is gone (an error). With `profile`, every
+    hop is recorded into it."""
     robot = side.robot
     _send(link, robot, side.hello())
     member = None
     retired = None
+    received_ns = bid_sent_ns = 0
+    sampled = False
     while True:
         if stopping():
             return SIGNALLED
@@ -56,6 +59,14 @@ def run(side, link, cellmap, bus, patience, set_wait, stopping, alive):
         if w is None:
             return SIGNALLED
         event = _event(w)
+        if event[0] == "sample":
+            sampled = True
+            received_ns = wire.now_ns()
+            if profile is not None:
+                profile.first_sample()
+                profile.hops["sample"].record(received_ns - w.sample.sent_ns)
+        elif event[0] == "idle":
+            sampled = False
         # The membership left at the previous tick goes now: every member has read its set.
         if retired is not None:
             retired.close()
@@ -66,11 +77,20 @@ def run(side, link, cellmap, bus, patience, set_wait, stopping, alive):
             for a in actions:
                 kind = a[0]
                 if kind == "send":
+                    if sampled and profile is not None and a[1][0] == "command":
+                        profile.hops["compute"].record(wire.now_ns() - received_ns)
+                        sampled = False
                     _send(link, robot, a[1])
                 elif kind == "fetch_set":
                     _, cell, rnd = a
                     if member is not None and member.cell == cell:
                         got, bids = member.round_set(rnd, time.monotonic() + set_wait)
+                        if got and profile is not None:
+                            now = wire.now_ns()
+                            profile.hops["round"].record(now - bid_sent_ns)
+                            for b in bids:
+                                if b.robot != robot:
+                                    profile.hops["bid"].record(now - b.sent_ns)
                         if not got:
                             log.warning("robot %d: no bid set from cell %d's auctioneer in time for round %d; deciding alone", robot, cell, rnd)
                         fetched = (got, [Bid(b.robot, b.cell, b.tick, b.round, b.distance) for b in bids])
@@ -102,7 +122,8 @@ def run(side, link, cellmap, bus, patience, set_wait, stopping, alive):
                     bus.claim(member)
                 elif kind == "publish":
                     if member is not None:
-                        reached = member.publish(wire.bid_wire(a[1], wire.now_ns()))
+                        bid_sent_ns = wire.now_ns()
+                        reached = member.publish(wire.bid_wire(a[1], bid_sent_ns))
                         if reached != 1:
                             log.warning("robot %d: a bid reached no auctioneer (tick %d, cell %d, reached %d)", robot, a[1].tick, a[1].cell, reached)
                 elif kind == "publish_late":

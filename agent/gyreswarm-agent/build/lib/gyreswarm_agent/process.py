@@ -2,6 +2,7 @@
 then its loop (`agent/src/process.rs`)."""
 
 from . import auction, cellmap, faults, robot
+from .profile import Profile
 from .cellbus import CellBus
 from .link import RobotLink
 from .side import RobotSide
@@ -26,4 +27,8 @@ def run_robot(spec, robot_id, world, stopping):
     bus = CellBus(link.node, spec["robots"])
     patience = max(spec.get("patience_ms", 500), 1) / 1000.0
     set_wait = spec.get("set_wait_ms", 2500) / 1000.0
-    return robot.run(side, link, m, bus, patience, set_wait, stopping, world.alive)
+    profile = Profile() if spec.get("profile") else None
+    end = robot.run(side, link, m, bus, patience, set_wait, stopping, world.alive, profile)
+    if end == robot.STOPPED and profile is not None:
+        profile.leave(spec, robot_id)
+    return end
