@@ -163,7 +163,7 @@ pub fn run_in_process(
     let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_gang(gang);
     let mut host = InProcess { robots, signalled: false };
     // No deadline binds: every robot answers the moment it is asked.
-    let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO };
+    let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO, hung_after: 0 };
     let run = Run { scenario, source, deadlines, profile_dir: None };
     let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
     Ok(summary)

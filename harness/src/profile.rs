@@ -271,6 +271,7 @@ pub fn measure(
             hosts: Vec::new(),
             credentials: hosts::CredentialFiles::default(),
             agent: agent.map(<[String]>::to_vec),
+            hung_after: launch::HUNG_AFTER,
         };
         let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {

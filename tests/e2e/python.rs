@@ -107,3 +107,113 @@ fn a_profile_of_a_half_python_swarm_gives_each_programs_cost_per_robot() {
     assert_eq!(sb.json("p/n10/latency.json")["robots_reporting"], 10);
     assert!(gyreswarm_tests::stdout(&out).contains("per program"), "{}", gyreswarm_tests::stdout(&out));
 }
+
+/// A robot program that breaks on purpose, in the way its first argument says: `crash` (exits
+/// with code 7 at its fifth sample, saying so on stderr), `hang` (stops answering at its
+/// third), `version` (says hello in protocol version 2), `garbage` (answers with a message
+/// of no kind the protocol has), `nan` (commands u = (NaN, inf)).
+const BAD_ROBOT: &str = r#"
+import json, math, os, sys, time
+from gyreswarm_agent import wire
+from gyreswarm_agent.link import RobotLink
+
+mode, args = sys.argv[1], sys.argv[2:]
+spec = json.load(open(args[args.index("--spec") + 1]))
+robot = int(args[args.index("--robot") + 1])
+link = RobotLink(spec, robot)
+link.send(wire.to_world(wire.TO_WORLD_HELLO, robot, 0, version=2 if mode == "version" else wire.PROTOCOL_VERSION))
+n = 0
+while True:
+    w = link.recv(0.5, lambda: False, lambda: True)
+    if w.kind == wire.TO_ROBOT_STOP:
+        sys.exit(0)
+    n, tick = n + 1, w.sample.tick
+    if mode == "crash" and n == 5:
+        print(f"bad robot {robot}: crashing on purpose at tick {tick}", file=sys.stderr, flush=True)
+        os._exit(7)
+    if mode == "hang" and n == 3:
+        print(f"bad robot {robot}: hanging on purpose", file=sys.stderr, flush=True)
+        time.sleep(3600)
+    m = wire.to_world(wire.TO_WORLD_COMMAND, robot, tick, mode=1, u=(math.nan, math.inf) if mode == "nan" else (0.0, 0.0))
+    if mode == "garbage":
+        m.kind = 99
+    link.send(m)
+"#;
+
+#[test]
+fn bad_programs_are_faulty_robots_named_with_their_program_and_the_run_goes_on() {
+    let python = gyreswarm_tests::python_agent();
+    let sb = Sandbox::new();
+    std::fs::write(sb.path().join("bad_robot.py"), BAD_ROBOT).expect("script");
+    let bad =
+        |mode: &str, robot: u32| format!("{{ program = '{}', args = ['bad_robot.py', '{mode}'], ids = [{robot}] }}", python.display());
+    let tables = format!(
+        "agent=[{}, {}, {}, {}, {}, {{ program = 'no-such-program-anywhere', ids = [6] }}, {{ program = 'false', ids = [7] }}]",
+        bad("crash", 1),
+        bad("hang", 2),
+        bad("version", 3),
+        bad("garbage", 4),
+        bad("nan", 5)
+    );
+    let ns = Namespace::new();
+    let mut cmd = sb.harness();
+    cmd.args(["run", "ring", "--robots", "10", "--set", "t_end=4", "--set", "controller.policy=\"passive\"", "--set", &tables]).args([
+        "--deadline-ms",
+        "200",
+        "--hung-after",
+        "5",
+        "--out",
+        "bad",
+        "--quiet",
+        "--no-plot",
+        "--namespace",
+        ns.id(),
+    ]);
+    let done = sb.run(&mut cmd, DEADLINE);
+    let err = stderr(&done);
+    assert_eq!(code(&done.status), Some(0), "the run goes on without the bad robots: {err}");
+    assert!(ns.files().is_empty(), "the run left shared memory: {:?}", ns.files());
+    let summary = sb.json("bad/summary.json");
+    assert_eq!(summary["status"], "completed");
+    let reason = |robot: u64| {
+        summary["lost"]
+            .as_array()
+            .expect("lost")
+            .iter()
+            .find(|l| l["robot"] == robot)
+            .map(|l| (l["tick"].as_u64().unwrap_or(u64::MAX), l["reason"].as_str().unwrap_or("").to_string()))
+    };
+    // Crashed at its fifth sample (tick 4): found dead, as any robot.
+    assert_eq!(reason(1).map(|r| r.0), Some(4), "{summary}");
+    for hung in [2, 4] {
+        let (_, why) = reason(hung).unwrap_or_else(|| panic!("robot {hung} is lost: {summary}"));
+        assert!(why.contains("hung") && why.contains("5 command deadlines in a row"), "robot {hung}: {why}");
+    }
+    let (tick, why) = reason(3).expect("robot 3 is lost");
+    assert!(tick == 0 && why.contains("protocol version 2") && why.contains("speaks 3"), "{why}");
+    for (robot, needle) in [(6, "could not be started"), (7, "ended before it said hello")] {
+        let (tick, why) = reason(robot).unwrap_or_else(|| panic!("robot {robot} is lost: {summary}"));
+        assert!(tick == 0 && why.contains(needle), "robot {robot}: {why}");
+    }
+    assert_eq!(summary["quarantined"][0]["robot"], 5, "the non-finite command quarantines its robot: {summary}");
+    assert_eq!(summary["quarantined"][0]["reason"], "non-finite-command");
+    assert!(reason(0).is_none() && reason(8).is_none() && reason(9).is_none(), "the good robots ran to the end: {summary}");
+    // The messages name the program and the robot, and each robot's stderr is kept.
+    assert!(err.contains("robot 1 (`") && err.contains("bad_robot.py crash`) was lost at tick 4"), "{err}");
+    assert!(err.contains("robot 6 (`no-such-program-anywhere`) could not be started"), "{err}");
+    assert!(sb.read("bad/agents/1.stderr").contains("bad robot 1: crashing on purpose at tick 4"));
+    assert!(sb.read("bad/agents/2.stderr").contains("hanging on purpose"));
+    let processes = sb.json("bad/processes.json");
+    let note = |robot: u64| {
+        processes["processes"]
+            .as_array()
+            .expect("processes")
+            .iter()
+            .find(|p| p["robot"] == robot)
+            .and_then(|p| p["note"].as_str().map(String::from))
+    };
+    for robot in [1, 2, 3, 4, 6, 7] {
+        let n = note(robot).unwrap_or_else(|| panic!("robot {robot} has a note: {processes}"));
+        assert!(n.contains(&format!("robot {robot} (`")) && n.contains("stderr"), "{n}");
+    }
+}

@@ -140,10 +140,13 @@ fn sigint_ends_every_process_keeps_the_results_and_removes_the_shared_memory() {
 }
 
 /// Start a run of `robots` into `r/` and return once it is under way: every process started
-/// (the pids file lists the world, then the robots) and rows after t = 0 written.
+/// (the pids file lists the world, then the robots) and rows after t = 0 written. Robots the
+/// tests stop by hand are never taken for hung (`--hung-after 0`): what becomes of a hung
+/// robot is `python.rs`'s to test.
 fn start_run(sb: &Sandbox, ns: &Namespace, robots: u32, t_end: &str, deadline_ms: &str) -> Spawned {
     let n = robots.to_string();
-    let args = ["run", "--robots", &n, "--set", t_end, "--out", "r", "--deadline-ms", deadline_ms, "--namespace", ns.id()];
+    let args =
+        ["run", "--robots", &n, "--set", t_end, "--out", "r", "--deadline-ms", deadline_ms, "--hung-after", "0", "--namespace", ns.id()];
     let harness = sb.spawn(sb.harness().args(args));
     let under_way = wait_until(DEADLINE, || ns.recorded_pids().len() == robots as usize + 1 && rows(sb, "r") > 3);
     assert!(under_way, "the run never got going");

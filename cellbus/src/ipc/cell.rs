@@ -57,6 +57,7 @@ use iceoryx2::prelude::*;
 use super::names;
 use super::run::Cause;
 use super::wire::WireBid as Bid;
+use crate::ids::RobotId;
 
 type Srv = ipc::Service;
 type BidsFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Srv, Bid, ()>;
@@ -112,10 +113,10 @@ fn send_set(role: &mut Option<Auctioneer>, set: &SetFactory, cell: CellId, round
         Ok(sample) => sample,
         Err(LoanError::OutOfMemory) => {
             tracing::warn!(cell = cell.0, round, "members hold every set of the pool; renewing the set publisher");
-            if let Some(Auctioneer { set_out, set_ready, bids_in, set_len }) = role.take() {
+            if let Some(Auctioneer { set_out, set_ready, bids_in, set_len, senders }) = role.take() {
                 drop(set_out);
                 let set_out = set_publisher(set, set_len).map_err(fail(&svc, "cannot create the publisher"))?;
-                *role = Some(Auctioneer { set_out, set_ready, bids_in, set_len });
+                *role = Some(Auctioneer { set_out, set_ready, bids_in, set_len, senders });
             }
             let a = role.as_mut().ok_or_else(lost)?;
             a.set_out.loan_slice_uninit(out.len()).map_err(fail(&svc, format!("cannot loan {} bids", out.len())))?
@@ -136,7 +137,7 @@ fn send_set(role: &mut Option<Auctioneer>, set: &SetFactory, cell: CellId, round
 /// and each host's gateway publishes that same set to its members (`publish`). Made before
 /// any robot joins a bus, so no robot ever holds a role.
 pub struct CellGateway {
-    cells: Vec<(SetFactory, Option<Auctioneer>)>,
+    cells: Vec<(SetFactory, Option<Auctioneer>, BidsFactory)>,
 }
 
 impl std::fmt::Debug for CellGateway {
@@ -149,13 +150,15 @@ impl CellGateway {
     /// Every bid published to this host's roles since the last call, cell by cell, each
     /// cell's in the order they came.
     pub fn drain(&mut self, out: &mut Vec<crate::msg::Bid>) -> Result<(), CellError> {
-        for (c, (_, role)) in self.cells.iter_mut().enumerate() {
+        for (c, (_, role, bids)) in self.cells.iter_mut().enumerate() {
             let Some(a) = role.as_mut() else { continue };
-            while let Some(sample) = a.bids_in.receive().map_err(fail(&names::cell_bids(CellId(c as u32)), "cannot receive"))? {
+            let cell = CellId(c as u32);
+            while let Some(sample) = a.bids_in.receive().map_err(fail(&names::cell_bids(cell), "cannot receive"))? {
                 let bid = *sample.payload();
-                // A robot id beyond the swarm (only a rogue sends one) would not fit a set.
-                if bid.cell == c as u32 && (bid.robot as usize) < a.set_len {
-                    out.push(bid.bid());
+                let from = sender(&mut a.senders, bids, sample.header().publisher_id());
+                match wrong(&bid, cell, from, a.set_len) {
+                    None => out.push(bid.bid()),
+                    Some(why) => tracing::warn!(cell = c, round = bid.round, robot = bid.robot, "dropped a bid: {why}"),
                 }
             }
         }
@@ -165,7 +168,7 @@ impl CellGateway {
     /// Publish `bids` (round `round`'s set of `cell`, sorted by robot id) to this host's
     /// members of `cell`.
     pub fn publish(&mut self, cell: CellId, round: u64, bids: &[crate::msg::Bid]) -> Result<(), CellError> {
-        let Some((set, role)) = self.cells.get_mut(cell.index()) else {
+        let Some((set, role, _)) = self.cells.get_mut(cell.index()) else {
             return Err(CellError { service: names::cell_set(cell), action: "no such cell".into(), source: None });
         };
         let sent_ns = super::run::now_ns();
@@ -195,6 +198,8 @@ impl std::fmt::Debug for CellServices {
 /// A robot's membership of one cell's bus, and the auctioneer role if it holds it.
 pub struct Membership {
     cell: CellId,
+    /// The member's robot: its bid publisher is named after it.
+    robot: RobotId,
     // The cell's services, opened once at join (an open costs far more than a port).
     bids: BidsFactory,
     set: SetFactory,
@@ -215,6 +220,55 @@ struct Auctioneer {
     bids_in: Subscriber<Srv, Bid, ()>,
     /// The most bids a set can hold: N.
     set_len: usize,
+    /// Which robot each bid publisher is (its port name, `robot-K`), learnt as bids come.
+    senders: std::collections::HashMap<iceoryx2::identifiers::UniquePublisherId, Option<u32>>,
+}
+
+/// The name of robot `robot`'s bid publisher: what an auctioneer takes a bid for that robot
+/// from (the Python agent names its node so too).
+fn publisher_name(robot: RobotId) -> String {
+    format!("robot-{}", robot.0)
+}
+
+/// Which robot published a bid: the one its publisher's name says (`robot-K`), found on the
+/// bids service (once per publisher), or None for a publisher named otherwise.
+fn sender(
+    senders: &mut std::collections::HashMap<iceoryx2::identifiers::UniquePublisherId, Option<u32>>,
+    bids: &BidsFactory,
+    id: iceoryx2::identifiers::UniquePublisherId,
+) -> Option<u32> {
+    use iceoryx2::service::port_factory::PortFactory as _;
+    if let Some(robot) = senders.get(&id) {
+        return *robot;
+    }
+    bids.dynamic_config().list_publishers(|d| {
+        let robot = d.publisher_name.as_str().strip_prefix("robot-").and_then(|k| k.parse::<u32>().ok());
+        senders.insert(d.publisher_id, robot);
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    *senders.entry(id).or_insert(None)
+}
+
+/// Why a bid of the round may not count (None: it may), checked where it arrives, so that a
+/// lying robot cannot poison its cell: under another robot's id than its publisher's, for
+/// another cell, for a robot beyond the swarm, or with a non-finite distance.
+fn wrong(bid: &Bid, cell: CellId, from: Option<u32>, robots: usize) -> Option<String> {
+    if bid.robot as usize >= robots {
+        return Some(format!("robot ids run 0..{robots}"));
+    }
+    if from != Some(bid.robot) {
+        return Some(match from {
+            Some(r) => format!("it came from robot {r}'s publisher under another robot's id"),
+            None => "it came from a publisher that is no robot's (named `robot-K`)".to_string(),
+        });
+    }
+    if bid.cell != cell.0 {
+        return Some(format!("it is for cell {}, not this one", bid.cell));
+    }
+    if !bid.distance.is_finite() {
+        return Some(format!("its distance {} is not finite", bid.distance));
+    }
+    None
 }
 
 impl std::fmt::Debug for Membership {
@@ -313,7 +367,8 @@ impl CellBus {
                 action: "another process holds the cell's auctioneer role: a gateway must take every role before any robot joins".into(),
                 source: None,
             };
-            let bids_in = match self.bids(node, cell)?.subscriber_builder().create() {
+            let bids_factory = self.bids(node, cell)?;
+            let bids_in = match bids_factory.subscriber_builder().create() {
                 Ok(s) => s,
                 Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers) => return Err(taken(&names::cell_bids(cell))),
                 Err(x) => return Err(fail(&names::cell_bids(cell), "cannot create the subscriber")(x)),
@@ -329,20 +384,25 @@ impl CellBus {
                 .notifier_builder()
                 .create()
                 .map_err(fail(&names::cell_set_ready(cell), "cannot create the notifier"))?;
-            held.push((set, Some(Auctioneer { set_out, set_ready, bids_in, set_len: self.robots })));
+            held.push((
+                set,
+                Some(Auctioneer { set_out, set_ready, bids_in, set_len: self.robots, senders: Default::default() }),
+                bids_factory,
+            ));
         }
         Ok(CellGateway { cells: held })
     }
 
-    /// Join `cell`'s bus as a member: subscriber of sets and listener of set-ready. Its bid
-    /// publisher comes with `claim` (or the first `publish`), once the role is settled.
-    pub fn join(&self, node: &Node<Srv>, cell: CellId) -> Result<Membership, CellError> {
+    /// Join `cell`'s bus as robot `robot`'s membership: subscriber of sets and listener of
+    /// set-ready. Its bid publisher (named after the robot) comes with `claim` (or the first
+    /// `publish`), once the role is settled.
+    pub fn join(&self, node: &Node<Srv>, cell: CellId, robot: RobotId) -> Result<Membership, CellError> {
         let bids = self.bids(node, cell)?;
         let set = self.set(node, cell)?;
         let ready = self.set_ready(node, cell)?;
         let set_in = set.subscriber_builder().create().map_err(fail(&names::cell_set(cell), "cannot create the subscriber"))?;
         let set_ready = ready.listener_builder().create().map_err(fail(&names::cell_set_ready(cell), "cannot create the listener"))?;
-        Ok(Membership { cell, bids, set, ready, bids_out: std::cell::OnceCell::new(), set_in, set_ready, auctioneer: None })
+        Ok(Membership { cell, robot, bids, set, ready, bids_out: std::cell::OnceCell::new(), set_in, set_ready, auctioneer: None })
     }
 
     /// Take `member`'s cell's auctioneer role unless another member holds it. True when
@@ -380,7 +440,7 @@ impl CellBus {
         };
         let set_ready =
             member.ready.notifier_builder().create().map_err(fail(&names::cell_set_ready(cell), "cannot create the notifier"))?;
-        member.auctioneer = Some(Auctioneer { set_out, set_ready, bids_in, set_len: self.robots });
+        member.auctioneer = Some(Auctioneer { set_out, set_ready, bids_in, set_len: self.robots, senders: Default::default() });
         Ok(true)
     }
 }
@@ -399,9 +459,13 @@ impl Membership {
         if let Some(p) = self.bids_out.get() {
             return Ok(p);
         }
+        let name = publisher_name(self.robot);
+        let name = iceoryx2::prelude::PortName::new(&name)
+            .map_err(fail(&names::cell_bids(self.cell), format!("cannot name the publisher `{name}`")))?;
         let p = self
             .bids
             .publisher_builder()
+            .name(&name)
             .max_loaned_samples(1)
             .create()
             .map_err(fail(&names::cell_bids(self.cell), "cannot create the publisher"))?;
@@ -422,9 +486,14 @@ impl Membership {
         if let Some(a) = self.auctioneer.as_mut() {
             while let Some(sample) = a.bids_in.receive().map_err(fail(&names::cell_bids(cell), "cannot receive"))? {
                 let bid = *sample.payload();
-                // A robot id beyond the swarm (only a rogue sends one) would not fit the set.
-                if bid.round == round && bid.cell == cell.0 && (bid.robot as usize) < a.set_len {
-                    out.push(bid);
+                if bid.round != round {
+                    // Stale (a delayed bid of a past round) or early: no harm, not this round's.
+                    continue;
+                }
+                let from = sender(&mut a.senders, &self.bids, sample.header().publisher_id());
+                match wrong(&bid, cell, from, a.set_len) {
+                    None => out.push(bid),
+                    Some(why) => tracing::warn!(cell = cell.0, round, robot = bid.robot, "dropped a bid: {why}"),
                 }
             }
             out.sort_by_key(|b| b.robot);
@@ -503,11 +572,11 @@ mod tests {
                     // iceoryx2 ports are per thread: each "robot" has its own node.
                     let node = crate::ipc::link::node(&ns, &format!("t{i}")).expect("node");
                     let bus = CellBus::new(16);
-                    let mut member = bus.join(&node, CellId(0)).expect("join");
+                    let robot = (P - 1 - i) as u32;
+                    let mut member = bus.join(&node, CellId(0), RobotId(robot)).expect("join");
                     barrier.wait();
                     let auctioneer = bus.claim(&mut member).expect("claim");
                     barrier.wait();
-                    let robot = (P - 1 - i) as u32;
                     if i == 0 {
                         member.publish(&bid(robot, 2)).expect("stale bid");
                     }
@@ -537,10 +606,11 @@ mod tests {
         let ns = scratch("hold", 16, 1);
         let node = crate::ipc::link::node(&ns.0, "n").expect("node");
         let bus = CellBus::new(16);
-        let mut auctioneer = bus.join(&node, CellId(0)).expect("join");
+        let mut auctioneer = bus.join(&node, CellId(0), RobotId(0)).expect("join");
         assert!(bus.claim(&mut auctioneer).expect("claim"));
-        let holders: Vec<Membership> = (0..SET_SAMPLES + 2).map(|_| bus.join(&node, CellId(0)).expect("join")).collect();
-        let mut reader = bus.join(&node, CellId(0)).expect("join");
+        let holders: Vec<Membership> =
+            (0..SET_SAMPLES + 2).map(|k| bus.join(&node, CellId(0), RobotId(2 + k as u32)).expect("join")).collect();
+        let mut reader = bus.join(&node, CellId(0), RobotId(1)).expect("join");
         assert!(!bus.claim(&mut reader).expect("claim"));
         let mut held = Vec::new();
         let mut set = Vec::new();
@@ -568,7 +638,7 @@ mod tests {
         let ns = scratch("half", 4, 1);
         let node = crate::ipc::link::node(&ns.0, "n").expect("node");
         let bus = CellBus::new(4);
-        let mut a = bus.join(&node, CellId(0)).expect("join");
+        let mut a = bus.join(&node, CellId(0), RobotId(0)).expect("join");
         let leftover = set_publisher(&a.set, 4).expect("the set's one publisher");
         assert!(!bus.claim(&mut a).expect("no error"), "not the auctioneer while the publisher is taken");
         assert!(!a.is_auctioneer());
@@ -585,7 +655,7 @@ mod tests {
         let mut gateway = bus.gateway(&node, 2).expect("every role");
         let e = bus.gateway(&node, 2).expect_err("the roles are taken");
         assert!(e.to_string().contains("auctioneer role"), "{e}");
-        let mut a = bus.join(&node, CellId(1)).expect("join");
+        let mut a = bus.join(&node, CellId(1), RobotId(3)).expect("join");
         assert!(!bus.claim(&mut a).expect("claim"), "a member never holds a role the gateway holds");
         assert_eq!(a.publish(&bid(3, 5)).expect("bid"), 1, "the bid reaches the gateway");
         let mut drained = Vec::new();
@@ -605,12 +675,36 @@ mod tests {
     }
 
     #[test]
+    fn bids_under_another_robots_id_for_another_cell_or_with_a_non_finite_distance_are_dropped_where_they_arrive() {
+        let ns = scratch("liar", 8, 1);
+        let node = crate::ipc::link::node(&ns.0, "n").expect("node");
+        let bus = CellBus::new(8);
+        let mut auctioneer = bus.join(&node, CellId(0), RobotId(0)).expect("join");
+        assert!(bus.claim(&mut auctioneer).expect("claim"));
+        let honest = bus.join(&node, CellId(0), RobotId(1)).expect("join");
+        let liar = bus.join(&node, CellId(0), RobotId(2)).expect("join");
+        auctioneer.publish(&bid(0, 4)).expect("bid");
+        honest.publish(&bid(1, 4)).expect("bid");
+        // Robot 2 bids under robot 5's id, for cell 3, and with a NaN distance, then honestly.
+        liar.publish(&bid(5, 4)).expect("bid");
+        liar.publish(&Bid { cell: 3, ..bid(2, 4) }).expect("bid");
+        liar.publish(&Bid { distance: f64::NAN, ..bid(2, 4) }).expect("bid");
+        liar.publish(&Bid { robot: 9, ..bid(2, 4) }).expect("bid");
+        let mut set = Vec::new();
+        assert!(auctioneer.round_set(4, Instant::now(), &mut set).expect("set"));
+        assert_eq!(set, vec![bid(0, 4), bid(1, 4)], "only the honest bids count");
+        liar.publish(&bid(2, 5)).expect("bid");
+        assert!(auctioneer.round_set(5, Instant::now(), &mut set).expect("set"));
+        assert_eq!(set, vec![bid(2, 5)], "the liar's honest bid counts");
+    }
+
+    #[test]
     fn the_role_is_free_again_once_its_holder_leaves() {
         let ns = scratch("free", 4, 1);
         let node = crate::ipc::link::node(&ns.0, "n").expect("node");
         let bus = CellBus::new(4);
-        let mut a = bus.join(&node, CellId(0)).expect("join");
-        let mut b = bus.join(&node, CellId(0)).expect("join");
+        let mut a = bus.join(&node, CellId(0), RobotId(0)).expect("join");
+        let mut b = bus.join(&node, CellId(0), RobotId(1)).expect("join");
         assert!(bus.claim(&mut a).expect("claim"));
         assert!(!bus.claim(&mut b).expect("claim"), "taken");
         drop(a);

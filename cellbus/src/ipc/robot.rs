@@ -186,7 +186,7 @@ pub fn run<C: Decide>(
                     }
                     Action::Join(cell) => {
                         if member.as_ref().is_none_or(|m| m.cell() != cell) {
-                            member = Some(bus.join(link.node(), cell)?);
+                            member = Some(bus.join(link.node(), cell, crate::ids::RobotId(r))?);
                         }
                         if let Some(m) = member.as_mut() {
                             bus.claim(m)?;

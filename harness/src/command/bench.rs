@@ -87,6 +87,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             hosts: Vec::new(),
             credentials: hosts::CredentialFiles::default(),
             agent: None,
+            hung_after: launch::HUNG_AFTER,
         };
         let o = launch::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != scenario::record::Status::Completed {

@@ -35,6 +35,11 @@ pub struct Args {
     /// --world-pid PID` appended (README, "Your own controller").
     #[arg(long, value_name = "COMMAND", value_parser = agent_command, conflicts_with = "in_process")]
     pub agent: Option<AgentCommand>,
+    /// Multi-process runs: command deadlines (`--deadline-ms`) a robot may miss in a row,
+    /// sending nothing at all, before it counts as hung; its process is then ended and it
+    /// is lost (a stalled robot, `--fault stall`, is not hung while the stall lasts). 0: never.
+    #[arg(long, value_name = "N", default_value_t = crate::launch::HUNG_AFTER, conflicts_with = "in_process")]
+    pub hung_after: u32,
     /// Multi-process runs: how long a robot's command may take in a tick before it counts as
     /// missed (u = 0 that tick), in ms.
     #[arg(long, value_name = "MS", default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
@@ -109,6 +114,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             hosts: args.hosts.clone(),
             credentials: args.credentials.files(),
             agent: args.agent.as_ref().map(|a| a.0.clone()),
+            hung_after: args.hung_after,
         };
         let outcome = match launch::run(&resolved, &opts, &stop) {
             Ok(o) => o,

@@ -40,8 +40,12 @@ pub(super) struct ProcessRecord {
     pub program: Option<String>,
     /// Its pid on its host.
     pub pid: u32,
-    /// `{"code": n}`, `{"signal": n}`, or null if it could not be reaped.
+    /// `{"code": n}`, `{"signal": n}`, or null if it could not be reaped (or never ran).
     pub exit: Option<ExitRecord>,
+    /// What became of a robot the run gave up on (its program did not start, it ended before
+    /// it said hello, it spoke another protocol version, it hung), and where its stderr is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
 /// What a host daemon reports of its share once it has ended: its namespace there and its
@@ -231,7 +235,8 @@ mod tests {
     #[test]
     fn processes_json_lists_every_process_and_how_it_ended() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let record = |role: &str, host, robot, pid, exit| ProcessRecord { role: role.into(), host, robot, program: None, pid, exit };
+        let record =
+            |role: &str, host, robot, pid, exit| ProcessRecord { role: role.into(), host, robot, program: None, pid, exit, note: None };
         let processes = vec![
             record("world", 0, None, 10, Some(ExitRecord::Signal(9))),
             record("agent", 0, Some(0), 11, Some(ExitRecord::Code(0))),

@@ -148,6 +148,7 @@ impl Follow {
     pub fn until(
         &mut self,
         swarm: &mut Swarm,
+        world_stdin: &mut Option<ChildStdin>,
         deadline: Instant,
         stop: &AtomicBool,
         want: impl Fn(&Report) -> bool,
@@ -167,6 +168,11 @@ impl Follow {
                         let msg = format!("the run could not start: {failure}");
                         swarm.ended = Some(msg.clone());
                         bail!(msg);
+                    }
+                    // A robot that ended before it said hello is a faulty robot, not a
+                    // failed run: the world stops waiting for it.
+                    for (robot, how) in swarm.ended_before_start() {
+                        absent(swarm, world_stdin, robot, &how);
                     }
                 }
             }
@@ -227,7 +233,27 @@ impl Follow {
                         agent_rss_kib = agents.last().map(|&max| (agents[agents.len() / 2], max));
                     }
                 }
-                Some(Report::Lost { robot, tick }) => tracing::debug!(robot, tick, "the world found the robot's process gone"),
+                Some(Report::Lost { robot, tick }) => {
+                    tracing::debug!(robot, tick, "the world found the robot's process gone");
+                    if let Some(p) = swarm.agent_mut(robot) {
+                        let faulted = p.faulted;
+                        if !faulted && p.poll() && !swarm.notes.contains_key(&robot) {
+                            let how = describe(swarm.agent_mut(robot).and_then(|p| p.exit));
+                            swarm.note(robot, &format!("was lost at tick {tick}: its process {how}"));
+                        }
+                    }
+                }
+                Some(Report::Refused { robot, why }) => {
+                    end_robot(swarm, robot, 0);
+                    if !swarm.notes.contains_key(&robot) {
+                        swarm.note(robot, &format!("was not taken into the run: {why}"));
+                    }
+                }
+                Some(Report::Hung { robot, misses }) => {
+                    end_robot(swarm, robot, self.progress.tick);
+                    swarm.note(robot, &format!("hung: it sent nothing the world could take (no command, in time or late) for {misses} command deadlines in a row, and was ended (SIGKILL)"));
+                    self.heard_now();
+                }
                 Some(Report::Heartbeat | Report::Ready | Report::Connected { .. } | Report::Done { .. }) => {}
                 None => {
                     log_robot_ends(swarm);
@@ -332,6 +358,29 @@ impl Progress {
         if let Some(bar) = self.bar.take() {
             bar.finish_and_clear();
         }
+    }
+}
+
+/// Tell the world (on its stdin) that robot `robot` will not connect, `why`, and note it.
+pub(super) fn absent(swarm: &mut Swarm, world_stdin: &mut Option<ChildStdin>, robot: u32, why: &str) {
+    if !swarm.absent.insert(robot) {
+        return;
+    }
+    let note = swarm.note(robot, why);
+    let answer = world_process::control::Answer::Absent { robot, why: note };
+    if let Some(stdin) = world_stdin.as_mut() {
+        // If the world is gone, its end is noticed where it is watched.
+        let _ = writeln!(stdin, "{}", answer.encode()).and_then(|()| stdin.flush());
+    }
+}
+
+/// End robot `robot`'s process (SIGKILL), on this machine or through its host's daemon, as a
+/// `kill` fault would; the world then finds it gone.
+fn end_robot(swarm: &mut Swarm, robot: u32, tick: u64) {
+    // An order of its own for each robot ended so (no fault of the schedule has this index).
+    let index = usize::MAX - robot as usize;
+    if let Err(e) = inject(swarm, index, "kill", tick, 0.0, &[robot]) {
+        tracing::warn!(robot, "cannot end the robot's process: {e:#}");
     }
 }
 

@@ -73,7 +73,14 @@ pub struct Options {
     /// `agent`: each robot is its own process of it, started with `--spec FILE --robot ID
     /// --world-pid PID` appended.
     pub agent: Option<Vec<String>>,
+    /// Command deadlines a robot may miss in a row, sending nothing, before it counts as
+    /// hung and is ended; 0: never.
+    pub hung_after: u32,
 }
+
+/// Command deadlines a robot may miss in a row, sending nothing, before it counts as hung
+/// (`--hung-after`'s default).
+pub const HUNG_AFTER: u32 = 20;
 
 /// What a run across machines says in a build without them.
 pub const NO_MULTI_HOST: &str = "this harness was built without runs across machines: build it with the cargo feature \
@@ -340,7 +347,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .arg("--connect-ms")
         .arg(connect.as_millis().to_string())
         .arg("--deadline-ms")
-        .arg(opts.deadline.as_millis().to_string());
+        .arg(opts.deadline.as_millis().to_string())
+        .arg("--hung-after")
+        .arg(opts.hung_after.to_string());
     if across {
         world_cmd.arg("--run-id").arg(&run_id);
         for h in &opts.hosts {
@@ -348,13 +357,13 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
         world_cmd.args(opts.credentials.args());
     }
-    let (world, world_stdin, lines) = start_world(&mut world_cmd)?;
+    let (world, mut world_stdin, lines) = start_world(&mut world_cmd)?;
     let world_pid = world.pid();
     swarm.world = Some(world);
     swarm.write_pids();
     // The robots' processes are forked from one launcher while the world makes its services,
     // and released once they exist.
-    let launcher = Launcher { bin: agent_bin.clone(), world_pid, programs, of };
+    let launcher = Launcher { bin: agent_bin.clone(), world_pid, programs, of, stderr_dir: None };
     let (forked, each): (Vec<u32>, Vec<u32>) = placement.robots_on(0).partition(|&r| launcher.forks(r));
     if !forked.is_empty() {
         swarm.forking = Some(launcher.fork(forked)?);
@@ -363,7 +372,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
 
     // The world's services must exist before robots open them.
     let mut follow = Follow::new(lines, Progress::new(opts.progress, s.ticks()), world_process::control::stuck_after(s.robots));
-    match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Ready))? {
+    match follow.until(&mut swarm, &mut world_stdin, Instant::now() + connect, stop, |r| matches!(r, Report::Ready))? {
         Waited::Report => {}
         Waited::Stopped => return interrupted_before_start(swarm),
         Waited::Timeout => {
@@ -374,12 +383,34 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     }
     tracing::debug!(ms = started.elapsed().as_millis() as u64, "the world is ready");
     // The forked robots are released; every other one (a program of the user's, or a table's
-    // policy) is started on its own, now that the services exist.
+    // policy) is started on its own, now that the services exist, its stderr into the run
+    // directory, which the world has made. One whose program cannot be started is a faulty
+    // robot: the world is told not to wait for it.
+    let mut launcher = launcher;
+    if launcher.programs.iter().any(|p| p.command.is_some()) {
+        let dir = opts.out.join("agents");
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create `{}` for the robots' stderr", dir.display()))?;
+        launcher.stderr_dir = Some(dir);
+    }
+    swarm.launcher = Some(launcher);
     let released = match swarm.forking.is_some() {
         true => swarm.release(Instant::now() + connect, stop),
         false => Ok(true),
     }
-    .and_then(|released| if released { swarm.start_each(&launcher, each, stop) } else { Ok(false) });
+    .map(|released| {
+        let launcher = swarm.launcher.take().expect("set above");
+        let failed = if released { swarm.start_each(&launcher, each, stop) } else { None };
+        swarm.launcher = Some(launcher);
+        match failed {
+            Some(failed) => {
+                for (robot, why) in failed {
+                    follow::absent(&mut swarm, &mut world_stdin, robot, &why);
+                }
+                true
+            }
+            None => false,
+        }
+    });
     match released {
         Ok(true) => {}
         Ok(false) => {
@@ -393,17 +424,17 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         }
     }
     tracing::debug!(ms = started.elapsed().as_millis() as u64, robots = s.robots, "the robots are released");
-    swarm.launcher = Some(launcher);
     swarm.write_pids();
-    let startup = match follow.until(&mut swarm, Instant::now() + connect, stop, |r| matches!(r, Report::Connected { .. }))? {
-        Waited::Report => started.elapsed(),
-        Waited::Stopped => return interrupted_before_start(swarm),
-        Waited::Timeout => {
-            let msg = format!("the robots did not all connect within {} s", connect.as_secs());
-            swarm.ended = Some(msg.clone());
-            bail!(msg)
-        }
-    };
+    let startup =
+        match follow.until(&mut swarm, &mut world_stdin, Instant::now() + connect, stop, |r| matches!(r, Report::Connected { .. }))? {
+            Waited::Report => started.elapsed(),
+            Waited::Stopped => return interrupted_before_start(swarm),
+            Waited::Timeout => {
+                let msg = format!("the robots did not all connect within {} s", connect.as_secs());
+                swarm.ended = Some(msg.clone());
+                bail!(msg)
+            }
+        };
     tracing::info!(startup_ms = startup.as_millis() as u64, robots = s.robots, "all robots connected");
     follow.progress.start();
 

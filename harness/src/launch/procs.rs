@@ -35,6 +35,9 @@ pub(super) struct Launcher {
     pub programs: Vec<Program>,
     /// Robot by robot, its program in `programs`; a robot past its end runs the first.
     pub of: Vec<usize>,
+    /// Where the robots of a user's program write their stderr (`<dir>/<robot>.stderr`,
+    /// appended to by a restart); None: the harness's own stderr.
+    pub stderr_dir: Option<PathBuf>,
 }
 
 /// One program robots run: its command (None: the built-in `agent`) and the spec it reads.
@@ -47,7 +50,7 @@ impl Launcher {
     /// Every robot runs the built-in agent with the spec at `spec` (a host daemon's share).
     #[cfg_attr(not(any(feature = "multi-host", test)), allow(dead_code))]
     pub fn builtin(bin: PathBuf, spec: PathBuf, world_pid: u32) -> Launcher {
-        Launcher { bin, world_pid, programs: vec![Program { command: None, spec }], of: Vec::new() }
+        Launcher { bin, world_pid, programs: vec![Program { command: None, spec }], of: Vec::new(), stderr_dir: None }
     }
 
     /// Robot `robot`'s program.
@@ -60,6 +63,18 @@ impl Launcher {
     /// first program.
     pub fn forks(&self, robot: u32) -> bool {
         self.of.get(robot as usize).copied().unwrap_or(0) == 0 && self.programs[0].command.is_none()
+    }
+
+    /// Where robot `robot` writes its stderr, if not to the harness's.
+    pub fn stderr_of(&self, robot: u32) -> Option<PathBuf> {
+        let dir = self.stderr_dir.as_ref()?;
+        self.program_of(robot).command.as_ref()?;
+        Some(dir.join(format!("{robot}.stderr")))
+    }
+
+    /// Robot `robot`'s program's command line.
+    pub fn line_of(&self, robot: u32) -> String {
+        self.line(self.program_of(robot))
     }
 
     /// A program's command line, as messages and `processes.json` name it.
@@ -107,6 +122,14 @@ impl Launcher {
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());
         let line = self.line(program);
+        if let Some(path) = self.stderr_of(robot) {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .with_context(|| format!("cannot open `{}` for robot {robot}'s stderr", path.display()))?;
+            cmd.stderr(file);
+        }
         let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {robot} (`{line}`)"))?;
         let mut p = Proc::new("agent", Some(robot), child);
         p.program = Some(line);
@@ -321,6 +344,12 @@ pub(super) struct Swarm {
     pub remote: Vec<ProcessRecord>,
     /// A run across machines: how a fault reaches the robots of an extra host.
     pub remote_faults: Option<super::inject::RemoteFaults>,
+    /// Robots whose program could not be started (no process), for `processes.json`.
+    pub unstarted: Vec<ProcessRecord>,
+    /// What became of robots the run gave up on, by robot, for `processes.json`.
+    pub notes: std::collections::BTreeMap<u32, String>,
+    /// Robots told to the world as absent while connecting.
+    pub absent: std::collections::BTreeSet<u32>,
     written: bool,
 }
 
@@ -340,6 +369,9 @@ impl Swarm {
             hosts: Vec::new(),
             remote: Vec::new(),
             remote_faults: None,
+            unstarted: Vec::new(),
+            notes: std::collections::BTreeMap::new(),
+            absent: std::collections::BTreeSet::new(),
             written: false,
         }
     }
@@ -468,8 +500,38 @@ impl Swarm {
                 program: p.program.clone(),
                 pid: p.pid(),
                 exit: p.exit.map(ExitRecord::of),
+                note: p.robot.filter(|_| p.role == "agent").and_then(|r| self.notes.get(&r).cloned()),
             })
+            .chain(self.unstarted.iter().map(|u| ProcessRecord { note: u.robot.and_then(|r| self.notes.get(&r).cloned()), ..u.clone() }))
             .collect()
+    }
+
+    /// Note what became of robot `robot`, naming its program and where its stderr is; the
+    /// note, also logged as a warning.
+    pub fn note(&mut self, robot: u32, what: &str) -> String {
+        let (line, stderr) = match self.launcher.as_ref() {
+            Some(l) => (l.line_of(robot), l.stderr_of(robot)),
+            None => (String::from("agent"), None),
+        };
+        let stderr =
+            stderr.map_or_else(|| "its stderr went to the harness's".to_string(), |p| format!("its stderr is in `{}`", p.display()));
+        let note = format!("robot {robot} (`{line}`) {what}; {stderr}");
+        tracing::warn!("{note}");
+        self.notes.insert(robot, note.clone());
+        note
+    }
+
+    /// Robots whose process ended before the run started, not told to the world yet: each
+    /// with how it ended.
+    pub fn ended_before_start(&mut self) -> Vec<(u32, String)> {
+        let mut out = Vec::new();
+        for a in &mut self.agents {
+            let Some(robot) = a.robot else { continue };
+            if !self.absent.contains(&robot) && a.poll() {
+                out.push((robot, format!("ended before it said hello: it {}", describe(a.exit))));
+            }
+        }
+        out
     }
 
     /// `processes.json`, with every host and every process started and how it ended.
@@ -509,30 +571,44 @@ impl Swarm {
         {
             return Some(format!("the robots' launcher (pid {}) ended early: it {}", f.proc.pid(), describe(f.proc.exit)));
         }
-        for a in &mut self.agents {
-            if a.poll() {
-                return Some(format!("robot {} (pid {}) ended early: it {}", a.robot.unwrap_or(0), a.pid(), describe(a.exit)));
-            }
-        }
         None
     }
 
     /// Start each robot of `robots` as a process of its own with `launcher` (a program of the
     /// user's, which need not fork): the robots are this process's children, in `agents` by
-    /// id. Ok(false) if stopped.
-    pub fn start_each(&mut self, launcher: &Launcher, robots: impl IntoIterator<Item = u32>, stop: &AtomicBool) -> anyhow::Result<bool> {
-        let started = (|| {
-            for r in robots {
-                if stop.load(Ordering::Relaxed) {
-                    return Ok(false);
-                }
-                let p = launcher.start(r)?;
-                self.agents.push(p);
+    /// id. A robot whose program cannot be started is no failure of the run: it is in
+    /// `unstarted`, and returned with why. None if stopped.
+    pub fn start_each(
+        &mut self,
+        launcher: &Launcher,
+        robots: impl IntoIterator<Item = u32>,
+        stop: &AtomicBool,
+    ) -> Option<Vec<(u32, String)>> {
+        let mut failed = Vec::new();
+        for r in robots {
+            if stop.load(Ordering::Relaxed) {
+                self.agents.sort_by_key(|p| p.robot);
+                return None;
             }
-            Ok(true)
-        })();
+            match launcher.start(r) {
+                Ok(p) => self.agents.push(p),
+                Err(e) => {
+                    let why = format!("could not be started: {e:#}");
+                    self.unstarted.push(ProcessRecord {
+                        role: "agent".into(),
+                        host: 0,
+                        robot: Some(r),
+                        program: Some(launcher.line_of(r)),
+                        pid: 0,
+                        exit: None,
+                        note: None,
+                    });
+                    failed.push((r, why));
+                }
+            }
+        }
         self.agents.sort_by_key(|p| p.robot);
-        started
+        Some(failed)
     }
 
     /// Robot `robot`'s process (`agents` holds this machine's robots in id order, from the

@@ -44,6 +44,10 @@ struct Args {
     /// How long to wait for a robot's command in a tick, in ms.
     #[arg(long, default_value_t = 5_000)]
     deadline_ms: u64,
+    /// Command deadlines a robot may miss in a row, sending nothing, before it counts as
+    /// hung (the harness then ends it); 0: never.
+    #[arg(long, default_value_t = 20)]
+    hung_after: u32,
     /// A run across machines: the run's id, which every key of its traffic carries.
     #[arg(long, requires = "hosts")]
     run_id: Option<String>,
@@ -99,7 +103,11 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
     scenario::validate(&path, &scenario)?;
     let cells = scenario.cell_map()?.len() as u32;
     let ns = cellbus::ipc::RunNamespace { id: args.namespace.clone(), shm: args.shm.clone(), robots: scenario.robots, cells };
-    let deadlines = Deadlines { connect: Duration::from_millis(args.connect_ms), command: Duration::from_millis(args.deadline_ms) };
+    let deadlines = Deadlines {
+        connect: Duration::from_millis(args.connect_ms),
+        command: Duration::from_millis(args.deadline_ms),
+        hung_after: args.hung_after,
+    };
     // Faults: the harness carries them out and answers `go <index>` on stdin.
     let mut harness = Pipes { answers: read_lines(std::io::stdin()), last_said: Instant::now() };
     let ran = match &args.run_id {
@@ -171,6 +179,19 @@ impl<T> Host<T> for Pipes {
         }
     }
 
+    fn absent(&mut self) -> Vec<(RobotId, String)> {
+        let mut out = Vec::new();
+        while let Ok(line) = self.answers.try_recv() {
+            match Answer::decode(&line) {
+                Ok(Answer::Absent { robot, why }) => out.push((RobotId(robot), why)),
+                // No fault is awaited while the robots connect.
+                Ok(Answer::Go { .. }) => {}
+                Err(e) => tracing::warn!(error = %e, "the harness sent a line the world does not understand; ignored"),
+            }
+        }
+        out
+    }
+
     fn inject(&mut self, _: &mut T, i: &Injection) -> Option<Vec<RobotId>> {
         let robots = i.robots.iter().map(|r| r.0).collect();
         let kind = i.fault.kind.name().to_string();
@@ -180,7 +201,7 @@ impl<T> Host<T> for Pipes {
             match self.answers.recv_timeout(left) {
                 Ok(line) => match Answer::decode(&line) {
                     Ok(Answer::Go { index, hit }) if index == i.index => return Some(hit.into_iter().map(RobotId).collect()),
-                    Ok(Answer::Go { .. }) => {}
+                    Ok(Answer::Go { .. } | Answer::Absent { .. }) => {}
                     Err(e) => tracing::warn!(error = %e, "the harness sent a line the world does not understand; ignored"),
                 },
                 Err(_) => break,

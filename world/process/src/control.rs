@@ -46,6 +46,13 @@ pub enum Report {
     Connected { ms: u64 },
     /// Robot `robot`'s process was found dead in tick `tick`.
     Lost { robot: u32, tick: u64 },
+    /// Robot `robot` is not taken into the run (`why`: it said another protocol version, or
+    /// the harness found it absent); it drifts with u = 0 from the start, and its process,
+    /// if it runs, is the harness's to end.
+    Refused { robot: u32, why: String },
+    /// Robot `robot` missed `misses` command deadlines in a row: it hangs, and the harness
+    /// ends its process (the world then finds it gone, as any dead robot).
+    Hung { robot: u32, misses: u64 },
     /// Tick `tick` of `ticks` is done, at simulation time `t`, with that RMSE.
     Tick { tick: u64, ticks: u64, t: f64, rmse: f64 },
     /// Fault `index` of the schedule (its kind's name, `seconds` its duration where it has
@@ -62,6 +69,15 @@ pub enum Report {
 pub enum Answer {
     /// Fault `index` is carried out; it hit `hit` (those of its robots whose process ran).
     Go { index: usize, hit: Vec<u32> },
+    /// While the robots connect: robot `robot` will not (its program could not be started, or
+    /// its process ended before it said hello), `why`.
+    Absent { robot: u32, why: String },
+}
+
+/// `text` on one line, for a field that runs to the end of a control line.
+fn one_line(text: &str) -> String {
+    let line: String = text.chars().map(|c| if c.is_control() { ' ' } else { c }).collect();
+    if line.trim().is_empty() { "-".to_string() } else { line.trim().to_string() }
 }
 
 /// A line the other end cannot have meant.
@@ -90,6 +106,8 @@ impl Report {
             Report::Ready => "ready".to_string(),
             Report::Connected { ms } => format!("connected {ms}"),
             Report::Lost { robot, tick } => format!("lost {robot} {tick}"),
+            Report::Refused { robot, why } => format!("refused {robot} {}", one_line(why)),
+            Report::Hung { robot, misses } => format!("hung {robot} {misses}"),
             Report::Tick { tick, ticks, t, rmse } => format!("progress {tick} {ticks} {t} {rmse}"),
             Report::Fault { index, kind, tick, seconds, robots } => {
                 format!("fault {index} {kind} {tick} {seconds} {}", robots_text(robots))
@@ -123,6 +141,15 @@ impl Report {
                 arity(3)?;
                 Ok(Report::Lost { robot: u32::try_from(int(1)?).map_err(|_| bad("robot id out of range"))?, tick: int(2)? })
             }
+            Some("refused") if fields.len() >= 3 => {
+                let robot = u32::try_from(int(1)?).map_err(|_| bad("robot id out of range"))?;
+                let why = line.trim_start().splitn(3, char::is_whitespace).nth(2).unwrap_or("-").trim().to_string();
+                Ok(Report::Refused { robot, why })
+            }
+            Some("hung") => {
+                arity(3)?;
+                Ok(Report::Hung { robot: u32::try_from(int(1)?).map_err(|_| bad("robot id out of range"))?, misses: int(2)? })
+            }
             Some("progress") => {
                 arity(5)?;
                 Ok(Report::Tick { tick: int(1)?, ticks: int(2)?, t: num(3)?, rmse: num(4)? })
@@ -151,12 +178,18 @@ impl Answer {
     pub fn encode(&self) -> String {
         match self {
             Answer::Go { index, hit } => format!("go {index} {}", robots_text(hit)),
+            Answer::Absent { robot, why } => format!("absent {robot} {}", one_line(why)),
         }
     }
 
     /// The answer a line encodes.
     pub fn decode(line: &str) -> Result<Answer, ControlError> {
         let bad = |why| ControlError { line: line.to_string(), why };
+        if let ["absent", robot, ..] = line.split_whitespace().collect::<Vec<_>>()[..] {
+            let robot = robot.parse().map_err(|_| bad("the robot id is not a number"))?;
+            let why = line.trim_start().splitn(3, char::is_whitespace).nth(2).unwrap_or("-").trim().to_string();
+            return Ok(Answer::Absent { robot, why });
+        }
         match line.split_whitespace().collect::<Vec<_>>()[..] {
             ["go", index, hit] => Ok(Answer::Go {
                 index: index.parse().map_err(|_| bad("the fault index is not a number"))?,
@@ -185,6 +218,8 @@ mod tests {
             Report::Ready,
             Report::Connected { ms: 812 },
             Report::Lost { robot: 7, tick: 200 },
+            Report::Refused { robot: 3, why: "it speaks protocol version 2, the world 3".into() },
+            Report::Hung { robot: 9, misses: 20 },
             Report::Tick { tick: 10, ticks: 4500, t: 1.0000000000000002, rmse: 12.345678901234567 },
             Report::Fault { index: 2, kind: "restart".into(), tick: 300, seconds: 0.25, robots: vec![3, 9] },
             Report::Fault { index: 0, kind: "kill-world".into(), tick: 1, seconds: 0.0, robots: vec![] },
@@ -194,7 +229,11 @@ mod tests {
         for r in reports {
             assert_eq!(Report::decode(&r.encode()), Ok(r.clone()), "{}", r.encode());
         }
-        for a in [Answer::Go { index: 4, hit: vec![1, 2, 30] }, Answer::Go { index: 0, hit: vec![] }] {
+        for a in [
+            Answer::Go { index: 4, hit: vec![1, 2, 30] },
+            Answer::Go { index: 0, hit: vec![] },
+            Answer::Absent { robot: 12, why: "`python3 -m x` exited with code 1 before it said hello".into() },
+        ] {
             assert_eq!(Answer::decode(&a.encode()), Ok(a.clone()));
         }
     }

@@ -33,6 +33,9 @@ pub struct Deadlines {
     pub connect: Duration,
     /// For every robot's command (and readiness) in a tick.
     pub command: Duration,
+    /// Command deadlines a robot may miss in a row, sending nothing at all (not even a late
+    /// command), before it counts as hung and the host is told to end it; 0: never.
+    pub hung_after: u32,
 }
 
 /// What runs the world besides its transport: who hears its reports and carries out its
@@ -50,6 +53,11 @@ pub trait Host<T> {
     /// Whether the run ends after this tick (a fault that stands for a signal, in-process).
     fn ends_after_tick(&mut self) -> bool {
         false
+    }
+    /// While the robots connect: those that will not (their program did not start, or their
+    /// process ended before it said hello), each with why. Called at least every 100 ms.
+    fn absent(&mut self) -> Vec<(RobotId, String)> {
+        Vec::new()
     }
 }
 
@@ -76,10 +84,11 @@ pub enum SwarmError {
     Transport(#[source] TransportError),
     #[error("{missing} of {robots} robots never connected within {waited_ms} ms (first missing: {first:?})")]
     NotConnected { missing: usize, robots: usize, waited_ms: u64, first: Vec<u32> },
+    /// No robot was taken into the run (each said another protocol version, or none started).
     #[error(
-        "robot {robot} speaks protocol version {theirs}, this world speaks {ours}: the agent program is from another build; build both from the same source (cargo build --workspace --bins)"
+        "no robot of the {robots} was taken into the run; robot {robot}: {why} (an agent program of another build speaks another version: build both from the same source, cargo build --workspace --bins)"
     )]
-    Version { robot: u32, theirs: u32, ours: u32 },
+    NoneTaken { robots: usize, robot: u32, why: String },
     #[error("cannot write results")]
     Io(#[from] std::io::Error),
 }
@@ -150,11 +159,33 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         Some(ToWorld::Hello { version, .. }) => Some(*version),
         _ => None,
     };
-    let missing =
-        transport.collect(&mut waiting, n, started + run.deadlines.connect, stop, &mut || host.waiting(), &mut versions, hello)?;
-    let other = versions.iter().enumerate().find_map(|(r, v)| v.filter(|&v| v != PROTOCOL_VERSION).map(|v| (r as u32, v)));
-    if let Some((robot, theirs)) = other {
-        return Err(SwarmError::Version { robot, theirs, ours: PROTOCOL_VERSION });
+    // Robots not taken into the run, and why: they drift with u = 0 from the start.
+    let mut refused: Vec<Option<String>> = vec![None; n];
+    let connect_by = started + run.deadlines.connect;
+    let mut missing = n;
+    loop {
+        // In slices, so robots the host finds absent stop being awaited.
+        let slice = (Instant::now() + Duration::from_millis(100)).min(connect_by);
+        missing = transport.collect(&mut waiting, missing, slice, stop, &mut || host.waiting(), &mut versions, hello)?;
+        for (robot, why) in host.absent() {
+            if let Some(w) = waiting.get_mut(robot.index()).filter(|w| **w) {
+                *w = false;
+                missing -= 1;
+                refused[robot.index()] = Some(why);
+            }
+        }
+        if missing == 0 || Instant::now() >= connect_by {
+            break;
+        }
+    }
+    for (r, v) in versions.iter().enumerate() {
+        if let Some(theirs) = v.filter(|&v| v != PROTOCOL_VERSION) {
+            refused[r] = Some(format!("it speaks protocol version {theirs}, and this world speaks {PROTOCOL_VERSION}"));
+        }
+    }
+    if refused.iter().all(Option::is_some) && n > 0 {
+        let (robot, why) = refused.iter().enumerate().find_map(|(r, w)| w.as_ref().map(|w| (r as u32, w.clone()))).unwrap_or_default();
+        return Err(SwarmError::NoneTaken { robots: n, robot, why });
     }
     if missing > 0 {
         let first = waiting.iter().enumerate().filter(|(_, w)| **w).map(|(i, _)| i as u32).take(10).collect();
@@ -174,6 +205,27 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let mut lost_count = 0usize;
     // Ticks each robot sent no command for by the deadline.
     let mut misses = vec![0u64; n];
+    // Robots not taken into the run: never answered, never back.
+    let refused_now: Vec<bool> = refused.iter().map(Option::is_some).collect();
+    for (r, why) in refused.iter().enumerate() {
+        let Some(why) = why else { continue };
+        tracing::warn!(robot = r, "robot not taken into the run: {why}; its vehicle drifts with u = 0");
+        lost[r] = true;
+        lost_count += 1;
+        rec.lost(
+            Lost { robot: r as u32, tick: 0, t: world.time(), detected_ms: 0.0, rejoined_tick: None, reason: Some(why.clone()) },
+            None,
+        );
+        host.report(Report::Refused { robot: r as u32, why: why.clone() });
+    }
+    // Deadlines each robot missed in a row sending nothing at all, and the hung ones reported.
+    let heard: Vec<std::sync::atomic::AtomicBool> = (0..n).map(|_| std::sync::atomic::AtomicBool::new(false)).collect();
+    let mut streak = vec![0u32; n];
+    let mut hung: Vec<Option<u32>> = vec![None; n];
+    // Robots a stall fault holds, until when (a stall is not a hang), and those of a host a
+    // partition or delay holds, until which tick.
+    let mut stalled_until: Vec<Option<Instant>> = vec![None; n];
+    let mut spared_until_tick = vec![0u64; n];
     // Faults that end robots, as carried out: (index, when, robots).
     let mut injected: Vec<(usize, Instant, Vec<RobotId>)> = Vec::new();
     let mut status = Status::Completed;
@@ -219,6 +271,11 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                         if fault.kind.ends_robots() {
                             injected.push((i, at, hit.clone()));
                         }
+                        if fault.kind.spans() {
+                            // A cut or slowed host's robots are not hung while it lasts.
+                            let until = fault.until_tick(control_dt, scenario.t_end) + 1;
+                            hit.iter().for_each(|r| spared_until_tick[r.index()] = until);
+                        }
                         rec.fault(fault, tick, &hit, true);
                     }
                     None => {
@@ -233,6 +290,11 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                     if fault.kind.ends_robots() {
                         injected.push((i, Instant::now(), hit.clone()));
                     }
+                    if fault.kind == FaultKind::Stall {
+                        let until =
+                            Instant::now() + Duration::from_secs_f64(fault.duration_s.unwrap_or(0.0).max(0.0)) + run.deadlines.command;
+                        hit.iter().for_each(|r| stalled_until[r.index()] = Some(until));
+                    }
                     rec.fault(fault, tick, &hit, true);
                 }
                 None => rec.fault(fault, tick, &robots, false),
@@ -245,8 +307,19 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         let tick_t = world.time();
         // Robots found gone before the tick (a host-kill's) are not live either.
         let live = (n - lost_count).saturating_sub(transport.gone_pending());
-        let exchanged =
-            world_tick(&mut world, transport, &mut waiting, &mut commands, &mut stats, live, schedule, run.deadlines.command, stop, host);
+        let exchanged = world_tick(
+            &mut world,
+            transport,
+            &mut waiting,
+            &mut commands,
+            &mut stats,
+            live,
+            schedule,
+            run.deadlines.command,
+            stop,
+            host,
+            Said { refused: &refused_now, heard: &heard },
+        );
         let exchange = tick_started.elapsed();
         stats.tick_us.push(exchange.as_micros().min(u128::from(u32::MAX)) as u32);
         stats.hops.tick.record(exchange.as_nanos().min(u128::from(u64::MAX)) as u64);
@@ -273,7 +346,10 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                             .rev()
                             .find(|(_, _, robots)| robots.contains(&robot))
                             .map(|(f, at, _)| (*f, found.saturating_duration_since(*at).as_secs_f64() * 1000.0));
-                        rec.lost(Lost { robot: robot.0, tick, t: tick_t, detected_ms, rejoined_tick: None }, cause);
+                        let reason = hung[robot.index()]
+                            .take()
+                            .map(|m| format!("it hung: it sent nothing the world could take (no command, in time or late) for {m} command deadlines in a row, and its process was ended"));
+                        rec.lost(Lost { robot: robot.0, tick, t: tick_t, detected_ms, rejoined_tick: None, reason }, cause);
                         host.report(Report::Lost { robot: robot.0, tick });
                     }
                 }
@@ -281,7 +357,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 // answered with its sample at the next tick and is live again.
                 if lost_count > 0 {
                     for (i, l) in lost.iter_mut().enumerate() {
-                        if *l && transport.holds(RobotId(i as u32)) {
+                        if *l && !refused_now[i] && transport.holds(RobotId(i as u32)) {
                             *l = false;
                             lost_count -= 1;
                             rec.rejoined(RobotId(i as u32), tick);
@@ -295,6 +371,26 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                         }
                     }
                     rec.set_misses(&misses);
+                }
+                if run.deadlines.hung_after > 0 && (silent || streak.iter().any(|&s| s > 0)) {
+                    let now = Instant::now();
+                    for i in 0..n {
+                        let said = commands[i].is_some() || heard[i].swap(false, Ordering::Relaxed);
+                        if said || lost[i] || stalled_until[i].is_some_and(|t| now < t) || tick < spared_until_tick[i] {
+                            streak[i] = 0;
+                            continue;
+                        }
+                        streak[i] += 1;
+                        if streak[i] == run.deadlines.hung_after && hung[i].is_none() {
+                            tracing::warn!(
+                                robot = i,
+                                misses = streak[i],
+                                "robot hung: it sent nothing the world could take for that many command deadlines in a row"
+                            );
+                            hung[i] = Some(streak[i]);
+                            host.report(Report::Hung { robot: i as u32, misses: u64::from(streak[i]) });
+                        }
+                    }
                 }
                 transport.end_tick();
                 let integrating = Instant::now();
@@ -437,6 +533,14 @@ pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carr
 
 /// One control tick's exchange with the robots: fills each robot's command and its mode
 /// (zero and `None` for a robot that missed the deadline).
+/// What the robots said besides their commands, as a tick notes it: who is not taken into
+/// the run (never answered), and who sent something this tick that was no command in time
+/// (a late command, which shows its process alive).
+struct Said<'a> {
+    refused: &'a [bool],
+    heard: &'a [std::sync::atomic::AtomicBool],
+}
+
 #[allow(clippy::too_many_arguments)]
 fn world_tick<T: WorldTransport, H: Host<T>>(
     world: &mut World,
@@ -449,6 +553,7 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
     deadline: Duration,
     stop: &AtomicBool,
     host: &mut H,
+    said: Said<'_>,
 ) -> Result<(Phases, Option<Vec<world::Quarantine>>), TransportError> {
     if stop.load(Ordering::Relaxed) {
         return Err(TransportError::Stopped);
@@ -466,6 +571,9 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
             // Late (a robot that fell behind, or a spoiled command): a miss, and the robot is
             // brought back into step at the next tick.
             tracing::debug!(robot = robot.0, tick, their_tick = c.tick, "late command; ignored");
+            if let Some(h) = said.heard.get(robot.index()) {
+                h.store(true, Ordering::Relaxed);
+            }
             None
         }
         Some(ToWorld::Command(c)) if c.robot == robot && c.tick == tick => Some(c.order()),
@@ -483,7 +591,10 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
         // the robots.
         let n = commands.len();
         let (exchanged, quarantined) = world.period(link.lane_len(n), |lanes| {
-            let sample = |lane: &world::PeriodLane<'_>, robot, _: Option<&ToWorld>| {
+            let sample = |lane: &world::PeriodLane<'_>, robot: RobotId, _: Option<&ToWorld>| {
+                if said.refused.get(robot.index()).copied().unwrap_or(false) {
+                    return None;
+                }
                 Some(match lane.sample(robot) {
                     Some(s) => ToRobot::Sample(s),
                     None => ToRobot::Idle { tick },
@@ -512,7 +623,10 @@ fn world_tick<T: WorldTransport, H: Host<T>>(
         missing
     } else {
         let sampled: &World = world;
-        let sample = |robot, _: Option<&ToWorld>| {
+        let sample = |robot: RobotId, _: Option<&ToWorld>| {
+            if said.refused.get(robot.index()).copied().unwrap_or(false) {
+                return None;
+            }
             Some(match sampled.sample(robot) {
                 Some(s) => ToRobot::Sample(s),
                 None => ToRobot::Idle { tick },

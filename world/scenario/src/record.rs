@@ -124,6 +124,11 @@ pub struct Lost {
     /// from the next tick on. Null if it never came back.
     #[serde(default)]
     pub rejoined_tick: Option<u64>,
+    /// Why the world gave up on it, where that was not its process's death: it was not taken
+    /// into the run (another protocol version; its program did not start or ended before
+    /// it said hello) or it hung. Absent for a process found dead.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// One fault of the schedule, as it happened.
@@ -324,7 +329,9 @@ impl<'s> Recorder<'s> {
     /// Note a robot found dead; it is in the summary from now on. `since_fault_ms` is the
     /// fault that ended it, if one did, and the wall ms from that fault to the finding.
     pub fn lost(&mut self, lost: Lost, since_fault_ms: Option<(usize, f64)>) {
-        if since_fault_ms.is_some() {
+        if let Some(reason) = &lost.reason {
+            tracing::debug!(robot = lost.robot, tick = lost.tick, reason, "robot lost");
+        } else if since_fault_ms.is_some() {
             tracing::info!(robot = lost.robot, tick = lost.tick, "robot ended by a fault: its vehicle drifts with u = 0 from now on");
         } else {
             tracing::warn!(

@@ -7,6 +7,7 @@ side's settings, so a Python robot and a Rust one share a cell as two Rust robot
 
 import ctypes
 import logging
+import math
 import time
 
 import iceoryx2 as iox2
@@ -28,15 +29,35 @@ def _is(e, variant):
 
 
 class CellBus:
-    """How to reach a cell's bus, sized for a swarm of `robots` (a cell may hold them all)."""
+    """How to reach a cell's bus, sized for a swarm of `robots` (a cell may hold them all),
+    for robot `robot`, whose node is `node` in the run's configuration `cfg`."""
 
-    def __init__(self, node, robots):
+    def __init__(self, node, cfg, robots, robot):
         self.node = node
+        self.cfg = cfg
         self.robots = max(robots, 1)
+        self.robot = robot
+        # Which robot each node is (its name, `robot-K`), by node id: learnt as bids come.
+        self.node_robot = {}
 
     def join(self, cell):
         """Join `cell`'s bus as a member: subscriber of sets and listener of set-ready."""
         return Membership(self, cell)
+
+    def robot_of(self, node_id):
+        """The robot whose node has id `node_id` (its name `robot-K`), or None."""
+        key = node_id.value
+        if key not in self.node_robot:
+            for state in iox2.Node.list(iox2.ServiceType.Ipc, self.cfg):
+                view = getattr(state, "_0", None)
+                details = getattr(view, "details", None) if view is not None else None
+                if details is None:
+                    continue
+                name = details.name.as_str() if hasattr(details.name, "as_str") else str(details.name)
+                robot = int(name[6:]) if name.startswith("robot-") and name[6:].isdigit() else None
+                self.node_robot[view.id.value] = robot
+            self.node_robot.setdefault(key, None)
+        return self.node_robot[key]
 
     def claim(self, member):
         """Take the member's cell's auctioneer role unless another member holds it; either way
@@ -53,6 +74,7 @@ class Membership:
         sb = lambda name: bus.node.service_builder(iox2.ServiceName.new(name))  # noqa: E731
         self.cell = cell
         self.robots = n
+        self.bus = bus
         self.bids = (
             sb(bids)
             .publish_subscribe(WireBid)
@@ -123,7 +145,8 @@ class Membership:
 
     def bids_publisher(self):
         if self.bids_out is None:
-            self.bids_out = self.bids.publisher_builder().max_loaned_samples(1).create()
+            name = iox2.PortName.new(f"robot-{self.bus.robot}")
+            self.bids_out = self.bids.publisher_builder().name(name).max_loaned_samples(1).create()
         return self.bids_out
 
     def publish(self, bid):
@@ -148,6 +171,19 @@ class Membership:
         sample.assume_init().send()
         self.role[1].notify()
 
+    def _wrong(self, b, sender):
+        """Why a bid of this round may not count (None: it may): checked where it arrives, so
+        a lying robot cannot poison its cell."""
+        if b.robot >= self.robots:
+            return f"robot ids run 0..{self.robots}"
+        if sender != b.robot:
+            return "it came under another robot's id"
+        if b.cell != self.cell:
+            return f"it is for cell {b.cell}, not this one"
+        if not math.isfinite(b.distance):
+            return f"its distance {b.distance} is not finite"
+        return None
+
     def round_set(self, rnd, deadline):
         """Round `rnd`'s bid set of this cell, sorted by robot id: (got, bids). The auctioneer
         gathers and publishes it; a member waits for it until `deadline` (time.monotonic())."""
@@ -159,9 +195,15 @@ class Membership:
                 if s is None:
                     break
                 b = WireBid.from_buffer_copy(s.payload().contents)
+                sender = self.bus.robot_of(s.header.node_id)
                 s.delete()
-                # A robot id beyond the swarm (only a rogue sends one) would not fit the set.
-                if b.round == rnd and b.cell == self.cell and b.robot < self.robots and b.robot not in got:
+                if b.round != rnd:
+                    continue  # stale (a delayed bid of a past round): no harm
+                why = self._wrong(b, sender)
+                if why is not None:
+                    log.warning("cell %d, round %d: dropped a bid for robot %d from %s: %s", self.cell, rnd, b.robot, "robot %s" % sender if sender is not None else "a node that is no robot's", why)
+                    continue
+                if b.robot not in got:
                     got[b.robot] = b
             out = [got[r] for r in sorted(got)]
             self._send_set(out)

@@ -24,7 +24,7 @@ def run_robot(spec, robot_id, world, stopping):
     controller = auction.make_controller(robot_id, spec, m)
     side = RobotSide(robot_id, controller, m, barrier(spec), faults.MessageFaults(spec.get("message_faults")))
     link = RobotLink(spec, robot_id)
-    bus = CellBus(link.node, spec["robots"])
+    bus = CellBus(link.node, link.cfg, spec["robots"], robot_id)
     patience = max(spec.get("patience_ms", 500), 1) / 1000.0
     set_wait = spec.get("set_wait_ms", 2500) / 1000.0
     profile = Profile() if spec.get("profile") else None
