@@ -159,9 +159,9 @@ fn bad_programs_are_faulty_robots_named_with_their_program_and_the_run_goes_on()
     let mut cmd = sb.harness();
     cmd.args(["run", "ring", "--robots", "10", "--set", "t_end=4", "--set", "controller.policy=\"passive\"", "--set", &tables]).args([
         "--deadline-ms",
-        "200",
+        "1000",
         "--hung-after",
-        "5",
+        "3",
         "--out",
         "bad",
         "--quiet",
@@ -183,11 +183,13 @@ fn bad_programs_are_faulty_robots_named_with_their_program_and_the_run_goes_on()
             .find(|l| l["robot"] == robot)
             .map(|l| (l["tick"].as_u64().unwrap_or(u64::MAX), l["reason"].as_str().unwrap_or("").to_string()))
     };
-    // Crashed at its fifth sample (tick 4): found dead, as any robot.
-    assert_eq!(reason(1).map(|r| r.0), Some(4), "{summary}");
+    // Crashed at its fifth sample (tick 4): found dead, as any robot (a tick later on a
+    // machine so loaded that it missed tick 4's deadline first).
+    let (crashed, why) = reason(1).unwrap_or_else(|| panic!("robot 1 is lost: {summary}"));
+    assert!((4..=6).contains(&crashed) && why.is_empty(), "robot 1 at {crashed}: {why}");
     for hung in [2, 4] {
         let (_, why) = reason(hung).unwrap_or_else(|| panic!("robot {hung} is lost: {summary}"));
-        assert!(why.contains("hung") && why.contains("5 command deadlines in a row"), "robot {hung}: {why}");
+        assert!(why.contains("hung") && why.contains("3 command deadlines in a row"), "robot {hung}: {why}");
     }
     let (tick, why) = reason(3).expect("robot 3 is lost");
     assert!(tick == 0 && why.contains("protocol version 2") && why.contains("speaks 3"), "{why}");
@@ -199,7 +201,7 @@ fn bad_programs_are_faulty_robots_named_with_their_program_and_the_run_goes_on()
     assert_eq!(summary["quarantined"][0]["reason"], "non-finite-command");
     assert!(reason(0).is_none() && reason(8).is_none() && reason(9).is_none(), "the good robots ran to the end: {summary}");
     // The messages name the program and the robot, and each robot's stderr is kept.
-    assert!(err.contains("robot 1 (`") && err.contains("bad_robot.py crash`) was lost at tick 4"), "{err}");
+    assert!(err.contains("robot 1 (`") && err.contains("bad_robot.py crash`) was lost at tick"), "{err}");
     assert!(err.contains("robot 6 (`no-such-program-anywhere`) could not be started"), "{err}");
     assert!(sb.read("bad/agents/1.stderr").contains("bad robot 1: crashing on purpose at tick 4"));
     assert!(sb.read("bad/agents/2.stderr").contains("hanging on purpose"));

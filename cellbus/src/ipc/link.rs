@@ -750,12 +750,16 @@ impl RobotLink {
             let waited = self.clock.wait_generation(self.seen, patience.min(check));
             let generation = self.clock.now();
             let value = self.down.get();
+            // A signal first, also when the answer is there: a signal sent before the world
+            // answered (the harness's `exit` and `kill` faults) then ends the robot before
+            // that tick however the robot was scheduled, so the tick it is lost in is the same
+            // on every run.
+            if stop.load(Ordering::Relaxed) {
+                return Err(LinkError::Stopped);
+            }
             if value.answers == self.seq {
                 self.seen = generation;
                 return Ok(value.message);
-            }
-            if stop.load(Ordering::Relaxed) {
-                return Err(LinkError::Stopped);
             }
             match waited {
                 // Woken for answers that were not for this robot (it was late): wait for the next.

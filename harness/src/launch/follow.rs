@@ -249,6 +249,16 @@ impl Follow {
                         swarm.note(robot, &format!("was not taken into the run: {why}"));
                     }
                 }
+                Some(Report::Hung { robot, misses }) if swarm.host_of(robot) != 0 => {
+                    // An extra host's robot that goes silent is what a slow or cut link shows
+                    // (and a host that is gone is found as such): it is not ended for it.
+                    tracing::warn!(
+                        robot,
+                        misses,
+                        host = swarm.host_of(robot),
+                        "robot of an extra host silent for that many deadlines in a row; left running"
+                    );
+                }
                 Some(Report::Hung { robot, misses }) => {
                     end_robot(swarm, robot, self.progress.tick);
                     swarm.note(robot, &format!("hung: it sent nothing the world could take (no command, in time or late) for {misses} command deadlines in a row, and was ended (SIGKILL)"));

@@ -247,6 +247,7 @@ impl Share {
             program: None,
             pid: std::process::id(),
             exit: None,
+            note: None,
         });
         let report = HostReport { namespace: self.ns.id.clone(), processes };
         match serde_json::to_vec(&report) {

@@ -378,6 +378,10 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                         let said = commands[i].is_some() || heard[i].swap(false, Ordering::Relaxed);
                         if said || lost[i] || stalled_until[i].is_some_and(|t| now < t) || tick < spared_until_tick[i] {
                             streak[i] = 0;
+                            if said && !lost[i] {
+                                // Back: a robot reported hung but not ended (an extra host's) is not hung now.
+                                hung[i] = None;
+                            }
                             continue;
                         }
                         streak[i] += 1;

@@ -128,11 +128,12 @@ class RobotLink:
             waited = self.clock.wait_generation(self.seen, min(patience, check))
             generation = self.clock.now()
             value = self._read()
+            # A signal first, also when the answer is there, as the Rust robot does.
+            if stopping():
+                return None
             if value.answers == self.seq:
                 self.seen = generation
                 return value.message
-            if stopping():
-                return None
             if waited == tick_clock.CHANGED:
                 self.seen = generation
             elif waited == tick_clock.TIMED_OUT:
