@@ -218,4 +218,6 @@ fn bad_programs_are_faulty_robots_named_with_their_program_and_the_run_goes_on()
         let n = note(robot).unwrap_or_else(|| panic!("robot {robot} has a note: {processes}"));
         assert!(n.contains(&format!("robot {robot} (`")) && n.contains("stderr"), "{n}");
     }
+    assert!(note(6).is_some_and(|n| n.contains("it wrote no stderr")), "a program that never ran has no stderr file");
+    assert!(!sb.path().join("bad/agents/6.stderr").exists());
 }

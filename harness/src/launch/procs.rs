@@ -130,7 +130,18 @@ impl Launcher {
                 .with_context(|| format!("cannot open `{}` for robot {robot}'s stderr", path.display()))?;
             cmd.stderr(file);
         }
-        let child = spawn::spawn(&mut cmd).with_context(|| format!("cannot start robot {robot} (`{line}`)"))?;
+        let child = match spawn::spawn(&mut cmd) {
+            Ok(child) => child,
+            Err(e) => {
+                // Nothing was written to it: no stderr file for a robot that never ran.
+                if let Some(path) = self.stderr_of(robot)
+                    && std::fs::metadata(&path).is_ok_and(|m| m.len() == 0)
+                {
+                    let _ = std::fs::remove_file(&path);
+                }
+                return Err(anyhow::Error::new(e).context(format!("cannot start robot {robot} (`{line}`)")));
+            }
+        };
         let mut p = Proc::new("agent", Some(robot), child);
         p.program = Some(line);
         Ok(p)
@@ -513,8 +524,11 @@ impl Swarm {
             Some(l) => (l.line_of(robot), l.stderr_of(robot)),
             None => (String::from("agent"), None),
         };
-        let stderr =
-            stderr.map_or_else(|| "its stderr went to the harness's".to_string(), |p| format!("its stderr is in `{}`", p.display()));
+        let stderr = match stderr {
+            None => "its stderr went to the harness's".to_string(),
+            Some(p) if p.exists() => format!("its stderr is in `{}`", p.display()),
+            Some(_) => "it wrote no stderr".to_string(),
+        };
         let note = format!("robot {robot} (`{line}`) {what}; {stderr}");
         tracing::warn!("{note}");
         self.notes.insert(robot, note.clone());
