@@ -398,9 +398,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         false => Ok(true),
     }
     .map(|released| {
-        let launcher = swarm.launcher.take().expect("set above");
-        let failed = if released { swarm.start_each(&launcher, each, stop) } else { None };
-        swarm.launcher = Some(launcher);
+        let failed = if released { swarm.start_each(each, stop) } else { None };
         match failed {
             Some(failed) => {
                 for (robot, why) in failed {

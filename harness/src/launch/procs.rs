@@ -10,7 +10,6 @@
 //! carry out faults (`inject` does, through these processes' pids).
 
 use std::io::{BufRead, BufReader, Write};
-use std::ops::Range;
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -87,7 +86,7 @@ impl Launcher {
     /// becomes a child subreaper first, so they become its children then.
     pub fn fork(&self, robots: Vec<u32>) -> anyhow::Result<Forking> {
         spawn::become_subreaper().context("cannot make the harness a child subreaper (needed to adopt the forked robots)")?;
-        let ranges: Vec<String> = spans(&robots).iter().map(|r| format!("{}..{}", r.start, r.end)).collect();
+        let ranges: Vec<String> = scenario::agents::spans(&robots).iter().map(|[a, b]| format!("{a}..{b}")).collect();
         let mut cmd = Command::new(&self.bin);
         cmd.arg("--spec")
             .arg(&self.programs[0].spec)
@@ -146,18 +145,6 @@ impl Launcher {
         p.program = Some(line);
         Ok(p)
     }
-}
-
-/// Ascending ids as ranges of consecutive ones.
-fn spans(ids: &[u32]) -> Vec<Range<u32>> {
-    let mut out: Vec<Range<u32>> = Vec::new();
-    for &id in ids {
-        match out.last_mut() {
-            Some(last) if last.end == id => last.end = id + 1,
-            _ => out.push(id..id + 1),
-        }
-    }
-    out
 }
 
 /// The robots' launcher while its robots wait to be released: the process, its stdin (where
@@ -588,11 +575,18 @@ impl Swarm {
         None
     }
 
-    /// Start each robot of `robots` as a process of its own with `launcher` (a program of the
-    /// user's, which need not fork): the robots are this process's children, in `agents` by
-    /// id. A robot whose program cannot be started is no failure of the run: it is in
-    /// `unstarted`, and returned with why. None if stopped.
-    pub fn start_each(
+    /// Start each robot of `robots` as a process of its own with the swarm's launcher (a
+    /// program of the user's, which need not fork): the robots are this process's children,
+    /// in `agents` by id. A robot whose program cannot be started is no failure of the run:
+    /// it is in `unstarted`, and returned with why. None if stopped (or there is no launcher).
+    pub fn start_each(&mut self, robots: impl IntoIterator<Item = u32>, stop: &AtomicBool) -> Option<Vec<(u32, String)>> {
+        let launcher = self.launcher.take()?;
+        let failed = self.start_each_with(&launcher, robots, stop);
+        self.launcher = Some(launcher);
+        failed
+    }
+
+    fn start_each_with(
         &mut self,
         launcher: &Launcher,
         robots: impl IntoIterator<Item = u32>,

@@ -221,6 +221,9 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     // Deadlines each robot missed in a row sending nothing at all, and the hung ones reported.
     let heard: Vec<std::sync::atomic::AtomicBool> = (0..n).map(|_| std::sync::atomic::AtomicBool::new(false)).collect();
     let mut streak = vec![0u32; n];
+    // How many robots have a streak going: the pass below runs only while one has, or when a
+    // robot was silent this tick.
+    let mut streaking = 0usize;
     let mut hung: Vec<Option<u32>> = vec![None; n];
     // Robots a stall fault holds, until when (a stall is not a hang), and those of a host a
     // partition or delay holds, until which tick.
@@ -372,17 +375,23 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                     }
                     rec.set_misses(&misses);
                 }
-                if run.deadlines.hung_after > 0 && (silent || streak.iter().any(|&s| s > 0)) {
+                if run.deadlines.hung_after > 0 && (silent || streaking > 0) {
                     let now = Instant::now();
                     for i in 0..n {
                         let said = commands[i].is_some() || heard[i].swap(false, Ordering::Relaxed);
                         if said || lost[i] || stalled_until[i].is_some_and(|t| now < t) || tick < spared_until_tick[i] {
+                            if streak[i] > 0 {
+                                streaking -= 1;
+                            }
                             streak[i] = 0;
                             if said && !lost[i] {
                                 // Back: a robot reported hung but not ended (an extra host's) is not hung now.
                                 hung[i] = None;
                             }
                             continue;
+                        }
+                        if streak[i] == 0 {
+                            streaking += 1;
                         }
                         streak[i] += 1;
                         if streak[i] == run.deadlines.hung_after && hung[i].is_none() {

@@ -404,7 +404,8 @@ impl Scenario {
 
     /// Every policy some robot may run: `[controller]`'s and each table's.
     pub fn policies(&self) -> impl Iterator<Item = agent::Policy> + '_ {
-        std::iter::once(self.controller.policy.clone()).chain(self.agents.iter().map(|t| t.controller(&self.controller).policy))
+        let base = &self.controller.policy;
+        std::iter::once(base.clone()).chain(self.agents.iter().map(move |t| t.policy.clone().unwrap_or_else(|| base.clone())))
     }
 
     /// The run's auction schedule: `[controller]`'s T_a and T_c if any robot's policy holds
