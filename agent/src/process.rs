@@ -29,6 +29,8 @@ pub enum AgentError {
     Link { robot: u32, source: cellbus::ipc::LinkError },
     #[error("robot {robot}")]
     Run { robot: u32, source: RobotError },
+    #[error("robot {robot}: cannot create its recording `{}`", path.display())]
+    Record { robot: u32, path: std::path::PathBuf, source: std::io::Error },
 }
 
 /// What every robot of a run knows before it starts, read and checked once: the spec, the
@@ -70,6 +72,14 @@ impl Prepared {
         let schedule = spec.barrier().map_err(|e| AgentError::Controller { robot: r, source: e.into() })?;
         let cells = map.len() as u32;
         let mut side = RobotSide::new(robot, controller, Arc::clone(&map), schedule, Arc::new(spec.message_faults.clone()));
+        let mut tap = match &spec.record {
+            Some(dir) => {
+                side = side.tracing();
+                let path = dir.join(format!("robot-{r}-{}.rec", std::process::id()));
+                Some(robot::Tap::create(&path).map_err(|source| AgentError::Record { robot: r, path, source })?)
+            }
+            None => None,
+        };
         let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells };
         let mut link = RobotLink::open(&ns, robot).map_err(|source| AgentError::Link { robot: r, source })?;
         let bus = CellBus::new(spec.robots);
@@ -78,7 +88,7 @@ impl Prepared {
         // makes the check one system call (robots make it every 100 ms of waiting).
         let world = world_pid.map(ProcessWatch::new);
         let alive = || world.as_ref().is_none_or(ProcessWatch::running);
-        let end = robot::run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &alive, profile.as_mut())
+        let end = robot::run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &alive, profile.as_mut(), tap.as_mut())
             .map_err(|source| AgentError::Run { robot: r, source })?;
         if end == End::Stopped
             && let Some(p) = profile

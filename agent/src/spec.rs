@@ -44,6 +44,10 @@ pub struct AgentSpec {
     /// default: the histograms cost about half a MiB per robot.
     #[serde(default)]
     pub profile: bool,
+    /// Record what each robot takes and sends (`harness run --record`): each robot process
+    /// writes its trace to `<record>/robot-<id>-<pid>.rec`. None: no recording.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub record: Option<std::path::PathBuf>,
     /// The run's namespace id and the tmpfs directory its root is in.
     pub namespace: String,
     pub shm: std::path::PathBuf,

@@ -11,4 +11,4 @@ pub use ::protocol::tick as protocol;
 pub use ::protocol::{
     Bid, CellId, Command, Decide, Decision, Mode, Order, PROTOCOL_VERSION, RobotId, RobotSide, Sample, Schedule, ScheduleError,
 };
-pub use ::protocol::{fault, ids, latency, local, msg, procstat, relay, schedule, testing};
+pub use ::protocol::{fault, ids, latency, local, msg, procstat, relay, schedule, testing, trace};

@@ -44,6 +44,13 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
+    /// The run's recording cannot be written.
+    #[error("cannot write the run's recording `{}`", path.display())]
+    Record {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     /// The scenario has a fault of a run across machines.
     #[error(
         "fault {index} (`{kind}`) hits a host of a run across machines, and an in-process run has no hosts: run it with `--host ENDPOINT=COUNT` (a build with the cargo feature `multi-host`), or remove the fault"
@@ -147,6 +154,20 @@ pub fn run_in_process(
     sink: &mut dyn Sink,
     stop: &AtomicBool,
 ) -> Result<Summary, RunError> {
+    run_in_process_recording(scenario, source, threads, sink, stop, None)
+}
+
+/// `run_in_process`, and with `record` (an existing, empty directory) the run's recording
+/// there: the world's `world.rec` and every robot's trace in `robots.rec`
+/// (`cellbus::trace`), for `record::write_mcap`.
+pub fn run_in_process_recording(
+    scenario: &Scenario,
+    source: &str,
+    threads: usize,
+    sink: &mut dyn Sink,
+    stop: &AtomicBool,
+    record: Option<&std::path::Path>,
+) -> Result<Summary, RunError> {
     refuse_host_faults(scenario)?;
     refuse_external(scenario)?;
     refuse_unknown_policy(scenario)?;
@@ -161,10 +182,17 @@ pub fn run_in_process(
     let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults), of };
     let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
     let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_gang(gang);
+    if let Some(dir) = record {
+        let path = dir.join("robots.rec");
+        let file = std::fs::File::create_new(&path).map_err(|source| RunError::Record { path: path.clone(), source })?;
+        swarm = swarm
+            .recording(Box::new(std::io::BufWriter::with_capacity(1 << 20, file)))
+            .map_err(|source| RunError::Record { path, source })?;
+    }
     let mut host = InProcess { robots, signalled: false };
     // No deadline binds: every robot answers the moment it is asked.
     let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO, hung_after: 0 };
-    let run = Run { scenario, source, deadlines, profile_dir: None };
+    let run = Run { scenario, source, deadlines, profile_dir: None, record_dir: record };
     let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
     Ok(summary)
 }

@@ -23,6 +23,7 @@ pub mod inproc;
 pub mod launch;
 pub mod plot;
 pub mod profile;
+pub mod record;
 pub mod reproduce;
 pub mod soak;
 pub mod spawn;

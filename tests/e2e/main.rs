@@ -13,6 +13,7 @@ mod plot;
 mod policy;
 mod profile;
 mod python;
+mod record;
 mod reproduce;
 mod swarm;
 mod sweep;

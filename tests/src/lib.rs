@@ -287,7 +287,8 @@ pub fn result_files_any_program(dir: &Path) -> Vec<(String, String)> {
 
 /// The Python agent (`agent/gyreswarm-agent`) installed in a virtual environment of the
 /// tests' own (`target/<profile>/python-agent/venv`), made at the first call of a test
-/// process and brought up to date with this checkout's sources at the first call of each;
+/// process and brought up to date with this checkout's sources at the first call of each,
+/// with the `mcap` package (an MCAP reader independent of the Rust crate that writes them);
 /// the environment's `python`. Needs `python3` (3.9 or newer, with `venv`) and PyPI, where
 /// `iceoryx2` 0.10.0 comes from; without them it fails saying so (never skips).
 pub fn python_agent() -> PathBuf {
@@ -324,5 +325,6 @@ fn make_python_agent() -> Result<PathBuf, String> {
     };
     run("installing iceoryx2 0.10.0 from PyPI into the Python agent's environment", &mut pip(&["iceoryx2==0.10.0"]))?;
     run("installing the Python agent (agent/gyreswarm-agent) from this checkout", pip(&["--no-deps", "--force-reinstall"]).arg(&package))?;
+    run("installing mcap 1.6.0 from PyPI (the tests' own reader of `run.mcap`)", &mut pip(&["mcap==1.6.0"]))?;
     Ok(python)
 }

@@ -18,6 +18,7 @@ pub mod schedule;
 #[doc(hidden)]
 pub mod testing;
 pub mod tick;
+pub mod trace;
 
 pub use cellmap::CellId;
 pub use ids::RobotId;

@@ -78,6 +78,43 @@ pub struct LocalSwarm<'s, C> {
     gone: Vec<Gone>,
     /// Checked every 1024 robots, so even a huge tick ends promptly on a signal.
     stop: &'s AtomicBool,
+    /// Where the sides' traces go, when recording (`recording`).
+    tap: Option<LocalTap<'s>>,
+}
+
+/// The in-process recording: every side's trace, written at the end of each tick.
+struct LocalTap<'s> {
+    out: Box<dyn std::io::Write + Send + 's>,
+    buf: Vec<u8>,
+    /// The first write that failed: the recording stops there, the run goes on.
+    failed: Option<std::io::Error>,
+}
+
+impl std::fmt::Debug for LocalTap<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LocalTap").field("buffered", &self.buf.len()).field("failed", &self.failed).finish_non_exhaustive()
+    }
+}
+
+impl LocalTap<'_> {
+    /// Write what `side` noted, stamped now (in one process, the end of the tick it was done
+    /// in).
+    fn take<C: Decide>(&mut self, side: &mut RobotSide<C>, now: u64) {
+        let robot = side.robot();
+        for t in side.drain_trace() {
+            crate::trace::encode(robot, now, 0, &t, &mut self.buf);
+        }
+    }
+
+    fn flush(&mut self) {
+        if self.failed.is_none()
+            && let Err(e) = self.out.write_all(&self.buf).and_then(|()| self.out.flush())
+        {
+            tracing::warn!(error = %e, "cannot write the run's recording; it records no more");
+            self.failed = Some(e);
+        }
+        self.buf.clear();
+    }
 }
 
 impl<'s, C: Decide> LocalSwarm<'s, C> {
@@ -95,7 +132,24 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
             ended: vec![None; n],
             gone: Vec::new(),
             stop,
+            tap: None,
         }
+    }
+
+    /// Record every robot's trace (`protocol::trace`) to `out`, which gets the file's magic
+    /// now and each tick's entries at its end, robot by robot.
+    pub fn recording(mut self, mut out: Box<dyn std::io::Write + Send + 's>) -> std::io::Result<Self> {
+        out.write_all(&crate::trace::MAGIC)?;
+        for side in &mut self.sides {
+            *side = side.take().map(RobotSide::tracing);
+        }
+        self.tap = Some(LocalTap { out, buf: Vec::new(), failed: None });
+        Ok(self)
+    }
+
+    /// The recording's write that failed, if one did.
+    pub fn record_failed(&self) -> Option<&std::io::Error> {
+        self.tap.as_ref().and_then(|t| t.failed.as_ref())
     }
 
     /// Whether robot `robot` still runs (its side was not ended).
@@ -106,8 +160,11 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
     /// End robot `robot` now, as a killed process: it answers no more.
     pub fn end(&mut self, robot: RobotId) {
         if let Some(side) = self.sides.get_mut(robot.index())
-            && side.take().is_some()
+            && let Some(mut side) = side.take()
         {
+            if let Some(tap) = self.tap.as_mut() {
+                tap.take(&mut side, crate::trace::now_ns());
+            }
             self.ended[robot.index()] = Some(Instant::now());
         }
     }
@@ -117,7 +174,7 @@ impl<'s, C: Decide> LocalSwarm<'s, C> {
     pub fn replace(&mut self, side: RobotSide<C>) {
         let i = side.robot().index();
         self.ended[i] = None;
-        self.sides[i] = Some(side);
+        self.sides[i] = Some(if self.tap.is_some() { side.tracing() } else { side });
     }
 
     /// Answer and step the robots on `gang`'s threads (None: on the caller's). The same bits
@@ -619,6 +676,13 @@ impl<C: Decide + Send> WorldTransport for LocalSwarm<'_, C> {
 
     fn end_tick(&mut self) {
         self.bus.advance();
+        if let Some(tap) = self.tap.as_mut() {
+            let now = crate::trace::now_ns();
+            for side in self.sides.iter_mut().flatten() {
+                tap.take(side, now);
+            }
+            tap.flush();
+        }
     }
 }
 

@@ -28,6 +28,7 @@ use crate::fault::{BidFate, CommandFate, Held, MessageFaults};
 use crate::ids::RobotId;
 use crate::msg::{Bid, Command, Sample};
 use crate::schedule::Schedule;
+use crate::trace::{BidOut, CommandOut, Trace};
 
 /// The protocol's version. A robot says it in its `Hello`; a world refuses another.
 pub const PROTOCOL_VERSION: u32 = 3;
@@ -152,8 +153,8 @@ fn tick_of(m: &ToRobot) -> u64 {
 enum Phase {
     /// Waiting for the world's next message.
     Waiting,
-    /// Has its sample; waits for the bid set it asked for.
-    Set { sample: Sample },
+    /// Has its sample; waits for the bid set of (cell, round) it asked for.
+    Set { sample: Sample, asked: (CellId, u64) },
     /// Ready at an auction tick; waits for `Go`.
     Go { sample: Sample },
     /// Quarantined, ready at an auction tick; waits for `Go`.
@@ -179,6 +180,8 @@ pub struct RobotSide<C> {
     held: Held,
     last_bid: Option<Bid>,
     actions: Vec<Action>,
+    /// What it took and sent since the transport last drained it, when recording.
+    trace: Option<Vec<Trace>>,
 }
 
 impl<C: Decide> RobotSide<C> {
@@ -195,6 +198,25 @@ impl<C: Decide> RobotSide<C> {
             held: Held::default(),
             last_bid: None,
             actions: Vec::new(),
+            trace: None,
+        }
+    }
+
+    /// The same side, noting a `Trace` of every message it takes or sends (with what the
+    /// message faults made of it) for the transport to drain (`drain_trace`) and record.
+    pub fn tracing(mut self) -> Self {
+        self.trace = Some(Vec::new());
+        self
+    }
+
+    /// What the side noted since the last call (nothing when not tracing).
+    pub fn drain_trace(&mut self) -> impl Iterator<Item = Trace> + '_ {
+        self.trace.iter_mut().flat_map(|t| t.drain(..))
+    }
+
+    fn note(&mut self, trace: impl FnOnce() -> Trace) {
+        if let Some(t) = self.trace.as_mut() {
+            t.push(trace());
         }
     }
 
@@ -236,8 +258,10 @@ impl<C: Decide> RobotSide<C> {
             return Quick::No;
         }
         self.bids.clear();
+        self.note(|| Trace::Sample(*sample));
         let out = self.controller.decide(sample, &self.bids);
         if out.bid.is_none() {
+            self.note(|| Trace::Command { command: out.command, fate: CommandOut::Sent });
             return Quick::Send(out.command);
         }
         self.actions.clear();
@@ -259,9 +283,10 @@ impl<C: Decide> RobotSide<C> {
             }
             (Phase::Waiting, Event::World(ToRobot::Sample(sample))) => {
                 self.bids.clear();
+                self.note(|| Trace::Sample(sample));
                 match self.pending.take() {
                     Some((cell, round)) => {
-                        self.phase = Phase::Set { sample };
+                        self.phase = Phase::Set { sample, asked: (cell, round) };
                         self.actions.push(Action::FetchSet { cell, round });
                     }
                     None => self.after_set(sample),
@@ -269,19 +294,24 @@ impl<C: Decide> RobotSide<C> {
                 Ok(())
             }
             (Phase::Waiting, Event::World(ToRobot::Idle { tick })) => {
+                self.note(|| Trace::Idle { tick });
                 self.actions.push(Action::Quarantined { pending: self.pending.take() });
                 if self.is_auction(tick) {
                     self.actions.push(Action::Send(ToWorld::Ready { robot, tick }));
                     self.phase = Phase::IdleGo { tick };
                 } else {
-                    self.actions.push(Action::Send(ToWorld::Command(Command::quiet(robot, tick))));
+                    self.quiet(tick);
                 }
                 Ok(())
             }
-            (Phase::Set { sample }, Event::Set(set)) => {
+            (Phase::Set { sample, asked: (cell, round) }, Event::Set(set)) => {
                 if let Some(bids) = set {
                     self.bids.extend_from_slice(bids);
                 }
+                // An empty set and none at all are one to the controller (and to the two
+                // transports: in memory an empty round delivers an empty set, over iceoryx2
+                // none): both are noted as none.
+                self.note(|| Trace::Set { tick: sample.tick, cell, round, bids: set.filter(|b| !b.is_empty()).map(<[Bid]>::to_vec) });
                 self.after_set(sample);
                 Ok(())
             }
@@ -290,7 +320,7 @@ impl<C: Decide> RobotSide<C> {
                 Ok(())
             }
             (Phase::IdleGo { tick }, Event::World(ToRobot::Go { .. })) => {
-                self.actions.push(Action::Send(ToWorld::Command(Command::quiet(robot, tick))));
+                self.quiet(tick);
                 Ok(())
             }
             // Too late for this tick's barrier: the world has moved on. Skip the tick (no step,
@@ -314,6 +344,13 @@ impl<C: Decide> RobotSide<C> {
                 Ok(())
             }
         }
+    }
+
+    /// Answer a tick without a step: no control.
+    fn quiet(&mut self, tick: u64) {
+        let command = Command::quiet(self.robot, tick);
+        self.note(|| Trace::Command { command, fate: CommandOut::Sent });
+        self.actions.push(Action::Send(ToWorld::Command(command)));
     }
 
     fn is_auction(&self, tick: u64) -> bool {
@@ -342,13 +379,30 @@ impl<C: Decide> RobotSide<C> {
     fn finish(&mut self, sample: &Sample, out: Decision) {
         let tick = sample.tick;
         for late in self.held.take_due(tick) {
+            self.note(|| Trace::Bid { tick, bid: late, fate: BidOut::Late });
             self.actions.push(Action::PublishLate(late));
+        }
+        if let Some(bid) = out.bid
+            && self.faults.partitioned(bid.cell.0, tick)
+        {
+            self.note(|| Trace::Bid { tick, bid, fate: BidOut::Partitioned });
         }
         if let Some(bid) = out.bid
             && !self.faults.partitioned(bid.cell.0, tick)
         {
             self.actions.push(Action::Join(bid.cell));
             let fate = self.faults.bid(self.robot, bid.cell.0, tick);
+            self.note(|| Trace::Bid {
+                tick,
+                bid,
+                fate: match fate {
+                    BidFate::Send => BidOut::Sent,
+                    BidFate::Drop => BidOut::Dropped,
+                    BidFate::Delay(k) => BidOut::Delayed(k),
+                    BidFate::Duplicate => BidOut::Duplicated,
+                    BidFate::Reorder => BidOut::Reordered,
+                },
+            });
             let copies = match fate {
                 BidFate::Drop => 0,
                 BidFate::Delay(k) => {
@@ -362,6 +416,7 @@ impl<C: Decide> RobotSide<C> {
                 self.actions.push(Action::Publish(bid));
             }
             if let (BidFate::Reorder, Some(previous)) = (fate, self.last_bid) {
+                self.note(|| Trace::Bid { tick, bid: previous, fate: BidOut::Again });
                 self.actions.push(Action::Publish(previous));
             }
             self.last_bid = Some(bid);
@@ -370,13 +425,20 @@ impl<C: Decide> RobotSide<C> {
         let mut command = out.command;
         // Where the command is sent from: only a fault on commands asks.
         let here = if self.faults.is_empty() { None } else { self.map.locate(cellmap::Point::new(sample.pos[0], sample.pos[1])) };
-        match self.faults.command(self.robot, here.map(|c| c.0), tick) {
-            CommandFate::Send => {}
+        let fate = match self.faults.command(self.robot, here.map(|c| c.0), tick) {
+            CommandFate::Send => CommandOut::Sent,
             // It reaches the world unusable (a past tick): a miss, and the world answers at
             // the next tick as after any late command.
-            CommandFate::Spoil => command.tick = tick.wrapping_sub(1),
-            CommandFate::Delay(ms) => self.actions.push(Action::Delay(ms)),
-        }
+            CommandFate::Spoil => {
+                command.tick = tick.wrapping_sub(1);
+                CommandOut::Spoiled
+            }
+            CommandFate::Delay(ms) => {
+                self.actions.push(Action::Delay(ms));
+                CommandOut::Delayed(ms)
+            }
+        };
+        self.note(|| Trace::Command { command: out.command, fate });
         self.actions.push(Action::Send(ToWorld::Command(command)));
     }
 }

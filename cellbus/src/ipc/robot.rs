@@ -44,6 +44,68 @@ pub struct Profile {
     pub first_sample: Option<ProcStats>,
 }
 
+/// Where a recording robot writes its trace (`protocol::trace`): its entries are stamped
+/// with this process's clock and written every `FLUSH_TICKS` samples and at the end, so a
+/// robot killed mid-run loses at most that many ticks of them.
+#[derive(Debug)]
+pub struct Tap {
+    out: std::fs::File,
+    buf: Vec<u8>,
+    samples: u32,
+    /// The first write that failed: the recording stops there, the robot runs on.
+    failed: Option<std::io::Error>,
+}
+
+impl Tap {
+    /// Samples between two writes.
+    pub const FLUSH_TICKS: u32 = 16;
+
+    /// A new trace file at `path` (it must not exist).
+    pub fn create(path: &std::path::Path) -> std::io::Result<Tap> {
+        use std::io::Write;
+        let mut out = std::fs::OpenOptions::new().write(true).create_new(true).open(path)?;
+        out.write_all(&crate::trace::MAGIC)?;
+        Ok(Tap { out, buf: Vec::with_capacity(4096), samples: 0, failed: None })
+    }
+
+    /// Write what `side` noted, stamped now; a sample with `received_ns` and the world's
+    /// `sent_ns`.
+    fn take<C: Decide>(&mut self, side: &mut RobotSide<C>, sent_ns: u64, received_ns: u64) {
+        let robot = side.robot();
+        let now = now_ns();
+        for t in side.drain_trace() {
+            let at = if matches!(t, crate::trace::Trace::Sample(_)) {
+                self.samples += 1;
+                received_ns
+            } else {
+                now
+            };
+            crate::trace::encode(robot, at, sent_ns, &t, &mut self.buf);
+        }
+        if self.samples >= Tap::FLUSH_TICKS {
+            self.flush();
+        }
+    }
+
+    /// Write what is buffered.
+    pub fn flush(&mut self) {
+        use std::io::Write;
+        self.samples = 0;
+        if self.failed.is_none()
+            && let Err(e) = self.out.write_all(&self.buf)
+        {
+            tracing::warn!(error = %e, "cannot write the robot's recording; it records no more");
+            self.failed = Some(e);
+        }
+        self.buf.clear();
+    }
+
+    /// The write that failed, if one did.
+    pub fn failed(&self) -> Option<&std::io::Error> {
+        self.failed.as_ref()
+    }
+}
+
 /// Why a robot's loop failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
@@ -65,7 +127,9 @@ pub struct Cells<'a> {
 }
 
 /// Run `side` over `link` and the buses of `cells` until the world stops it, the world vanishes (`alive`
-/// says no more), or `stop` is set. With `profile`, every hop is recorded into it.
+/// says no more), or `stop` is set. With `profile`, every hop is recorded into it; with
+/// `tap`, the side's trace (a side made `tracing`) is written to it.
+#[allow(clippy::too_many_arguments)]
 pub fn run<C: Decide>(
     side: &mut RobotSide<C>,
     link: &mut RobotLink,
@@ -73,7 +137,27 @@ pub fn run<C: Decide>(
     waits: Waits,
     stop: &AtomicBool,
     alive: &dyn Fn() -> bool,
+    profile: Option<&mut Profile>,
+    mut tap: Option<&mut Tap>,
+) -> Result<End, RobotError> {
+    let end = run_inner(side, link, cells, waits, stop, alive, profile, tap.as_deref_mut());
+    if let Some(t) = tap {
+        t.take(side, 0, 0);
+        t.flush();
+    }
+    end
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_inner<C: Decide>(
+    side: &mut RobotSide<C>,
+    link: &mut RobotLink,
+    cells: Cells<'_>,
+    waits: Waits,
+    stop: &AtomicBool,
+    alive: &dyn Fn() -> bool,
     mut profile: Option<&mut Profile>,
+    mut tap: Option<&mut Tap>,
 ) -> Result<End, RobotError> {
     let r = side.robot().0;
     let Cells { map, bus } = cells;
@@ -119,8 +203,13 @@ pub fn run<C: Decide>(
                 p.hops.sample.record(received_ns.saturating_sub(wire.sample.sent_ns));
             }
         }
+        let sent_ns = wire.sample.sent_ns;
         let mut event = Event::World(message);
         loop {
+            // What the side noted of the last round of actions: they are all done now.
+            if let Some(t) = tap.as_deref_mut() {
+                t.take(side, sent_ns, received_ns);
+            }
             let actions = side.handle(event)?;
             let mut fetched = None;
             for action in actions {
@@ -212,7 +301,12 @@ pub fn run<C: Decide>(
             }
             match fetched {
                 Some(got) => event = Event::Set(got.then_some(&set[..])),
-                None => break,
+                None => {
+                    if let Some(t) = tap.as_deref_mut() {
+                        t.take(side, sent_ns, received_ns);
+                    }
+                    break;
+                }
             }
         }
     }
@@ -228,7 +322,7 @@ pub fn conformance_robot(ns: &super::RunNamespace, robot: u32, log: &crate::test
     let mut side = crate::testing::side(robot, log);
     let waits = Waits { patience: Duration::from_millis(200), set_wait: Duration::from_secs(10) };
     let map = crate::testing::map();
-    run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &|| true, None)
+    run(&mut side, &mut link, Cells { map: &map, bus: &bus }, waits, stop, &|| true, None, None)
 }
 
 #[cfg(test)]

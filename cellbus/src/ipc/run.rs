@@ -138,8 +138,7 @@ impl Limits {
 /// `CLOCK_MONOTONIC` in nanoseconds: comparable across the processes of one machine, used for
 /// every message's `sent_ns`.
 pub fn now_ns() -> u64 {
-    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-    (t.tv_sec as u64).wrapping_mul(1_000_000_000).wrapping_add(t.tv_nsec as u64)
+    crate::trace::now_ns()
 }
 
 /// Quiet iceoryx2's own logging (its warnings print whole port structs) unless

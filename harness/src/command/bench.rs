@@ -88,6 +88,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             credentials: hosts::CredentialFiles::default(),
             agent: None,
             hung_after: launch::HUNG_AFTER,
+            record: false,
         };
         let o = launch::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != scenario::record::Status::Completed {

@@ -59,6 +59,11 @@ pub struct Args {
     /// about half a MiB per robot.
     #[arg(long)]
     pub profile: bool,
+    /// Record every sample, command, bid and bid set as delivered, and the world's state
+    /// every record period, into `run.mcap` in the run directory (JSON with JSON schemas;
+    /// Foxglove and Lichtblick open it; README, "Recording and replay").
+    #[arg(long)]
+    pub record: bool,
     /// Do not draw the run's charts at the end (`harness plot DIR` draws them later).
     #[arg(long)]
     pub no_plot: bool,
@@ -91,8 +96,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         inproc::refuse_unknown_policy(s).with_context(|| format!("run of scenario `{}`", resolved.source))?;
         let cells = s.cell_map()?.len();
         let mut sink = RunDir::create(&dir, s, cells)?;
+        let record = args.record.then(|| dir.join("record"));
+        if let Some(r) = &record {
+            std::fs::create_dir(r).with_context(|| format!("cannot create `{}` for the recording", r.display()))?;
+        }
         let threads = args.threads.unwrap_or_else(inproc::all_cores);
-        let summary = inproc::run_in_process(s, &resolved.source, threads, &mut sink, &stop)
+        let summary = inproc::run_in_process_recording(s, &resolved.source, threads, &mut sink, &stop, record.as_deref())
             .with_context(|| format!("run of scenario `{}` into `{}` failed", resolved.source, dir.display()))?;
         (summary, "in-process".to_string())
     } else {
@@ -115,6 +124,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             credentials: args.credentials.files(),
             agent: args.agent.as_ref().map(|a| a.0.clone()),
             hung_after: args.hung_after,
+            record: args.record,
         };
         let outcome = match launch::run(&resolved, &opts, &stop) {
             Ok(o) => o,
@@ -134,6 +144,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     if !args.quiet {
         print_summary(&summary, &mode, s.flow.cells.is_none().then_some(s.flow.cols), &dir);
+    }
+    if args.record {
+        let written = crate::record::write_mcap(&dir).with_context(|| {
+            format!(
+                "the run's results are in `{}`, but its recording could not be written (the raw files stay in its `record/`)",
+                dir.display()
+            )
+        })?;
+        if !args.quiet {
+            print_recording(&written);
+        }
     }
     // An interrupted run is left as it is, at once; `harness plot DIR` draws what it has.
     if !args.no_plot && summary.status != Status::Interrupted {
@@ -179,6 +200,22 @@ fn print_summary(s: &Summary, mode: &str, cols: Option<u32>, dir: &std::path::Pa
         println!("   {line}");
     }
     println!("  results in {}", dir.display());
+}
+
+/// What `run.mcap` holds.
+fn print_recording(w: &crate::record::Written) {
+    let per = if w.robot_ticks > 0 { w.bytes as f64 / w.robot_ticks as f64 } else { 0.0 };
+    println!(
+        "  recording: {} ({:.1} MiB, {} messages, {per:.0} B per robot-tick), {} of {} robots with their own record",
+        w.path.display(),
+        w.bytes as f64 / (1 << 20) as f64,
+        w.messages.values().sum::<u64>(),
+        w.recorded_robots,
+        w.robots
+    );
+    for p in &w.cut {
+        println!("  (`{}` ended inside a record: its process was killed while writing)", p.display());
+    }
 }
 
 /// `--agent 'COMMAND'`: its words.

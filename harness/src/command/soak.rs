@@ -62,6 +62,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         credentials: hosts::CredentialFiles::default(),
         agent: None,
         hung_after: launch::HUNG_AFTER,
+        record: false,
     };
     println!("soak: {} robots to t = {}, {} faults (kill, restart, stall) into {}", s.robots, s.t_end, s.faults.len(), dir.display());
     let (report, result) = soak::run(&resolved, &opts, &stop)?;

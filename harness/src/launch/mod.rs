@@ -76,6 +76,8 @@ pub struct Options {
     /// Command deadlines a robot may miss in a row, sending nothing, before it counts as
     /// hung and is ended; 0: never.
     pub hung_after: u32,
+    /// Record every message and the world's state into `run.mcap` (`crate::record`).
+    pub record: bool,
 }
 
 /// Command deadlines a robot may miss in a row, sending nothing, before it counts as hung
@@ -161,6 +163,7 @@ fn spec(s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts
         targets,
         message_faults: scenario::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
         profile: opts.profile,
+        record: opts.record.then(|| ns.root().join("record")),
         robots: s.robots,
         control_dt: s.physics.control_dt(),
         controller: s.controller.clone(),
@@ -260,6 +263,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     if across && !cfg!(feature = "multi-host") {
         bail!(NO_MULTI_HOST);
     }
+    if across && opts.record {
+        bail!("--record with --host: the robots of the extra hosts cannot hand in their recordings yet; record a run on one machine");
+    }
     let extra = placement.hosts() - 1;
     if let Some((i, f)) = s.faults.iter().enumerate().find(|(_, f)| f.kind.hits_host() && f.host.is_none_or(|h| h as usize > extra)) {
         bail!(
@@ -288,6 +294,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let setup = s.setup()?;
     let ns = namespace(opts, s.robots, setup.map.len() as u32)?;
     let root = ns.create_root()?;
+    if opts.record {
+        let dir = root.join("record");
+        std::fs::create_dir(&dir).with_context(|| format!("cannot create `{}` for the robots' recordings", dir.display()))?;
+    }
     // Who owns the namespace, so `harness clean` never touches a live run.
     crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
     let mut swarm = Swarm::new(ns.clone(), Some(opts.out.clone()));
@@ -350,6 +360,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .arg(opts.deadline.as_millis().to_string())
         .arg("--hung-after")
         .arg(opts.hung_after.to_string());
+    if opts.record {
+        world_cmd.arg("--record");
+    }
     if across {
         world_cmd.arg("--run-id").arg(&run_id);
         for h in &opts.hosts {
@@ -442,6 +455,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let followed = match followed {
         Ok(followed) => followed,
         Err(Broken::WorldEnded(failure)) => {
+            if opts.record {
+                keep_recordings(&swarm, opts);
+            }
             swarm.write_processes(Ending { ended: &failure, startup: Some(startup), misses: 0, ticks: None });
             files::mark_failed(&opts.out, &failure);
             bail!("{failure}");
@@ -451,6 +467,9 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             // take SIGTERM): its results so far are on disk.
             spawn::signal(world_pid, Signal::KILL);
             swarm.end_all(Duration::from_secs(2));
+            if opts.record {
+                keep_recordings(&swarm, opts);
+            }
             swarm.write_processes(Ending { ended: &failure, startup: Some(startup), misses: 0, ticks: None });
             files::mark_failed(&opts.out, &failure);
             bail!("{failure}; every process was ended");
@@ -501,6 +520,9 @@ fn finish(
     {
         tracing::warn!(error = %e, "cannot add the robots' hops to latency.json");
     }
+    if opts.record {
+        keep_recordings(&swarm, opts);
+    }
     let summary = files::read_summary(&opts.out)?;
     // Robots that did not end cleanly: the world found those that died during the run
     // (`summary.lost`); one that failed only at the end is reported here.
@@ -517,6 +539,27 @@ fn finish(
     }
     drop(swarm);
     Ok(Outcome { summary, startup, misses: done.misses, ticks: done.ticks, world_rss_kib, agent_rss_kib })
+}
+
+/// Move the robots' recordings from the namespace (which goes with the swarm) into the run
+/// directory's `record/`, beside the world's, for `record::write_mcap`.
+fn keep_recordings(swarm: &Swarm, opts: &Options) {
+    let from = swarm.ns.root().join("record");
+    let to = opts.out.join("record");
+    let kept = std::fs::create_dir_all(&to).and_then(|()| {
+        for entry in std::fs::read_dir(&from)? {
+            let path = entry?.path();
+            if let Some(name) = path.file_name() {
+                // tmpfs to disk: a copy, not a rename.
+                std::fs::copy(&path, to.join(name))?;
+                std::fs::remove_file(&path)?;
+            }
+        }
+        Ok(())
+    });
+    if let Err(e) = kept {
+        tracing::warn!(from = %from.display(), to = %to.display(), error = %e, "cannot keep the robots' recordings");
+    }
 }
 
 fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {

@@ -48,6 +48,9 @@ struct Args {
     /// hung (the harness then ends it); 0: never.
     #[arg(long, default_value_t = 20)]
     hung_after: u32,
+    /// Record the commands taken and the world's state into `<out>/record/world.rec`.
+    #[arg(long, conflicts_with = "run_id")]
+    record: bool,
     /// A run across machines: the run's id, which every key of its traffic carries.
     #[arg(long, requires = "hosts")]
     run_id: Option<String>,
@@ -111,7 +114,7 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // Faults: the harness carries them out and answers `go <index>` on stdin.
     let mut harness = Pipes { answers: read_lines(std::io::stdin()), last_said: Instant::now() };
     let ran = match &args.run_id {
-        None => crate::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, &stop, &mut harness),
+        None => crate::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, args.record, &stop, &mut harness),
         Some(run_id) => across(&scenario, args, run_id, &ns, deadlines, &stop, &mut harness)?,
     };
     let (summary, _stats) = ran.with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;

@@ -134,6 +134,8 @@ pub struct Run<'a> {
     /// Where a process run writes `timeline.csv` and `latency.json` (None in-process, where
     /// a tick has no transport to time).
     pub profile_dir: Option<&'a Path>,
+    /// Where the world writes its half of the run's recording (`tap`), when recording.
+    pub record_dir: Option<&'a Path>,
 }
 
 /// Run the world of `run` over `transport`, writing results to `sink`; `host` hears how it
@@ -197,6 +199,10 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let _span = tracing::info_span!("world", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
     tracing::info!(ticks, control_dt, "the run starts");
     let mut rec = Recorder::start(scenario, run.source, desired.to_vec(), schedule, &world, sink)?;
+    let mut tap = run.record_dir.map(|dir| crate::tap::WorldTap::create(dir, scenario.record_every_ticks(), ticks)).transpose()?;
+    if let Some(t) = tap.as_mut() {
+        t.state(&world, &vec![None; n], rec.rmse(), true);
+    }
     let mut stats = LinkStats::default();
     // Each robot's command of this tick, None for a robot that sent none in time.
     let mut commands: Vec<Option<Order>> = vec![None; n];
@@ -419,6 +425,10 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                     t.row(tick, world.time(), &phases, integrated, exchange, schedule.is_some_and(|s| s.is_auction(tick)))?;
                 }
                 rec.tick(&world, commands)?;
+                if let Some(t) = tap.as_mut() {
+                    t.commands(tick, commands);
+                    t.state(&world, commands, rec.rmse(), false);
+                }
             }
             Err(TransportError::Stopped) => {
                 status = Status::Interrupted;
@@ -444,6 +454,12 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     }
     if let Some(t) = timeline.as_mut() {
         t.flush()?;
+    }
+    if let Some(t) = tap.as_mut() {
+        // A run stopped between record ticks ends with its last state too.
+        let between = !world.tick().is_multiple_of(scenario.record_every_ticks().max(1));
+        t.state(&world, &commands, rec.rmse(), status == Status::Interrupted && between);
+        t.finish();
     }
     let summary = rec.finish(&world, status)?;
     transport.measured(&mut stats.hops);
@@ -490,22 +506,29 @@ fn host_fault_ends(faults: &[Fault], control_dt: f64, t_end: f64, when: impl Fn(
 }
 
 /// Run `scenario` as the world process of the run in `ns`, with the robots in their own
-/// processes: the run directory `out` gets the results and `timeline.csv` and `latency.json`.
+/// processes: the run directory `out` gets the results and `timeline.csv` and `latency.json`,
+/// and with `record` the world's recording in `out/record` (which the harness made).
+#[allow(clippy::too_many_arguments)]
 pub fn run_world<H: Host<WorldLink>>(
     scenario: &Scenario,
     source: &str,
     out: &Path,
     ns: &RunNamespace,
     deadlines: Deadlines,
+    record: bool,
     stop: &AtomicBool,
     host: &mut H,
 ) -> Result<(Summary, LinkStats), SwarmError> {
     let scenario::Setup { map, desired, world } = scenario.setup()?;
     let mut sink = RunDir::create(out, scenario, map.len())?;
+    let record_dir = record.then(|| out.join("record"));
+    if let Some(dir) = &record_dir {
+        std::fs::create_dir(dir)?;
+    }
     // Ready once the tick clock exists: the robots start while the world makes their links.
     let mut link =
         WorldLink::create(ns, || host.report(Report::Ready)).map_err(|e| SwarmError::Transport(TransportError::Failed(Box::new(e))))?;
-    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out) };
+    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out), record_dir: record_dir.as_deref() };
     run(&run_of, world, &desired, &mut link, &mut sink, stop, host)
 }
 
@@ -536,7 +559,7 @@ pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carr
         .map_err(|e| failed(Box::new(e)))?;
     let local = WorldLink::create_for(ns, placement.robots_on(0), true, || host.report(Report::Ready)).map_err(|e| failed(Box::new(e)))?;
     let mut split = hosts::split::Split::new(local, placement, carrier).gather_within(deadlines.command);
-    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out) };
+    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out), record_dir: None };
     let ran = run(&run_of, world, &desired, &mut split, &mut sink, stop, host);
     if let Err(e) = split.finish() {
         tracing::warn!(error = %e, "cannot tell the other hosts that the run is over; their daemons end it when this harness goes");

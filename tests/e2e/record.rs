@@ -1,0 +1,168 @@
+//! Recording (`harness run --record`): `run.mcap` read back with the `mcap` Python package,
+//! a reader independent of the Rust crate that writes it (`tests/data/read_mcap.py`). Its
+//! channels and schemas, a message per robot and tick, the same recording in both modes (but
+//! for the wall-clock fields), what the message faults did to each message, and the
+//! commands of robots that keep no record of their own.
+
+use std::path::Path;
+use std::time::Duration;
+
+use gyreswarm_tests::{Namespace, Sandbox, code, stderr};
+use serde_json::Value;
+
+const DEADLINE: Duration = Duration::from_secs(300);
+
+/// `read_mcap.py`'s account of `dir/run.mcap`.
+fn read(sb: &Sandbox, dir: &str) -> Value {
+    let python = gyreswarm_tests::python_agent();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/read_mcap.py");
+    let mut cmd = std::process::Command::new(&python);
+    cmd.arg(&script).arg(sb.path().join(dir).join("run.mcap"));
+    let done = sb.run(&mut cmd, DEADLINE);
+    assert_eq!(code(&done.status), Some(0), "{}", stderr(&done));
+    serde_json::from_slice(&done.stdout).expect("read_mcap.py prints JSON")
+}
+
+/// Run the harness with `args`, which must succeed and leave no shared memory.
+fn run(sb: &Sandbox, args: &[&str], multi_process: bool) {
+    let ns = Namespace::new();
+    let mut cmd = sb.harness();
+    cmd.args(args);
+    if multi_process {
+        cmd.args(["--namespace", ns.id()]);
+    }
+    let done = sb.run(&mut cmd, DEADLINE);
+    assert_eq!(code(&done.status), Some(0), "{}", stderr(&done));
+    assert!(ns.files().is_empty(), "the run left shared memory: {:?}", ns.files());
+}
+
+fn count(v: &Value, topic: &str) -> u64 {
+    v["counts"][topic].as_u64().unwrap_or(0)
+}
+
+#[test]
+fn a_recording_has_every_message_once_and_is_the_same_in_both_modes() {
+    let sb = Sandbox::new();
+    let common = ["run", "ring", "--robots", "20", "--seed", "3", "--set", "t_end=20", "--quiet", "--no-plot"];
+    run(&sb, &[&common[..], &["--record", "--out", "mp"]].concat(), true);
+    run(&sb, &[&common[..], &["--record", "--in-process", "--out", "ip"]].concat(), false);
+    run(&sb, &[&common[..], &["--in-process", "--out", "plain"]].concat(), false);
+    // Recording changes no result.
+    assert!(gyreswarm_tests::result_files(&sb.path().join("ip")) == gyreswarm_tests::result_files(&sb.path().join("plain")));
+    assert!(gyreswarm_tests::result_files(&sb.path().join("mp")) == gyreswarm_tests::result_files(&sb.path().join("plain")));
+    for dir in ["mp", "ip"] {
+        assert!(!sb.path().join(dir).join("record").exists(), "{dir}: the raw recording is removed once in run.mcap");
+    }
+    let (mp, ip) = (read(&sb, "mp"), read(&sb, "ip"));
+    for v in [&mp, &ip] {
+        let channels = v["channels"].as_object().expect("channels");
+        let want = [
+            ("/robots/samples", "gyreswarm.Sample"),
+            ("/robots/commands", "gyreswarm.Command"),
+            ("/robots/bids", "gyreswarm.Bid"),
+            ("/robots/bid_sets", "gyreswarm.BidSet"),
+            ("/world/state", "gyreswarm.WorldState"),
+            ("/scene/swarm", "foxglove.SceneUpdate"),
+            ("/scene/cells", "foxglove.SceneUpdate"),
+            ("/faults", "foxglove.Log"),
+        ];
+        assert_eq!(channels.len(), want.len(), "{v}");
+        for (topic, schema) in want {
+            let c = &channels[topic];
+            assert_eq!(c["schema"], schema, "{topic}");
+            assert_eq!((c["schema_encoding"].as_str(), c["encoding"].as_str()), (Some("jsonschema"), Some("json")), "{topic}");
+        }
+        assert_eq!(v["schemas_ok"], true);
+        assert_eq!(v["log_time_sorted"], true);
+        // 20 robots, 200 ticks: a sample and a command per robot and tick, once each.
+        assert_eq!(count(v, "/robots/samples"), 20 * 200, "{}", v["counts"]);
+        assert_eq!(count(v, "/robots/commands"), 20 * 200, "{}", v["counts"]);
+        assert!(v["unique"].as_object().expect("unique").values().all(|u| u == true), "{}", v["unique"]);
+        assert_eq!(v["delivered"]["in-time"].as_u64(), Some(20 * 200));
+        // Every bid made is answered by its cell's set at the next tick (no faults).
+        assert!(count(v, "/robots/bids") > 0 && count(v, "/robots/bids") == count(v, "/robots/bid_sets"), "{}", v["counts"]);
+        assert_eq!(v["fates"]["/robots/bids"]["sent"].as_u64(), Some(count(v, "/robots/bids")));
+        // The world every record period (a row of population.csv each), the cells once.
+        let rows = sb.read("ip/population.csv").lines().count() as u64 - 1;
+        assert_eq!(count(v, "/world/state"), rows);
+        assert_eq!(count(v, "/scene/swarm"), rows);
+        assert_eq!(count(v, "/scene/cells"), 1);
+        // The file's own statistics agree with what was read.
+        assert_eq!(v["statistics"], v["counts"]);
+    }
+    assert_eq!(mp["digests"], ip["digests"], "the two modes record the same messages");
+}
+
+/// Message faults of every kind, early in the run.
+const FAULTS: &[&str] = &[
+    "drop-bids:at=5:until=25:fraction=0.3:p=0.5",
+    "delay-bids:at=5:until=30:fraction=0.2:ticks=2",
+    "duplicate-bids:at=10:until=30:fraction=0.3",
+    "reorder-bids:at=10:until=30:fraction=0.3",
+    "drop-commands:at=3:until=30:fraction=0.2:p=0.3",
+    "delay-commands:at=12:until=14:fraction=0.1:ms=5",
+    "partition:at=15:until=25:cell=5",
+];
+
+#[test]
+fn a_recording_says_what_the_message_faults_did_to_each_message_in_both_modes() {
+    let sb = Sandbox::new();
+    let mut common = vec!["run", "ring", "--robots", "40", "--seed", "5", "--set", "t_end=30", "--quiet", "--no-plot", "--record"];
+    common.extend(FAULTS.iter().flat_map(|f| ["--fault", f]));
+    run(&sb, &[&common[..], &["--out", "mp"]].concat(), true);
+    run(&sb, &[&common[..], &["--in-process", "--out", "ip"]].concat(), false);
+    let (mp, ip) = (read(&sb, "mp"), read(&sb, "ip"));
+    assert_eq!(mp["digests"], ip["digests"], "the two modes record the same messages, faults and all");
+    let bids = &mp["fates"]["/robots/bids"];
+    for fate in ["sent", "dropped", "delayed", "duplicated", "reordered", "again", "late", "partitioned"] {
+        assert!(bids[fate].as_u64().is_some_and(|n| n > 0), "no bid {fate}: {bids}");
+    }
+    let commands = &mp["fates"]["/robots/commands"];
+    for fate in ["sent", "dropped", "delayed"] {
+        assert!(commands[fate].as_u64().is_some_and(|n| n > 0), "no command {fate}: {commands}");
+    }
+    // A command a fault dropped reaches the world unusable: a miss.
+    assert_eq!(mp["dropped_commands_missed"], true);
+    assert_eq!(mp["delivered"]["missed"], commands["dropped"], "{}", mp["delivered"]);
+    // Each fault is a log line at its tick.
+    assert_eq!(mp["faults"].as_array().map(Vec::len), Some(FAULTS.len()), "{}", mp["faults"]);
+    // A robot that decided alone (no set came: its cell was cut off) is on record as such.
+    assert!(count(&mp, "/robots/bid_sets") > 0);
+}
+
+#[test]
+fn robots_that_keep_no_record_have_their_commands_from_the_world_and_a_lost_robot_is_logged() {
+    let python = gyreswarm_tests::python_agent();
+    let sb = Sandbox::new();
+    let table = format!("agent=[{{ program = '{}', args = ['-m', 'gyreswarm_agent'], ids = ['0..5'] }}]", python.display());
+    let args = [
+        "run",
+        "ring",
+        "--robots",
+        "10",
+        "--seed",
+        "2",
+        "--set",
+        "t_end=10",
+        "--quiet",
+        "--no-plot",
+        "--record",
+        "--set",
+        &table,
+        "--fault",
+        "kill:at=5:robots=7",
+        "--out",
+        "mixed",
+    ];
+    run(&sb, &args, true);
+    let v = read(&sb, "mixed");
+    // Robots 5..10 record their own samples (robot 7 up to its end); robots 0..5 none.
+    let samples = count(&v, "/robots/samples");
+    assert!(samples > 4 * 100 && samples < 5 * 100, "{}", v["counts"]);
+    // Every command the world took is there: from the robots' own records or the world's.
+    assert_eq!(v["delivered"]["in-time"].as_u64(), Some(count(&v, "/robots/commands")));
+    assert!(count(&v, "/robots/commands") >= 9 * 100, "{}", v["counts"]);
+    let faults: Vec<&str> = v["faults"].as_array().expect("faults").iter().filter_map(Value::as_str).collect();
+    assert!(faults.iter().any(|f| f.starts_with("fault 0 (kill)")), "{faults:?}");
+    assert!(faults.iter().any(|f| f.starts_with("robot 7 lost")), "{faults:?}");
+}

@@ -1,0 +1,82 @@
+//! The world's half of a run's recording (`harness run --record`): the commands it took each
+//! tick and its state every record period, in the format of `protocol::trace`, written to
+//! `<record>/world.rec` as the run goes (flushed at each state, so a world that dies loses at
+//! most one record period of it). A write that fails stops the recording, not the run.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use cellbus::Order;
+use cellbus::trace::{MAGIC, WorldEntry, WorldState, encode_world};
+use world::metrics::Population;
+use world::world::{RobotStatus, World};
+
+/// The world process's recording file.
+#[derive(Debug)]
+pub struct WorldTap {
+    path: PathBuf,
+    out: Option<BufWriter<File>>,
+    buf: Vec<u8>,
+    /// Ticks between two states, and the run's last tick (which has one too).
+    every: u64,
+    last: u64,
+}
+
+impl WorldTap {
+    /// `<dir>/world.rec`, new, for a run of `last` ticks with a state every `every`.
+    pub fn create(dir: &Path, every: u64, last: u64) -> std::io::Result<WorldTap> {
+        let path = dir.join("world.rec");
+        let mut out = BufWriter::with_capacity(1 << 20, File::create_new(&path)?);
+        out.write_all(&MAGIC)?;
+        Ok(WorldTap { path, out: Some(out), buf: Vec::new(), every: every.max(1), last })
+    }
+
+    /// The commands taken at `tick` (None: none in time).
+    pub fn commands(&mut self, tick: u64, commands: &[Option<Order>]) {
+        encode_world(&WorldEntry::Commands { tick, orders: commands.to_vec() }, &mut self.buf);
+        self.write(false);
+    }
+
+    /// The world now, after the commands `commands` (the modes shown), if this is a record
+    /// tick (tick 0, every `every`, the last); `rmse` as the recorder computed it.
+    pub fn state(&mut self, world: &World, commands: &[Option<Order>], rmse: f64, force: bool) {
+        let tick = world.tick();
+        if !(force || tick.is_multiple_of(self.every) || tick == self.last) {
+            return;
+        }
+        let pop = Population::of(world);
+        let robots = world
+            .state()
+            .vehicles
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (v.pos, commands.get(i).copied().flatten().map(|o| o.mode), matches!(v.status, RobotStatus::Quarantined { .. })))
+            .collect();
+        let state = WorldState { tick, t: world.time(), rmse, population: pop.per_cell, outside: pop.outside, robots };
+        encode_world(&WorldEntry::State(state), &mut self.buf);
+        self.write(true);
+    }
+
+    fn write(&mut self, flush: bool) {
+        let Some(out) = self.out.as_mut() else {
+            self.buf.clear();
+            return;
+        };
+        let written = out.write_all(&self.buf).and_then(|()| if flush { out.flush() } else { Ok(()) });
+        self.buf.clear();
+        if let Err(e) = written {
+            tracing::warn!(path = %self.path.display(), error = %e, "cannot write the world's recording; it records no more");
+            self.out = None;
+        }
+    }
+
+    /// Write out what is buffered (the end of the run).
+    pub fn finish(&mut self) {
+        if let Some(out) = self.out.as_mut()
+            && let Err(e) = out.flush()
+        {
+            tracing::warn!(path = %self.path.display(), error = %e, "cannot write the world's recording");
+        }
+    }
+}
