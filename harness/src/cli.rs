@@ -28,6 +28,10 @@ pub enum Command {
     Sweep(command::sweep::Args),
     /// Fit the paper's macroscopic model to a run and compare; writes analysis.json.
     Analyse(command::analyse::Args),
+    /// Feed a recorded robot's inputs (`run --record`) into this build's controller, with the
+    /// run's scenario changed by --set, and report the first tick whose command or bid
+    /// differs (exit 3 if one does); --check replays every robot.
+    Replay(command::replay::Args),
     /// Draw a run's or a sweep's charts (PNG and SVG, a GIF of a run) into DIR/plots/.
     Plot(command::plot::Args),
     /// Reproduce the paper's Cases I, II and III (the last on a synthetic tank record): sweeps, plots and REPORT.md beside Table 1

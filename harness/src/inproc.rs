@@ -69,8 +69,9 @@ pub enum RunError {
     Run(#[from] SwarmError),
 }
 
-/// What a robot's side is made from, kept to make a restarted robot's new one.
-struct Robots<'a> {
+/// What a robot's side is made from, kept to make a restarted robot's new one (and, in
+/// `harness replay`, a recorded robot's).
+pub struct Robots<'a> {
     scenario: &'a Scenario,
     map: Arc<CellMap>,
     desired: Arc<[u32]>,
@@ -81,8 +82,26 @@ struct Robots<'a> {
     of: Vec<Option<usize>>,
 }
 
-impl Robots<'_> {
-    fn side(&self, robot: RobotId) -> Result<RobotSide<Controller>, agent::ControllerError> {
+impl std::fmt::Debug for Robots<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Robots").field("scenario", &self.scenario.name).finish_non_exhaustive()
+    }
+}
+
+impl<'a> Robots<'a> {
+    /// What `scenario`'s robots are made from, with the initial `world` (the baseline plans
+    /// from it, a `cells` table reads where the robots start).
+    pub fn new(scenario: &'a Scenario, map: &Arc<CellMap>, desired: &Arc<[u32]>, world: &world::World) -> Result<Robots<'a>, RunError> {
+        let control_dt = scenario.physics.control_dt();
+        let schedule = scenario.auction_schedule()?;
+        let targets = scenario::plan::targets(scenario, world, desired)?;
+        let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
+        let of = scenario.agent_of(world.cells()).map_err(|o| RunError::Overlap { first: o.first, second: o.second, robot: o.robot })?;
+        Ok(Robots { scenario, map: Arc::clone(map), desired: Arc::clone(desired), targets, schedule, faults: Arc::new(faults), of })
+    }
+
+    /// Robot `robot`'s side with its controller, as at the start of the run.
+    pub fn side(&self, robot: RobotId) -> Result<RobotSide<Controller>, agent::ControllerError> {
         let control_dt = self.scenario.physics.control_dt();
         let target = self.targets.get(robot.index()).copied();
         let config = self.scenario.controller_of(&self.of, robot.index());
@@ -174,12 +193,7 @@ pub fn run_in_process_recording(
     let scenario::Setup { map, desired, mut world } = scenario.setup()?;
     let gang = gang(threads)?;
     world.set_gang(gang.clone());
-    let control_dt = scenario.physics.control_dt();
-    let schedule = scenario.auction_schedule()?;
-    let targets = scenario::plan::targets(scenario, &world, &desired)?;
-    let faults = scenario::fault::message_faults(&scenario.faults, scenario.seed, scenario.robots, control_dt, scenario.t_end);
-    let of = scenario.agent_of(world.cells()).map_err(|o| RunError::Overlap { first: o.first, second: o.second, robot: o.robot })?;
-    let robots = Robots { scenario, map: Arc::clone(&map), desired: Arc::clone(&desired), targets, schedule, faults: Arc::new(faults), of };
+    let robots = Robots::new(scenario, &map, &desired, &world)?;
     let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
     let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_gang(gang);
     if let Some(dir) = record {

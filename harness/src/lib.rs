@@ -24,6 +24,7 @@ pub mod launch;
 pub mod plot;
 pub mod profile;
 pub mod record;
+pub mod replay;
 pub mod reproduce;
 pub mod soak;
 pub mod spawn;
@@ -41,6 +42,8 @@ pub mod exit {
     pub const ERROR: u8 = 1;
     /// Command-line usage error (clap's own code).
     pub const USAGE: u8 = 2;
+    /// `harness replay`: a replayed robot's command or bid differs from the recording.
+    pub const DIFFERS: u8 = crate::replay::DIFFERS;
     /// The run was stopped by SIGINT or SIGTERM; the results so far are kept.
     pub const INTERRUPTED: u8 = 130;
 }
@@ -90,6 +93,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Bench(args) => command::bench::run(&args),
         cli::Command::Sweep(args) => command::sweep::run(&args),
         cli::Command::Analyse(args) => command::analyse::run(&args),
+        cli::Command::Replay(args) => command::replay::run(&args),
         cli::Command::Plot(args) => command::plot::run(&args),
         cli::Command::Clean(args) => command::clean::run(&args),
         cli::Command::Ftle(args) => command::ftle::run(&args),

@@ -67,6 +67,19 @@ pub struct Row {
     pub split: Option<SplitRow>,
     /// What a robot of each program cost (a mixed swarm, `--agent`, `[[agent]]` tables).
     pub programs: Vec<ProgramCost>,
+    /// The run's recording (`--record`): its size and the time to write `run.mcap` after it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingCost>,
+}
+
+/// What recording a profiled run cost besides its ticks (those are in the row's hops).
+#[derive(Debug, Serialize)]
+pub struct RecordingCost {
+    pub bytes: u64,
+    pub messages: u64,
+    pub bytes_per_robot_tick: f64,
+    /// Wall time to merge the raw files into `run.mcap` after the run.
+    pub merge_s: f64,
 }
 
 /// What the robots of one program cost, each from its own reading (`resources.csv`).
@@ -231,7 +244,8 @@ fn bare_percentiles(tick_us: &[u32]) -> Percentiles {
 /// per run and per bare fan-out, the runs' directories under `out` (created). With `hosts`
 /// above 1, each size also runs split evenly over that many hosts (`hosts - 1` local
 /// daemons). `agent` is `--agent`'s program for every robot (the scenario's `[[agent]]`
-/// tables otherwise). None if `stop` was set (SIGINT, SIGTERM) before every size was done.
+/// tables otherwise). With `record`, every run records (`harness run --record`). None if
+/// `stop` was set (SIGINT, SIGTERM) before every size was done.
 #[allow(clippy::too_many_arguments)]
 pub fn measure(
     scenario: Option<&str>,
@@ -240,6 +254,7 @@ pub fn measure(
     ticks: u32,
     hosts: u32,
     agent: Option<&[String]>,
+    record: bool,
     out: &Path,
     stop: &AtomicBool,
 ) -> anyhow::Result<Option<Profile>> {
@@ -272,17 +287,30 @@ pub fn measure(
             credentials: hosts::CredentialFiles::default(),
             agent: agent.map(<[String]>::to_vec),
             hung_after: launch::HUNG_AFTER,
-            record: false,
+            record,
         };
         let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {
             return Ok(None);
         }
+        let recording = match record {
+            true => {
+                let merging = std::time::Instant::now();
+                let w = crate::record::write_mcap(&dir).with_context(|| format!("the recording at N = {n}"))?;
+                Some(RecordingCost {
+                    bytes: w.bytes,
+                    messages: w.messages.values().sum(),
+                    bytes_per_robot_tick: w.bytes as f64 / w.robot_ticks.max(1) as f64,
+                    merge_s: merging.elapsed().as_secs_f64(),
+                })
+            }
+            false => None,
+        };
         let one_p50 = o.ticks.p50_ms;
         let split = match daemons.as_ref().map(|d| d.shares(n)).filter(|s| !s.is_empty()) {
             Some(shares) => {
                 let dir = out.join(format!("n{n}-hosts{hosts}"));
-                let opts = launch::Options { out: dir.clone(), hosts: shares.clone(), ..opts.clone() };
+                let opts = launch::Options { out: dir.clone(), hosts: shares.clone(), record: false, ..opts.clone() };
                 let s = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} over {hosts} hosts failed"))?;
                 if s.summary.status != record::Status::Completed {
                     return Ok(None);
@@ -324,6 +352,7 @@ pub fn measure(
             hops: latency.hops,
             split,
             programs: program_costs(&dir, o.summary.ticks)?,
+            recording,
         });
     }
     Ok(Some(Profile { scenario: base.source.clone(), machine: Machine::here(), rows }))
@@ -419,6 +448,19 @@ pub fn table(p: &Profile, hop: Option<&str>) -> String {
             mib(r.world_rss_mib),
             r.misses
         );
+    }
+    for r in &p.rows {
+        if let Some(rec) = &r.recording {
+            let _ = writeln!(
+                t,
+                "{:>6} recording: {:.1} MiB, {} messages, {:.0} B per robot-tick; run.mcap written in {:.2} s after the run",
+                r.robots,
+                rec.bytes as f64 / f64::from(1 << 20),
+                rec.messages,
+                rec.bytes_per_robot_tick,
+                rec.merge_s
+            );
+        }
     }
     let _ = writeln!(t, "per process (peak RSS; open fds and memory maps at the end; CPU from the first tick):");
     let _ = writeln!(

@@ -91,6 +91,30 @@ fn a_recording_has_every_message_once_and_is_the_same_in_both_modes() {
         assert_eq!(v["statistics"], v["counts"]);
     }
     assert_eq!(mp["digests"], ip["digests"], "the two modes record the same messages");
+
+    // Replayed by this build, every robot does as it did; with another setting, not.
+    let (done, out) = replay(&sb, &["mp", "--check"]);
+    assert_eq!(code(&done.status), Some(0), "{out}{}", stderr(&done));
+    assert!(out.contains("0 of 20 robots differ (4000 robot-ticks replayed)"), "{out}");
+    let (done, out) = replay(&sb, &["ip", "--robot", "4"]);
+    assert_eq!(code(&done.status), Some(0), "{out}{}", stderr(&done));
+    assert!(out.contains("robot 4: 200 ticks replayed, every command and bid as recorded"), "{out}");
+    let (done, out) = replay(&sb, &["ip", "--robot", "4", "--set", "controller.d_min=0.5"]);
+    assert_eq!(code(&done.status), Some(3), "a difference has exit code 3: {out}{}", stderr(&done));
+    assert!(out.contains("robot 4 differs first at tick") && out.contains("recorded: ") && out.contains("replayed: "), "{out}");
+    let (done, out) = replay(&sb, &["ip", "--check", "--set", "controller.d_min=0.5"]);
+    assert_eq!(code(&done.status), Some(3), "{out}{}", stderr(&done));
+    assert!(out.contains("of 20 robots differ") && !out.contains(" 0 of 20"), "{out}");
+}
+
+/// `harness replay ARGS` (the run directory first, relative to the sandbox): its output and
+/// stdout.
+fn replay(sb: &Sandbox, args: &[&str]) -> (std::process::Output, String) {
+    let mut cmd = sb.harness();
+    cmd.arg("replay").arg(sb.path().join(args[0])).args(&args[1..]);
+    let done = sb.run(&mut cmd, DEADLINE);
+    let out = gyreswarm_tests::stdout(&done);
+    (done, out)
 }
 
 /// Message faults of every kind, early in the run.
@@ -126,8 +150,12 @@ fn a_recording_says_what_the_message_faults_did_to_each_message_in_both_modes() 
     assert_eq!(mp["delivered"]["missed"], commands["dropped"], "{}", mp["delivered"]);
     // Each fault is a log line at its tick.
     assert_eq!(mp["faults"].as_array().map(Vec::len), Some(FAULTS.len()), "{}", mp["faults"]);
-    // A robot that decided alone (no set came: its cell was cut off) is on record as such.
-    assert!(count(&mp, "/robots/bid_sets") > 0);
+    // Replayed with the same faults, every robot does as it did, faults and all.
+    for dir in ["mp", "ip"] {
+        let (done, out) = replay(&sb, &[dir, "--check"]);
+        assert_eq!(code(&done.status), Some(0), "{dir}: {out}{}", stderr(&done));
+        assert!(out.contains("0 of 40 robots differ"), "{dir}: {out}");
+    }
 }
 
 #[test]
@@ -151,18 +179,30 @@ fn robots_that_keep_no_record_have_their_commands_from_the_world_and_a_lost_robo
         &table,
         "--fault",
         "kill:at=5:robots=7",
+        "--fault",
+        "restart:at=3:for=0.2:robots=8",
         "--out",
         "mixed",
     ];
     run(&sb, &args, true);
     let v = read(&sb, "mixed");
-    // Robots 5..10 record their own samples (robot 7 up to its end); robots 0..5 none.
+    // Robots 5..10 record their own samples (robot 7 up to its end at tick 50, robot 8 but
+    // while it restarted); robots 0..5 none.
     let samples = count(&v, "/robots/samples");
-    assert!(samples > 4 * 100 && samples < 5 * 100, "{}", v["counts"]);
-    // Every command the world took is there: from the robots' own records or the world's.
+    assert!(samples > 3 * 100 + 50 && samples < 5 * 100, "{}", v["counts"]);
+    // Every command the world took is there: from the robots' own records or the world's
+    // (all of the Python robots', which missed none).
     assert_eq!(v["delivered"]["in-time"].as_u64(), Some(count(&v, "/robots/commands")));
-    assert!(count(&v, "/robots/commands") >= 9 * 100, "{}", v["counts"]);
+    assert_eq!(count(&v, "/robots/commands"), 5 * 100 + samples, "{}", v["counts"]);
     let faults: Vec<&str> = v["faults"].as_array().expect("faults").iter().filter_map(Value::as_str).collect();
-    assert!(faults.iter().any(|f| f.starts_with("fault 0 (kill)")), "{faults:?}");
+    assert!(faults.iter().any(|f| f.contains("(kill) at t = 5, carried out, robots [7]")), "{faults:?}");
     assert!(faults.iter().any(|f| f.starts_with("robot 7 lost")), "{faults:?}");
+    // The robots with a record replay as they ran, the restarted one from its new process on;
+    // the others have nothing to replay, and replaying one of them says so.
+    let (done, out) = replay(&sb, &["mixed", "--check"]);
+    assert_eq!(code(&done.status), Some(0), "{out}{}", stderr(&done));
+    assert!(out.contains("0 of 5 robots differ") && out.contains("5 robots keep no record of their own"), "{out}");
+    let (done, _) = replay(&sb, &["mixed", "--robot", "1"]);
+    assert_eq!(code(&done.status), Some(1));
+    assert!(stderr(&done).contains("robot 1 of") && stderr(&done).contains("keeps no record of its own"), "{}", stderr(&done));
 }

@@ -10,6 +10,7 @@ pub mod ftle;
 pub mod host;
 pub mod plot;
 pub mod profile;
+pub mod replay;
 pub mod reproduce;
 pub mod run;
 pub mod show;

@@ -57,6 +57,10 @@ pub struct Args {
     /// scenario's `[[agent]]` tables, also given with --set, are the other way).
     #[arg(long, value_name = "COMMAND", value_parser = super::run::agent_command)]
     pub agent: Option<super::run::AgentCommand>,
+    /// Record every run (`harness run --record`): its ticks pay for the recording; the
+    /// table gives its size per robot-tick and the time `run.mcap` took after the run.
+    #[arg(long)]
+    pub record: bool,
 }
 
 fn sizes(text: &str) -> anyhow::Result<Vec<u32>> {
@@ -85,6 +89,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.ticks,
         args.hosts,
         args.agent.as_ref().map(|a| a.0.as_slice()),
+        args.record,
         &out,
         &stop,
     )?

@@ -1,0 +1,69 @@
+//! `harness replay RUN_DIR --robot K` (or `--check`): feed a recorded robot's inputs (its
+//! samples and delivered bid sets, from `run.mcap`) into this build's controller, with the
+//! run's scenario changed by `--set`, and report the first tick whose command or bid differs
+//! from the recording (`crate::replay`). Exit 0 if none differs, `replay::DIFFERS` (3) if one
+//! does.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::bail;
+
+use crate::replay::{self, DIFFERS};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// A run directory of a run made with `harness run --record`.
+    pub run_dir: PathBuf,
+    /// The robot to replay.
+    #[arg(long, value_name = "K", required_unless_present = "check", conflicts_with = "check")]
+    pub robot: Option<u32>,
+    /// Replay every robot with a record of its own, and report how many differ.
+    #[arg(long)]
+    pub check: bool,
+    /// Change the run's scenario for the replay, as `harness run --set` (e.g. a controller
+    /// setting: `--set controller.d_min=2`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let robots = args.robot.map(|r| vec![r]);
+    let found = replay::replay(&args.run_dir, robots.as_deref(), &args.set, !args.check)?;
+    if let (Some(r), true) = (args.robot, found.robots == 0) {
+        bail!(
+            "robot {r} of `{}` keeps no record of its own (a program of a user's runs it, or it never got a sample): only the commands the world took from it are recorded, nothing to replay",
+            args.run_dir.display()
+        );
+    }
+    // One robot in full; of many, the first few.
+    const SHOWN: usize = 10;
+    for d in found.differences.iter().take(SHOWN) {
+        println!("robot {} differs first at tick {}:", d.robot, d.tick);
+        println!("  recorded: {}", d.recorded);
+        println!("  replayed: {}", d.replayed);
+    }
+    if found.differences.len() > SHOWN {
+        let rest: Vec<String> = found.differences[SHOWN..].iter().map(|d| format!("{} (tick {})", d.robot, d.tick)).collect();
+        println!("and robots {}", rest.join(", "));
+    }
+    match args.robot {
+        Some(r) if found.differences.is_empty() => {
+            println!("robot {r}: {} ticks replayed, every command and bid as recorded", found.robot_ticks)
+        }
+        Some(_) => {}
+        None => {
+            println!(
+                "{} of {} robots differ ({} robot-ticks replayed){}",
+                found.differences.len(),
+                found.robots,
+                found.robot_ticks,
+                match found.unrecorded.len() {
+                    0 => String::new(),
+                    n => format!("; {n} robots keep no record of their own and were not replayed"),
+                }
+            );
+        }
+    }
+    Ok(if found.differences.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(DIFFERS) })
+}
