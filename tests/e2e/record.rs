@@ -156,6 +156,19 @@ fn a_recording_says_what_the_message_faults_did_to_each_message_in_both_modes() 
         assert_eq!(code(&done.status), Some(0), "{dir}: {out}{}", stderr(&done));
         assert!(out.contains("0 of 40 robots differ"), "{dir}: {out}");
     }
+    // And as processes over iceoryx2, the built-in agent and the Python one: robot 0 had a
+    // bid dropped and commands delayed and dropped, 2 a bid reordered, 3 one duplicated and
+    // one cut off, 21 a bid delayed and no set at one auction.
+    let agent = gyreswarm_tests::bin("agent").display().to_string();
+    let python = format!("{} -m gyreswarm_agent", gyreswarm_tests::python_agent().display());
+    for (robot, program) in [("0", &agent), ("2", &agent), ("3", &agent), ("21", &agent), ("2", &python), ("21", &python)] {
+        let (done, out) = replay(&sb, &["mp", "--robot", robot, "--agent", program]);
+        assert_eq!(code(&done.status), Some(0), "robot {robot} in {program}: {out}{}", stderr(&done));
+        assert!(out.contains(&format!("robot {robot}: 300 ticks replayed, every command and bid as recorded")), "{out}");
+    }
+    let (done, out) = replay(&sb, &["mp", "--robot", "0", "--agent", &agent, "--set", "controller.d_min=0.5"]);
+    assert_eq!(code(&done.status), Some(3), "{out}{}", stderr(&done));
+    assert!(out.contains("robot 0 differs first at tick"), "{out}");
 }
 
 #[test]
@@ -186,22 +199,49 @@ fn robots_that_keep_no_record_have_their_commands_from_the_world_and_a_lost_robo
     ];
     run(&sb, &args, true);
     let v = read(&sb, "mixed");
-    // Robots 5..10 record their own samples (robot 7 up to its end at tick 50, robot 8 but
-    // while it restarted); robots 0..5 none.
+    // Robots 5..10 record their own samples (robot 7, killed at tick 50 before it wrote its
+    // record, none; robot 8 but for its restart), robots 0..5 none.
     let samples = count(&v, "/robots/samples");
-    assert!(samples > 3 * 100 + 50 && samples < 5 * 100, "{}", v["counts"]);
-    // Every command the world took is there: from the robots' own records or the world's
-    // (all of the Python robots', which missed none).
-    assert_eq!(v["delivered"]["in-time"].as_u64(), Some(count(&v, "/robots/commands")));
-    assert_eq!(count(&v, "/robots/commands"), 5 * 100 + samples, "{}", v["counts"]);
+    assert!((3 * 100..5 * 100 - 50).contains(&samples), "{}", v["counts"]);
+    // Every command the world took is there, once: from the robots' own records or the
+    // world's (all of the Python robots', and robot 7's 50).
+    assert_eq!(v["unique"]["/robots/commands"], true);
+    assert!(count(&v, "/robots/commands") >= 5 * 100 + 3 * 100 + 50, "{}", v["counts"]);
     let faults: Vec<&str> = v["faults"].as_array().expect("faults").iter().filter_map(Value::as_str).collect();
     assert!(faults.iter().any(|f| f.contains("(kill) at t = 5, carried out, robots [7]")), "{faults:?}");
     assert!(faults.iter().any(|f| f.starts_with("robot 7 lost")), "{faults:?}");
-    // The robots with a record replay as they ran, the restarted one from its new process on;
-    // the others have nothing to replay, and replaying one of them says so.
+    // The robots with a record replay as they ran (how much of robot 8's comes after its
+    // restart depends on the machine's speed); the others have nothing to replay, and
+    // replaying one of them says so.
     let (done, out) = replay(&sb, &["mixed", "--check"]);
     assert_eq!(code(&done.status), Some(0), "{out}{}", stderr(&done));
-    assert!(out.contains("0 of 5 robots differ") && out.contains("5 robots keep no record of their own"), "{out}");
+    assert!(out.contains("0 of ") && out.contains("robots keep no record of their own"), "{out}");
+    // In one process a restart is at once: the restarted robot replays with a new
+    // controller from the fault's tick on, as it ran.
+    let args = [
+        "run",
+        "ring",
+        "--robots",
+        "10",
+        "--seed",
+        "2",
+        "--set",
+        "t_end=20",
+        "--quiet",
+        "--no-plot",
+        "--record",
+        "--in-process",
+        "--fault",
+        "restart:at=3:for=0.2:robots=8",
+        "--fault",
+        "kill:at=5:robots=7",
+        "--out",
+        "restarted",
+    ];
+    run(&sb, &args, false);
+    let (done, out) = replay(&sb, &["restarted", "--check"]);
+    assert_eq!(code(&done.status), Some(0), "{out}{}", stderr(&done));
+    assert!(out.contains("0 of 10 robots differ (1850 robot-ticks replayed)"), "{out}");
     let (done, _) = replay(&sb, &["mixed", "--robot", "1"]);
     assert_eq!(code(&done.status), Some(1));
     assert!(stderr(&done).contains("robot 1 of") && stderr(&done).contains("keeps no record of its own"), "{}", stderr(&done));

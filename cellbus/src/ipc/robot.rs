@@ -58,7 +58,7 @@ pub struct Tap {
 
 impl Tap {
     /// Samples between two writes.
-    pub const FLUSH_TICKS: u32 = 16;
+    pub const FLUSH_TICKS: u32 = 64;
 
     /// A new trace file at `path` (it must not exist).
     pub fn create(path: &std::path::Path) -> std::io::Result<Tap> {
@@ -72,8 +72,11 @@ impl Tap {
     /// `sent_ns`.
     fn take<C: Decide>(&mut self, side: &mut RobotSide<C>, sent_ns: u64, received_ns: u64) {
         let robot = side.robot();
-        let now = now_ns();
+        let mut now = 0;
         for t in side.drain_trace() {
+            if now == 0 {
+                now = now_ns();
+            }
             let at = if matches!(t, crate::trace::Trace::Sample(_)) {
                 self.samples += 1;
                 received_ns

@@ -25,11 +25,25 @@ pub struct Args {
     /// setting: `--set controller.d_min=2`).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// With --robot: replay it in this program instead of this build's controller, run as
+    /// the robot's process over iceoryx2 (its words as for `harness run --agent`, started
+    /// with `--spec FILE --robot ID --world-pid PID` appended).
+    #[arg(long, value_name = "COMMAND", value_parser = super::run::agent_command, requires = "robot")]
+    pub agent: Option<super::run::AgentCommand>,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let robots = args.robot.map(|r| vec![r]);
-    let found = replay::replay(&args.run_dir, robots.as_deref(), &args.set, !args.check)?;
+    let run = replay::Recorded::read(&args.run_dir, &args.set)?;
+    let found = match (&args.agent, args.robot) {
+        (Some(program), Some(robot)) => {
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))?;
+            }
+            replay::replay_program(&run, robot, &program.0, &stop)?
+        }
+        _ => replay::replay(&run, args.robot.map(|r| vec![r]).as_deref(), !args.check)?,
+    };
     if let (Some(r), true) = (args.robot, found.robots == 0) {
         bail!(
             "robot {r} of `{}` keeps no record of its own (a program of a user's runs it, or it never got a sample): only the commands the world took from it are recorded, nothing to replay",

@@ -156,14 +156,24 @@ fn namespace(opts: &Options, robots: u32, cells: u32) -> anyhow::Result<RunNames
 /// What every robot process knows before the run, with `[controller]`'s settings: what
 /// `agent.json` holds (a table's spec differs in its controller alone).
 fn spec(s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts: &Options) -> anyhow::Result<AgentSpec> {
+    Ok(AgentSpec {
+        profile: opts.profile,
+        record: opts.record.then(|| ns.root().join("record")),
+        ..agent_spec(s, setup, ns, opts.deadline)?
+    })
+}
+
+/// `agent.json` of scenario `s` in namespace `ns`, a robot's command due within `deadline`:
+/// no profiling, no recording.
+pub fn agent_spec(s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, deadline: Duration) -> anyhow::Result<AgentSpec> {
     // The baseline's plan needs the initial positions: the same initial World the world
     // process builds.
     let targets: Vec<u32> = scenario::plan::targets(s, &setup.world, &setup.desired)?.into_iter().map(|c| c.0).collect();
     Ok(AgentSpec {
         targets,
         message_faults: scenario::fault::message_faults(&s.faults, s.seed, s.robots, s.physics.control_dt(), s.t_end),
-        profile: opts.profile,
-        record: opts.record.then(|| ns.root().join("record")),
+        profile: false,
+        record: None,
         robots: s.robots,
         control_dt: s.physics.control_dt(),
         controller: s.controller.clone(),
@@ -177,7 +187,7 @@ fn spec(s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts
         shm: ns.shm.clone(),
         // Well inside the command deadline: a member that waits in vain for its cell's set
         // still answers in time.
-        set_wait_ms: (opts.deadline / 2).as_millis() as u64,
+        set_wait_ms: (deadline / 2).as_millis() as u64,
         patience_ms: 500,
     })
 }

@@ -481,10 +481,11 @@ pub fn write_mcap(run_dir: &Path) -> Result<Written, RecordError> {
                 }
             }
         }
-        // Robots that keep no record of their own: the commands the world took from them.
+        // Commands the world took that no robot's record has: of robots that keep none, and
+        // of a robot killed before it wrote its last ticks.
         if let Some(o) = &orders_now {
             for (robot, order) in o.iter().enumerate() {
-                let (Some(order), false) = (order, recorded.contains(&(robot as u32))) else { continue };
+                let (Some(order), false) = (order, commanded.get(robot).copied().unwrap_or(true)) else { continue };
                 let msg = CommandMsg {
                     tick,
                     robot: robot as u32,

@@ -9,7 +9,11 @@
 //! faults made of them, are compared with the recorded ones bit for bit. A robot restarted by
 //! a fault gets a new side at its first sample after the fault, as its new process did. The
 //! recording is read once, tick by tick, so every robot of a run replays in one pass
-//! (`--check`).
+//! (`--check`). `program` replays one robot in a program of the user's over iceoryx2.
+
+mod program;
+
+pub use program::replay_program;
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -265,83 +269,121 @@ impl Replay<'_> {
     }
 }
 
-/// Replay `robots` (None: every robot with a record of its own) of the run in `run_dir`
-/// with the run's scenario changed by `set` (`KEY=VALUE`, as `harness run --set`). With
-/// `first_only`, stop at the first difference.
-pub fn replay(run_dir: &Path, robots: Option<&[u32]>, set: &[String], first_only: bool) -> anyhow::Result<Replayed> {
-    let mcap_path = run_dir.join("run.mcap");
-    if !mcap_path.is_file() {
-        bail!(
-            "`{}` has no run.mcap: replay needs a recorded run (`harness run --record`){}",
-            run_dir.display(),
-            if run_dir.join("record/world.rec").is_file() { "; its raw recording is in record/ but was not merged" } else { "" }
-        );
+/// A recorded run, read for replay: its scenario (with the replay's changes), its summary
+/// and its `run.mcap`.
+pub struct Recorded {
+    pub dir: std::path::PathBuf,
+    pub scenario: scenario::Scenario,
+    pub summary: scenario::record::Summary,
+    bytes: Vec<u8>,
+}
+
+impl std::fmt::Debug for Recorded {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorded").field("dir", &self.dir).field("bytes", &self.bytes.len()).finish_non_exhaustive()
     }
-    let scenario_path = run_dir.join("scenario.toml");
-    let text = std::fs::read_to_string(&scenario_path).with_context(|| format!("cannot read `{}`", scenario_path.display()))?;
-    let overrides = scenario::Overrides { set: set.to_vec(), ..Default::default() };
-    let scenario = scenario::parse(&scenario_path.display().to_string(), &text, &overrides)?;
-    scenario::validate(&scenario_path.display().to_string(), &scenario)?;
-    let summary_path = run_dir.join("summary.json");
-    let summary: scenario::record::Summary =
-        serde_json::from_str(&std::fs::read_to_string(&summary_path).with_context(|| format!("cannot read `{}`", summary_path.display()))?)
-            .with_context(|| format!("cannot read `{}`", summary_path.display()))?;
-    let setup = scenario.setup()?;
-    let makers = crate::inproc::Robots::new(&scenario, &setup.map, &setup.desired, &setup.world)?;
+}
+
+impl Recorded {
+    /// Read the run in `run_dir`, its scenario changed by `set` (`KEY=VALUE`, as `harness
+    /// run --set`).
+    pub fn read(run_dir: &Path, set: &[String]) -> anyhow::Result<Recorded> {
+        let mcap_path = run_dir.join("run.mcap");
+        if !mcap_path.is_file() {
+            bail!(
+                "`{}` has no run.mcap: replay needs a recorded run (`harness run --record`){}",
+                run_dir.display(),
+                if run_dir.join("record/world.rec").is_file() { "; its raw recording is in record/ but was not merged" } else { "" }
+            );
+        }
+        let scenario_path = run_dir.join("scenario.toml");
+        let text = std::fs::read_to_string(&scenario_path).with_context(|| format!("cannot read `{}`", scenario_path.display()))?;
+        let overrides = scenario::Overrides { set: set.to_vec(), ..Default::default() };
+        let scenario = scenario::parse(&scenario_path.display().to_string(), &text, &overrides)?;
+        scenario::validate(&scenario_path.display().to_string(), &scenario)?;
+        let summary_path = run_dir.join("summary.json");
+        let summary = serde_json::from_str(
+            &std::fs::read_to_string(&summary_path).with_context(|| format!("cannot read `{}`", summary_path.display()))?,
+        )
+        .with_context(|| format!("cannot read `{}`", summary_path.display()))?;
+        let bytes = std::fs::read(&mcap_path).with_context(|| format!("cannot read `{}`", mcap_path.display()))?;
+        Ok(Recorded { dir: run_dir.to_path_buf(), scenario, summary, bytes })
+    }
+
+    /// The ticks at which each robot was restarted by a fault.
+    fn restarts(&self) -> HashMap<u32, Vec<u64>> {
+        let mut restarts: HashMap<u32, Vec<u64>> = HashMap::new();
+        for f in self.summary.faults.iter().filter(|f| f.injected && f.kind == scenario::fault::FaultKind::Restart) {
+            for &r in &f.robots {
+                restarts.entry(r).or_default().push(f.tick);
+            }
+        }
+        restarts
+    }
+
+    /// Hand `each` every tick's records of the robots `wanted` accepts, tick by tick, until it
+    /// says stop (true). The robots whose commands the world alone recorded (no record of
+    /// their own).
+    fn ticks(
+        &self,
+        wanted: impl Fn(u32) -> bool,
+        mut each: impl FnMut(u64, &mut BTreeMap<u32, Tick>) -> anyhow::Result<bool>,
+    ) -> anyhow::Result<std::collections::BTreeSet<u32>> {
+        let path = self.dir.join("run.mcap");
+        let stream = mcap::MessageStream::new(&self.bytes).with_context(|| format!("`{}` is no MCAP file", path.display()))?;
+        let read_err = |topic: &str| format!("`{}`: a message on {topic} is not what this build writes", path.display());
+        let dt_ns = self.scenario.physics.control_dt() * 1e9;
+        let mut from_world = std::collections::BTreeSet::new();
+        let mut current: Option<u64> = None;
+        let mut ticks: BTreeMap<u32, Tick> = BTreeMap::new();
+        for message in stream {
+            let message = message.with_context(|| format!("cannot read `{}`", path.display()))?;
+            let topic = message.channel.topic.as_str();
+            if !matches!(topic, "/robots/samples" | "/robots/bid_sets" | "/robots/bids" | "/robots/commands") {
+                continue;
+            }
+            // Every message of a tick has the tick's log time, and ticks come in order.
+            let tick = (message.log_time as f64 / dt_ns).round() as u64;
+            if let Some(c) = current.filter(|&c| c != tick)
+                && each(c, &mut ticks)?
+            {
+                return Ok(from_world);
+            }
+            current = Some(tick);
+            let value: serde_json::Value = serde_json::from_slice(&message.data).with_context(|| read_err(topic))?;
+            let Some(robot) = value["robot"].as_u64().map(|r| r as u32).filter(|&r| wanted(r)) else { continue };
+            let t = ticks.entry(robot).or_default();
+            match topic {
+                "/robots/samples" => t.sample = Some(serde_json::from_value(value).with_context(|| read_err(topic))?),
+                "/robots/bid_sets" => t.sets.push(serde_json::from_value(value).with_context(|| read_err(topic))?),
+                "/robots/bids" => t.bids.push(serde_json::from_value(value).with_context(|| read_err(topic))?),
+                _ => {
+                    let c: CommandIn = serde_json::from_value(value).with_context(|| read_err(topic))?;
+                    if c.from == "world" {
+                        from_world.insert(robot);
+                    }
+                    t.command = Some(c);
+                }
+            }
+        }
+        if let Some(tick) = current {
+            each(tick, &mut ticks)?;
+        }
+        Ok(from_world)
+    }
+}
+
+/// Replay `robots` (None: every robot with a record of its own) of `run` in this build's
+/// controller. With `first_only`, stop at the first difference.
+pub fn replay(run: &Recorded, robots: Option<&[u32]>, first_only: bool) -> anyhow::Result<Replayed> {
+    let scenario = &run.scenario;
     if let Some(r) = robots.and_then(|r| r.iter().find(|&&r| r >= scenario.robots)) {
         bail!("--robot {r}: the run has robots 0..{} only", scenario.robots);
     }
-    let mut restarts: HashMap<u32, Vec<u64>> = HashMap::new();
-    for f in summary.faults.iter().filter(|f| f.injected && f.kind == scenario::fault::FaultKind::Restart) {
-        for &r in &f.robots {
-            restarts.entry(r).or_default().push(f.tick);
-        }
-    }
-    let bytes = std::fs::read(&mcap_path).with_context(|| format!("cannot read `{}`", mcap_path.display()))?;
-    let stream = mcap::MessageStream::new(&bytes).with_context(|| format!("`{}` is no MCAP file", mcap_path.display()))?;
-
-    let wanted = |r: u32| robots.is_none_or(|rs| rs.contains(&r));
-    let mut replay = Replay { makers, restarts, sides: BTreeMap::new(), found: Replayed::default(), first_only };
-    let mut from_world = std::collections::BTreeSet::new();
-    let mut current: Option<u64> = None;
-    let mut ticks: BTreeMap<u32, Tick> = BTreeMap::new();
-    let read_err = |topic: &str| format!("`{}`: a message on {topic} is not what this build writes", mcap_path.display());
-    let dt_ns = scenario.physics.control_dt() * 1e9;
-    let mut ended = false;
-    for message in stream {
-        let message = message.with_context(|| format!("cannot read `{}`", mcap_path.display()))?;
-        let topic = message.channel.topic.as_str();
-        if !matches!(topic, "/robots/samples" | "/robots/bid_sets" | "/robots/bids" | "/robots/commands") {
-            continue;
-        }
-        // Every message of a tick has the tick's log time, and ticks come in order.
-        let tick = (message.log_time as f64 / dt_ns).round() as u64;
-        if let Some(c) = current.filter(|&c| c != tick)
-            && replay.tick(c, &mut ticks)?
-        {
-            ended = true;
-            break;
-        }
-        current = Some(tick);
-        let value: serde_json::Value = serde_json::from_slice(&message.data).with_context(|| read_err(topic))?;
-        let Some(robot) = value["robot"].as_u64().map(|r| r as u32).filter(|&r| wanted(r)) else { continue };
-        let t = ticks.entry(robot).or_default();
-        match topic {
-            "/robots/samples" => t.sample = Some(serde_json::from_value(value).with_context(|| read_err(topic))?),
-            "/robots/bid_sets" => t.sets.push(serde_json::from_value(value).with_context(|| read_err(topic))?),
-            "/robots/bids" => t.bids.push(serde_json::from_value(value).with_context(|| read_err(topic))?),
-            _ => {
-                let c: CommandIn = serde_json::from_value(value).with_context(|| read_err(topic))?;
-                if c.from == "world" {
-                    from_world.insert(robot);
-                }
-                t.command = Some(c);
-            }
-        }
-    }
-    if let (Some(tick), false) = (current, ended) {
-        replay.tick(tick, &mut ticks)?;
-    }
+    let setup = scenario.setup()?;
+    let makers = crate::inproc::Robots::new(scenario, &setup.map, &setup.desired, &setup.world)?;
+    let mut replay = Replay { makers, restarts: run.restarts(), sides: BTreeMap::new(), found: Replayed::default(), first_only };
+    let from_world = run.ticks(|r| robots.is_none_or(|rs| rs.contains(&r)), |tick, ticks| replay.tick(tick, ticks))?;
     let mut found = replay.found;
     found.robots = replay.sides.len();
     let asked: Vec<u32> = match robots {
