@@ -46,6 +46,9 @@ pub enum Command {
     /// The finite-time Lyapunov exponent field of a scenario's flow on a grid (forward or
     /// backward): ftle.csv, ftle.npy, ftle.json and a heat map with the cell boundaries.
     Ftle(command::ftle::Args),
+    /// What iceoryx2 sees of a live run (its services and nodes, alive or dead), with the
+    /// run's own configuration; without an argument, the runs' namespaces.
+    Inspect(command::inspect::Args),
     /// Remove what dead runs (a harness that was SIGKILLed) left in /dev/shm; live runs are
     /// never touched.
     Clean(command::clean::Args),

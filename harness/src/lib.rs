@@ -94,6 +94,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Sweep(args) => command::sweep::run(&args),
         cli::Command::Analyse(args) => command::analyse::run(&args),
         cli::Command::Replay(args) => command::replay::run(&args),
+        cli::Command::Inspect(args) => command::inspect::run(&args),
         cli::Command::Plot(args) => command::plot::run(&args),
         cli::Command::Clean(args) => command::clean::run(&args),
         cli::Command::Ftle(args) => command::ftle::run(&args),

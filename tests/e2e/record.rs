@@ -246,3 +246,47 @@ fn robots_that_keep_no_record_have_their_commands_from_the_world_and_a_lost_robo
     assert_eq!(code(&done.status), Some(1));
     assert!(stderr(&done).contains("robot 1 of") && stderr(&done).contains("keeps no record of its own"), "{}", stderr(&done));
 }
+
+#[test]
+fn inspect_lists_a_live_runs_services_and_nodes_as_iceoryx2_sees_them() {
+    let sb = Sandbox::new();
+    let ns = Namespace::new();
+    let mut cmd = sb.harness();
+    cmd.args(["run", "ring", "--robots", "6", "--set", "t_end=100000", "--quiet", "--no-plot", "--out", "live", "--namespace", ns.id()]);
+    let live = sb.spawn(&mut cmd);
+    let inspect = |args: &[&str]| {
+        let mut cmd = sb.harness();
+        cmd.arg("inspect").args(args);
+        sb.run(&mut cmd, DEADLINE)
+    };
+    // Every robot connected: its node is there.
+    let ready = gyreswarm_tests::wait_until(Duration::from_secs(60), || {
+        let done = inspect(&[ns.id(), "--json"]);
+        serde_json::from_slice::<Value>(&done.stdout).is_ok_and(|v| v["nodes"].as_array().is_some_and(|n| n.len() == 6 + 2))
+    });
+    assert!(ready, "the run's nodes never all showed");
+    let listed = inspect(&[]);
+    assert!(gyreswarm_tests::stdout(&listed).contains(&format!("{}: live", ns.id())), "{}", gyreswarm_tests::stdout(&listed));
+    let by_dir = inspect(&[sb.path().join("live").to_str().expect("path"), "--json"]);
+    assert_eq!(code(&by_dir.status), Some(0), "{}", stderr(&by_dir));
+    let v: Value = serde_json::from_slice(&by_dir.stdout).expect("JSON");
+    let nodes = v["nodes"].as_array().expect("nodes");
+    let names: Vec<&str> = nodes.iter().filter_map(|n| n["name"].as_str()).collect();
+    for name in ["world", "robot-0", "robot-5"] {
+        assert!(names.contains(&name), "{names:?}");
+    }
+    assert!(nodes.iter().all(|n| n["life"] == "alive" && n["pid"].as_i64().is_some_and(|p| p > 0)), "{nodes:?}");
+    let services = v["services"].as_array().expect("services");
+    let named = |name: &str| services.iter().find(|s| s["name"] == name).unwrap_or_else(|| panic!("no service {name}: {services:?}"));
+    assert_eq!(named("gyreswarm/robot/3/down")["pattern"], "blackboard");
+    assert_eq!(named("gyreswarm/cell/0/bids")["pattern"], "publish-subscribe");
+    let text = gyreswarm_tests::stdout(&inspect(&[ns.id()]));
+    assert!(text.contains(&format!("namespace {}: {} services, 8 nodes (8 alive)", ns.id(), services.len())), "{text}");
+    live.signal("INT");
+    let done = live.wait_output(DEADLINE);
+    assert_eq!(code(&done.status), Some(130), "{}", stderr(&done));
+    assert!(ns.files().is_empty(), "the run left shared memory: {:?}", ns.files());
+    let gone = inspect(&[ns.id()]);
+    assert_eq!(code(&gone.status), Some(1));
+    assert!(stderr(&gone).contains("the run is over"), "{}", stderr(&gone));
+}

@@ -18,6 +18,7 @@
 
 pub mod cell;
 pub mod clock;
+pub mod inspect;
 pub mod link;
 pub mod names;
 pub mod robot;

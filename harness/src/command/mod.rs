@@ -8,6 +8,7 @@ pub mod clean;
 pub mod flow;
 pub mod ftle;
 pub mod host;
+pub mod inspect;
 pub mod plot;
 pub mod profile;
 pub mod replay;

@@ -308,8 +308,12 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         let dir = root.join("record");
         std::fs::create_dir(&dir).with_context(|| format!("cannot create `{}` for the robots' recordings", dir.display()))?;
     }
-    // Who owns the namespace, so `harness clean` never touches a live run.
+    // Who owns the namespace, so `harness clean` never touches a live run, and whose results
+    // it is for (`harness inspect RUN_DIR`).
     crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
+    let out_abs = std::path::absolute(&opts.out).unwrap_or_else(|_| opts.out.clone());
+    std::fs::write(root.join("run_dir"), out_abs.as_os_str().as_encoded_bytes())
+        .with_context(|| format!("cannot write `{}`", root.join("run_dir").display()))?;
     let mut swarm = Swarm::new(ns.clone(), Some(opts.out.clone()));
     swarm.hosts = (0..placement.hosts())
         .map(|h| {
