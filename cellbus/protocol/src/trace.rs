@@ -182,6 +182,9 @@ pub enum WorldEntry {
     Commands { tick: u64, orders: Vec<Option<Order>> },
     /// The world after the control period that ended at `tick`.
     State(WorldState),
+    /// Something that happened at `tick`, in words: a fault, a robot lost or quarantined;
+    /// `level` as `foxglove.Log`'s (3 warning, 4 error).
+    Note { tick: u64, level: u8, text: String },
 }
 
 /// The world at a record tick: what `run.mcap` shows as the swarm and the cells.
@@ -205,6 +208,7 @@ const BID: u8 = 4;
 const COMMAND: u8 = 5;
 const COMMANDS: u8 = 16;
 const STATE: u8 = 17;
+const NOTE: u8 = 18;
 const NO_MODE: u8 = u8::MAX;
 
 fn put_u32(out: &mut Vec<u8>, v: u32) {
@@ -305,6 +309,13 @@ pub fn encode_world(entry: &WorldEntry, out: &mut Vec<u8>) {
                 out.push(u8::from(*quarantined));
             }
         }
+        WorldEntry::Note { tick, level, text } => {
+            out.push(NOTE);
+            put_u64(out, *tick);
+            out.push(*level);
+            put_u32(out, text.len() as u32);
+            out.extend_from_slice(text.as_bytes());
+        }
     }
 }
 
@@ -346,6 +357,11 @@ impl<R: Read> Reader<R> {
             return Err(TraceError::Magic);
         }
         Ok(Reader { inner, index: 0, cut: false })
+    }
+
+    /// What it reads from (a `Cursor`'s position tells how far whole records went).
+    pub fn get_ref(&self) -> &R {
+        &self.inner
     }
 
     /// The next record, None at the end (also at a record cut short, noted in `cut`).
@@ -484,6 +500,14 @@ impl<R: Read> Reader<R> {
                 }
                 Ok(WorldEntry::State(WorldState { tick, t, rmse, population, outside, robots }))
             }
+            NOTE => {
+                let tick = self.u64()?;
+                let level = self.u8()?;
+                let n = self.count("note length")?;
+                let mut text = vec![0u8; n];
+                self.inner.read_exact(&mut text)?;
+                Ok(WorldEntry::Note { tick, level, text: String::from_utf8_lossy(&text).into_owned() })
+            }
             other => Err(TraceError::Kind { index: self.index, kind: other }),
         }
     }
@@ -531,6 +555,8 @@ mod tests {
         let commands = WorldEntry::Commands { tick: 30, orders: vec![Some(Order { u: [0.5, 0.25], mode: Mode::Hold }), None] };
         encode_world(&commands, &mut bytes);
         encode_world(&WorldEntry::State(state.clone()), &mut bytes);
+        let note = WorldEntry::Note { tick: 31, level: 4, text: "robot 1 lost at tick 31".into() };
+        encode_world(&note, &mut bytes);
         let mut reader = Reader::new(&bytes[..]).expect("magic");
         let mut got = Vec::new();
         while let Some(r) = reader.next_record().expect("a record") {
@@ -539,6 +565,7 @@ mod tests {
         let mut want: Vec<Record> = entries().into_iter().map(Record::Robot).collect();
         want.push(Record::World(commands));
         want.push(Record::World(WorldEntry::State(state)));
+        want.push(Record::World(note));
         assert_eq!(got, want);
         assert!(!reader.cut);
     }

@@ -89,6 +89,7 @@ impl Source {
             Record::Robot(e) => e.trace.tick(),
             Record::World(WorldEntry::Commands { tick, .. }) => *tick,
             Record::World(WorldEntry::State(s)) => s.tick,
+            Record::World(WorldEntry::Note { tick, .. }) => *tick,
         })
     }
 
@@ -315,17 +316,6 @@ pub fn write_mcap(run_dir: &Path) -> Result<Written, RecordError> {
     let span = (bounds.x1 - bounds.x0).max(bounds.y1 - bounds.y0);
     out.put("/scene/cells", 0, 0, &schema::cells(Time::of_ns(0), &segments, span / 400.0))?;
 
-    // Faults and lost robots, as log lines at their ticks.
-    let mut notes: BTreeMap<u64, Vec<(u8, String)>> = BTreeMap::new();
-    for (i, f) in summary.faults.iter().enumerate() {
-        let what = if f.injected { "carried out" } else { "skipped" };
-        notes.entry(f.tick).or_default().push((3, format!("fault {i} ({}) at t = {}, {what}, robots {:?}", f.kind.name(), f.at, f.robots)));
-    }
-    for l in &summary.lost {
-        let why = l.reason.as_deref().map_or(String::new(), |r| format!(": {r}"));
-        notes.entry(l.tick).or_default().push((4, format!("robot {} lost at tick {}{why}", l.robot, l.tick)));
-    }
-
     let mut written = Written {
         path: path.clone(),
         bytes: 0,
@@ -348,10 +338,12 @@ pub fn write_mcap(run_dir: &Path) -> Result<Written, RecordError> {
                 }
             }
         }
+        let mut notes = Vec::new();
         while let Some(r) = world.take_at(tick)? {
             match r {
                 Record::World(WorldEntry::State(s)) => state = Some(s),
                 Record::World(WorldEntry::Commands { orders: o, .. }) => orders = Some(o),
+                Record::World(WorldEntry::Note { level, text, .. }) => notes.push((level, text)),
                 Record::Robot(_) => {}
             }
         }
@@ -382,7 +374,7 @@ pub fn write_mcap(run_dir: &Path) -> Result<Written, RecordError> {
             let swarm = schema::swarm(Time::of_ns(at), s.robots.iter().map(|r| (r.0, mode_colour(r.1, r.2))), span / 100.0);
             out.put("/scene/swarm", at, 0, &swarm)?;
         }
-        for (level, message) in notes.remove(&tick).unwrap_or_default() {
+        for (level, message) in notes {
             out.put("/faults", at, 0, &schema::log_message(Time::of_ns(at), level, &message))?;
         }
         commanded.fill(false);

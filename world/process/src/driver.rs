@@ -200,6 +200,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     tracing::info!(ticks, control_dt, "the run starts");
     let mut rec = Recorder::start(scenario, run.source, desired.to_vec(), schedule, &world, sink)?;
     let mut tap = run.record_dir.map(|dir| crate::tap::WorldTap::create(dir, scenario.record_every_ticks(), ticks)).transpose()?;
+    let mut noted = crate::tap::Noted::default();
     if let Some(t) = tap.as_mut() {
         t.state(&world, &vec![None; n], rec.rmse(), true);
     }
@@ -427,6 +428,8 @@ pub fn run<T: WorldTransport, H: Host<T>>(
                 rec.tick(&world, commands)?;
                 if let Some(t) = tap.as_mut() {
                     t.commands(tick, commands);
+                    // Before the state after the tick, so the file's ticks never go back.
+                    t.note_new(&mut noted, &rec, &world);
                     t.state(&world, commands, rec.rmse(), false);
                 }
             }
@@ -459,6 +462,7 @@ pub fn run<T: WorldTransport, H: Host<T>>(
         // A run stopped between record ticks ends with its last state too.
         let between = !world.tick().is_multiple_of(scenario.record_every_ticks().max(1));
         t.state(&world, &commands, rec.rmse(), status == Status::Interrupted && between);
+        t.note_new(&mut noted, &rec, &world);
         t.finish();
     }
     let summary = rec.finish(&world, status)?;

@@ -12,6 +12,26 @@ use cellbus::trace::{MAGIC, WorldEntry, WorldState, encode_world};
 use world::metrics::Population;
 use world::world::{RobotStatus, World};
 
+/// A fault's note: `fault K (kind) at t = T, carried out|skipped, robots [...]`.
+pub fn fault_note(index: usize, kind: &str, at: f64, injected: bool, robots: &[u32]) -> String {
+    let what = if injected { "carried out" } else { "skipped" };
+    format!("fault {index} ({kind}) at t = {at}, {what}, robots {robots:?}")
+}
+
+/// A lost robot's note: `robot R lost at tick T[: reason]`.
+pub fn lost_note(robot: u32, tick: u64, reason: Option<&str>) -> String {
+    let why = reason.map_or(String::new(), |r| format!(": {r}"));
+    format!("robot {robot} lost at tick {tick}{why}")
+}
+
+/// How many of the recorder's faults, lost robots and the world's quarantines are noted.
+#[derive(Debug, Default)]
+pub struct Noted {
+    faults: usize,
+    lost: usize,
+    quarantines: usize,
+}
+
 /// The world process's recording file.
 #[derive(Debug)]
 pub struct WorldTap {
@@ -69,6 +89,30 @@ impl WorldTap {
             tracing::warn!(path = %self.path.display(), error = %e, "cannot write the world's recording; it records no more");
             self.out = None;
         }
+    }
+
+    /// Note `text` at `tick` (`level` 3: a warning, 4: an error), written at once.
+    pub fn note(&mut self, tick: u64, level: u8, text: String) {
+        encode_world(&WorldEntry::Note { tick, level, text }, &mut self.buf);
+        self.write(true);
+    }
+
+    /// Note what the recorder and the world have that is not noted yet.
+    pub fn note_new(&mut self, noted: &mut Noted, rec: &scenario::record::Recorder<'_>, world: &World) {
+        let (faults, lost) = rec.events();
+        for (i, f) in faults.iter().enumerate().skip(noted.faults) {
+            self.note(f.tick, 3, fault_note(i, f.kind.name(), f.at, f.injected, &f.robots));
+        }
+        noted.faults = faults.len();
+        for l in lost.iter().skip(noted.lost) {
+            self.note(l.tick, 4, lost_note(l.robot, l.tick, l.reason.as_deref()));
+        }
+        noted.lost = lost.len();
+        let quarantines = &world.state().quarantines;
+        for q in quarantines.iter().skip(noted.quarantines) {
+            self.note(q.tick, 4, format!("robot {} quarantined at tick {}: {:?}", q.robot.0, q.tick, q.reason));
+        }
+        noted.quarantines = quarantines.len();
     }
 
     /// Write out what is buffered (the end of the run).

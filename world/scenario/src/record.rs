@@ -415,6 +415,11 @@ impl<'s> Recorder<'s> {
         reports
     }
 
+    /// The faults and the lost robots noted so far, in the order they happened.
+    pub fn events(&self) -> (&[FaultReport], &[Lost]) {
+        (&self.faults, &self.lost)
+    }
+
     /// Number of control ticks the run is to have.
     pub fn ticks(&self) -> u64 {
         self.ticks
