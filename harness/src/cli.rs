@@ -32,6 +32,9 @@ pub enum Command {
     /// run's scenario changed by --set, and report the first tick whose command or bid
     /// differs (exit 3 if one does); --check replays every robot.
     Replay(command::replay::Args),
+    /// Play a finished run back in the live view's page (from its run.mcap, else its CSVs),
+    /// served until Ctrl-C.
+    View(command::view::Args),
     /// Draw a run's or a sweep's charts (PNG and SVG, a GIF of a run) into DIR/plots/.
     Plot(command::plot::Args),
     /// Reproduce the paper's Cases I, II and III (the last on a synthetic tank record): sweeps, plots and REPORT.md beside Table 1

@@ -110,11 +110,15 @@ impl<'a> Robots<'a> {
     }
 }
 
-/// The in-process run's host: it plays process faults on the robot sides.
+/// The in-process run's host: it plays process faults on the robot sides, and paces the run.
 struct InProcess<'a> {
     robots: Robots<'a>,
     /// A `sigint` or `sigterm` fault was played: the run ends after this tick.
     signalled: bool,
+    /// Simulated time units per wall second, and when the run started and how many ticks it
+    /// has done (`--pace`).
+    pace: Option<(f64, std::time::Instant, u64)>,
+    control_dt: f64,
 }
 
 impl<'s> Host<LocalSwarm<'s, Controller>> for InProcess<'_> {
@@ -158,6 +162,14 @@ impl<'s> Host<LocalSwarm<'s, Controller>> for InProcess<'_> {
     }
 
     fn ends_after_tick(&mut self) -> bool {
+        if let Some((pace, started, ticks)) = self.pace.as_mut() {
+            *ticks += 1;
+            let due = *started + std::time::Duration::from_secs_f64(*ticks as f64 * self.control_dt / *pace);
+            let now = std::time::Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
         self.signalled
     }
 }
@@ -173,20 +185,30 @@ pub fn run_in_process(
     sink: &mut dyn Sink,
     stop: &AtomicBool,
 ) -> Result<Summary, RunError> {
-    run_in_process_recording(scenario, source, threads, sink, stop, None)
+    run_in_process_with(scenario, source, threads, sink, stop, &Extras::default())
 }
 
-/// `run_in_process`, and with `record` (an existing, empty directory) the run's recording
-/// there: the world's `world.rec` and every robot's trace in `robots.rec`
-/// (`cellbus::trace`), for `record::write_mcap`.
-pub fn run_in_process_recording(
+/// What an in-process run does besides its results.
+#[derive(Debug, Clone, Default)]
+pub struct Extras {
+    /// Record into this directory (existing, empty): the world's `world.rec` (its commands,
+    /// state and notes: what the live view reads too) and, with `robots`, every robot's
+    /// trace in `robots.rec` (`cellbus::trace`), for `record::write_mcap`.
+    pub record: Option<(std::path::PathBuf, bool)>,
+    /// Simulated time units per wall second (`--pace`): the run waits for the clock.
+    pub pace: Option<f64>,
+}
+
+/// `run_in_process` with `extras`.
+pub fn run_in_process_with(
     scenario: &Scenario,
     source: &str,
     threads: usize,
     sink: &mut dyn Sink,
     stop: &AtomicBool,
-    record: Option<&std::path::Path>,
+    extras: &Extras,
 ) -> Result<Summary, RunError> {
+    let record = extras.record.as_ref().map(|(dir, _)| dir.as_path());
     refuse_host_faults(scenario)?;
     refuse_external(scenario)?;
     refuse_unknown_policy(scenario)?;
@@ -196,14 +218,15 @@ pub fn run_in_process_recording(
     let robots = Robots::new(scenario, &map, &desired, &world)?;
     let sides = (0..scenario.robots).map(|r| robots.side(RobotId(r))).collect::<Result<Vec<_>, _>>()?;
     let mut swarm = LocalSwarm::new(sides, map.len(), stop).with_gang(gang);
-    if let Some(dir) = record {
+    if let Some((dir, true)) = &extras.record {
         let path = dir.join("robots.rec");
         let file = std::fs::File::create_new(&path).map_err(|source| RunError::Record { path: path.clone(), source })?;
         swarm = swarm
             .recording(Box::new(std::io::BufWriter::with_capacity(1 << 20, file)))
             .map_err(|source| RunError::Record { path, source })?;
     }
-    let mut host = InProcess { robots, signalled: false };
+    let pace = extras.pace.map(|p| (p, std::time::Instant::now(), 0));
+    let mut host = InProcess { robots, signalled: false, pace, control_dt: scenario.physics.control_dt() };
     // No deadline binds: every robot answers the moment it is asked.
     let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO, hung_after: 0 };
     let run = Run { scenario, source, deadlines, profile_dir: None, record_dir: record };

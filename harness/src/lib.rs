@@ -29,6 +29,7 @@ pub mod reproduce;
 pub mod soak;
 pub mod spawn;
 pub mod sweep;
+pub mod view;
 
 use std::process::ExitCode;
 
@@ -95,6 +96,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         cli::Command::Analyse(args) => command::analyse::run(&args),
         cli::Command::Replay(args) => command::replay::run(&args),
         cli::Command::Inspect(args) => command::inspect::run(&args),
+        cli::Command::View(args) => command::view::run(&args),
         cli::Command::Plot(args) => command::plot::run(&args),
         cli::Command::Clean(args) => command::clean::run(&args),
         cli::Command::Ftle(args) => command::ftle::run(&args),

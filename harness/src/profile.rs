@@ -288,6 +288,7 @@ pub fn measure(
             agent: agent.map(<[String]>::to_vec),
             hung_after: launch::HUNG_AFTER,
             record,
+            world_record: false,
         };
         let o = launch::run(&resolved, &opts, stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != record::Status::Completed {

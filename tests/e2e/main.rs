@@ -17,3 +17,4 @@ mod record;
 mod reproduce;
 mod swarm;
 mod sweep;
+mod view;

@@ -328,3 +328,42 @@ fn make_python_agent() -> Result<PathBuf, String> {
     run("installing mcap 1.6.0 from PyPI (the tests' own reader of `run.mcap`)", &mut pip(&["mcap==1.6.0"]))?;
     Ok(python)
 }
+
+/// Headless Chromium (Debian's package `chromium`), installed with apt-get at the first call
+/// when missing and this runs as root (as CI does); its path. Without it and without the
+/// rights to install it, fails saying so (never skips).
+pub fn chromium() -> PathBuf {
+    static FOUND: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    FOUND.get_or_init(find_chromium).clone().unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn find_chromium() -> Result<PathBuf, String> {
+    let path = PathBuf::from("/usr/bin/chromium");
+    if path.exists() {
+        return Ok(path);
+    }
+    // Test processes may ask at once: one installs.
+    let lock_path = std::env::temp_dir().join("gyreswarm-chromium.lock");
+    let lock = std::fs::File::create(&lock_path).map_err(|e| format!("cannot make `{}`: {e}", lock_path.display()))?;
+    lock.lock().map_err(|e| format!("cannot lock `{}`: {e}", lock_path.display()))?;
+    if path.exists() {
+        return Ok(path);
+    }
+    let root = Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+    if !root || !Path::new("/usr/bin/apt-get").exists() {
+        return Err(
+            "the live view's tests need headless Chromium: install Debian's package `chromium` (as root: apt-get install chromium)".into(),
+        );
+    }
+    for args in [&["update", "-qq"][..], &["install", "-y", "-qq", "chromium"][..]] {
+        let out = Command::new("apt-get")
+            .args(args)
+            .env("DEBIAN_FRONTEND", "noninteractive")
+            .output()
+            .map_err(|e| format!("cannot run apt-get: {e}"))?;
+        if !out.status.success() {
+            return Err(format!("apt-get {} failed: {}", args.join(" "), String::from_utf8_lossy(&out.stderr)));
+        }
+    }
+    if path.exists() { Ok(path) } else { Err("apt-get installed chromium, but /usr/bin/chromium is not there".into()) }
+}

@@ -359,6 +359,12 @@ impl<R: Read> Reader<R> {
         Ok(Reader { inner, index: 0, cut: false })
     }
 
+    /// A reader of records from `inner`, whose magic was read and checked already (a file
+    /// read as it grows).
+    pub fn after_magic(inner: R) -> Reader<R> {
+        Reader { inner, index: 0, cut: false }
+    }
+
     /// What it reads from (a `Cursor`'s position tells how far whole records went).
     pub fn get_ref(&self) -> &R {
         &self.inner

@@ -89,6 +89,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             agent: None,
             hung_after: launch::HUNG_AFTER,
             record: false,
+            world_record: false,
         };
         let o = launch::run(&r, &opts, &stop).with_context(|| format!("the swarm at N = {n} failed"))?;
         if o.summary.status != scenario::record::Status::Completed {

@@ -17,6 +17,7 @@ pub mod run;
 pub mod show;
 pub mod soak;
 pub mod sweep;
+pub mod view;
 
 use scenario::Overrides;
 

@@ -64,6 +64,16 @@ pub struct Args {
     /// Foxglove and Lichtblick open it; README, "Recording and replay").
     #[arg(long)]
     pub record: bool,
+    /// Serve a page that shows the run live (the swarm over the flow and the cells, RMSE and
+    /// populations over time, the tick rate, the faults) at ADDR (`--view` alone:
+    /// 127.0.0.1:8080; port 0: any free port; the URL is printed). Other interfaces only when
+    /// given (`--view=0.0.0.0:8080`).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true, default_missing_value = crate::view::DEFAULT_ADDR, value_parser = crate::view::parse_addr)]
+    pub view: Option<std::net::SocketAddr>,
+    /// With --in-process: run at this pace, in simulated time units per wall second (an
+    /// in-process run is over in a second or so; `--pace 10` lets one be watched).
+    #[arg(long, value_name = "X", requires = "in_process", value_parser = pace)]
+    pub pace: Option<f64>,
     /// Do not draw the run's charts at the end (`harness plot DIR` draws them later).
     #[arg(long)]
     pub no_plot: bool,
@@ -90,18 +100,30 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("cannot install the SIGINT/SIGTERM handler")?;
     }
+    // The view follows the world's recording, which the run writes into the run directory.
+    let view = match args.view {
+        Some(addr) => {
+            let (meta, flow) = crate::view::meta(s, true)?;
+            let mut view = crate::view::View::start(addr, meta, flow)?;
+            eprintln!("harness: the run's view is at {}", view.url);
+            view.follow(dir.join("record").join("world.rec"))?;
+            Some(view)
+        }
+        None => None,
+    };
     let (summary, mode) = if args.in_process {
         inproc::refuse_host_faults(s)?;
         inproc::refuse_external(s)?;
         inproc::refuse_unknown_policy(s).with_context(|| format!("run of scenario `{}`", resolved.source))?;
         let cells = s.cell_map()?.len();
         let mut sink = RunDir::create(&dir, s, cells)?;
-        let record = args.record.then(|| dir.join("record"));
+        let record = (args.record || args.view.is_some()).then(|| dir.join("record"));
         if let Some(r) = &record {
             std::fs::create_dir(r).with_context(|| format!("cannot create `{}` for the recording", r.display()))?;
         }
         let threads = args.threads.unwrap_or_else(inproc::all_cores);
-        let summary = inproc::run_in_process_recording(s, &resolved.source, threads, &mut sink, &stop, record.as_deref())
+        let extras = inproc::Extras { record: record.map(|r| (r, args.record)), pace: args.pace };
+        let summary = inproc::run_in_process_with(s, &resolved.source, threads, &mut sink, &stop, &extras)
             .with_context(|| format!("run of scenario `{}` into `{}` failed", resolved.source, dir.display()))?;
         (summary, "in-process".to_string())
     } else {
@@ -125,6 +147,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             agent: args.agent.as_ref().map(|a| a.0.clone()),
             hung_after: args.hung_after,
             record: args.record,
+            world_record: args.view.is_some(),
         };
         let outcome = match launch::run(&resolved, &opts, &stop) {
             Ok(o) => o,
@@ -142,8 +165,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         (outcome.summary, mode)
     };
+    if let Some(view) = view {
+        // The page fetches the last states (it asks four times a second).
+        view.finish(std::time::Duration::from_secs(1));
+    }
     if !args.quiet {
         print_summary(&summary, &mode, s.flow.cells.is_none().then_some(s.flow.cols), &dir);
+    }
+    if args.view.is_some() && !args.record {
+        // Only the view read the world's recording.
+        let _ = std::fs::remove_dir_all(dir.join("record"));
     }
     if args.record {
         let written = crate::record::write_mcap(&dir).with_context(|| {
@@ -200,6 +231,14 @@ fn print_summary(s: &Summary, mode: &str, cols: Option<u32>, dir: &std::path::Pa
         println!("   {line}");
     }
     println!("  results in {}", dir.display());
+}
+
+/// `--pace X`: a positive number.
+fn pace(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("`{text}`: give the pace as a positive number of simulated time units per wall second, e.g. 10")),
+    }
 }
 
 /// What `run.mcap` holds.

@@ -63,6 +63,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         agent: None,
         hung_after: launch::HUNG_AFTER,
         record: false,
+        world_record: false,
     };
     println!("soak: {} robots to t = {}, {} faults (kill, restart, stall) into {}", s.robots, s.t_end, s.faults.len(), dir.display());
     let (report, result) = soak::run(&resolved, &opts, &stop)?;

@@ -78,6 +78,9 @@ pub struct Options {
     pub hung_after: u32,
     /// Record every message and the world's state into `run.mcap` (`crate::record`).
     pub record: bool,
+    /// Have the world write its state and notes into `record/world.rec` as the run goes
+    /// (what the live view reads), recording or not.
+    pub world_record: bool,
 }
 
 /// Command deadlines a robot may miss in a row, sending nothing, before it counts as hung
@@ -273,8 +276,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     if across && !cfg!(feature = "multi-host") {
         bail!(NO_MULTI_HOST);
     }
-    if across && opts.record {
-        bail!("--record with --host: the robots of the extra hosts cannot hand in their recordings yet; record a run on one machine");
+    if across && (opts.record || opts.world_record) {
+        bail!(
+            "--record or --view with --host: the robots of the extra hosts cannot hand in their recordings yet; record or view a run on one machine"
+        );
     }
     let extra = placement.hosts() - 1;
     if let Some((i, f)) = s.faults.iter().enumerate().find(|(_, f)| f.kind.hits_host() && f.host.is_none_or(|h| h as usize > extra)) {
@@ -374,7 +379,7 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .arg(opts.deadline.as_millis().to_string())
         .arg("--hung-after")
         .arg(opts.hung_after.to_string());
-    if opts.record {
+    if opts.record || opts.world_record {
         world_cmd.arg("--record");
     }
     if across {
