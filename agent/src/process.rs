@@ -72,6 +72,9 @@ impl Prepared {
         let schedule = spec.barrier().map_err(|e| AgentError::Controller { robot: r, source: e.into() })?;
         let cells = map.len() as u32;
         let mut side = RobotSide::new(robot, controller, Arc::clone(&map), schedule, Arc::new(spec.message_faults.clone()));
+        let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells };
+        let mut link = RobotLink::open(&ns, robot).map_err(|source| AgentError::Link { robot: r, source })?;
+        // Its link open, the world has made the run directory and its `record` folder.
         let mut tap = match &spec.record {
             Some(dir) => {
                 side = side.tracing();
@@ -80,8 +83,6 @@ impl Prepared {
             }
             None => None,
         };
-        let ns = RunNamespace { id: spec.namespace.clone(), shm: spec.shm.clone(), robots: spec.robots, cells };
-        let mut link = RobotLink::open(&ns, robot).map_err(|source| AgentError::Link { robot: r, source })?;
         let bus = CellBus::new(spec.robots);
         let waits = Waits { patience: Duration::from_millis(spec.patience_ms.max(1)), set_wait: Duration::from_millis(spec.set_wait_ms) };
         // Zombie-aware: a world that died is gone even before the harness reaps it. A pidfd

@@ -45,7 +45,8 @@ pub struct AgentSpec {
     #[serde(default)]
     pub profile: bool,
     /// Record what each robot takes and sends (`harness run --record`): each robot process
-    /// writes its trace to `<record>/robot-<id>-<pid>.rec`. None: no recording.
+    /// writes its trace to `<record>/robot-<id>-<pid>.rec` (the run directory's `record`
+    /// folder, which the world makes before any robot's link opens). None: no recording.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub record: Option<std::path::PathBuf>,
     /// The run's namespace id and the tmpfs directory its root is in.

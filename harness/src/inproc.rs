@@ -119,6 +119,8 @@ struct InProcess<'a> {
     /// has done (`--pace`).
     pace: Option<(f64, std::time::Instant, u64)>,
     control_dt: f64,
+    /// A signal: a paced run stops waiting.
+    stop: &'a AtomicBool,
 }
 
 impl<'s> Host<LocalSwarm<'s, Controller>> for InProcess<'_> {
@@ -164,10 +166,14 @@ impl<'s> Host<LocalSwarm<'s, Controller>> for InProcess<'_> {
     fn ends_after_tick(&mut self) -> bool {
         if let Some((pace, started, ticks)) = self.pace.as_mut() {
             *ticks += 1;
-            let due = *started + std::time::Duration::from_secs_f64(*ticks as f64 * self.control_dt / *pace);
-            let now = std::time::Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
+            let due =
+                std::time::Duration::try_from_secs_f64(*ticks as f64 * self.control_dt / *pace).ok().and_then(|d| started.checked_add(d));
+            // In short naps, so a signal ends the wait.
+            while let Some(left) = due.and_then(|d| d.checked_duration_since(std::time::Instant::now())) {
+                if self.stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    break;
+                }
+                std::thread::sleep(left.min(std::time::Duration::from_millis(50)));
             }
         }
         self.signalled
@@ -191,9 +197,9 @@ pub fn run_in_process(
 /// What an in-process run does besides its results.
 #[derive(Debug, Clone, Default)]
 pub struct Extras {
-    /// Record into this directory (existing, empty): the world's `world.rec` (its commands,
-    /// state and notes: what the live view reads too) and, with `robots`, every robot's
-    /// trace in `robots.rec` (`cellbus::trace`), for `record::write_mcap`.
+    /// Record into this directory (existing, empty): the world's `world.rec` (its state and
+    /// notes, what the live view reads) and, with `true` (a full recording), its commands and
+    /// every robot's trace in `robots.rec` (`cellbus::trace`), for `record::write_mcap`.
     pub record: Option<(std::path::PathBuf, bool)>,
     /// Simulated time units per wall second (`--pace`): the run waits for the clock.
     pub pace: Option<f64>,
@@ -226,11 +232,15 @@ pub fn run_in_process_with(
             .map_err(|source| RunError::Record { path, source })?;
     }
     let pace = extras.pace.map(|p| (p, std::time::Instant::now(), 0));
-    let mut host = InProcess { robots, signalled: false, pace, control_dt: scenario.physics.control_dt() };
+    let mut host = InProcess { robots, signalled: false, pace, control_dt: scenario.physics.control_dt(), stop };
     // No deadline binds: every robot answers the moment it is asked.
     let deadlines = Deadlines { connect: std::time::Duration::ZERO, command: std::time::Duration::ZERO, hung_after: 0 };
-    let run = Run { scenario, source, deadlines, profile_dir: None, record_dir: record };
+    let record_commands = matches!(extras.record, Some((_, true)));
+    let run = Run { scenario, source, deadlines, profile_dir: None, record_dir: record, record_commands };
     let (summary, _) = driver::run(&run, world, &desired, &mut swarm, sink, stop, &mut host)?;
+    if let Some(e) = swarm.record_failed() {
+        tracing::warn!(error = %e, "the robots' recording stopped early (a write failed): run.mcap lacks their messages from then on");
+    }
     Ok(summary)
 }
 

@@ -482,7 +482,8 @@ impl<R: Read> Reader<R> {
             COMMANDS => {
                 let tick = self.u64()?;
                 let n = self.count("robot count")?;
-                let mut orders = Vec::with_capacity(n);
+                // Grown as read: a damaged count allocates nothing before it fails.
+                let mut orders = Vec::new();
                 for _ in 0..n {
                     let mode = self.mode()?;
                     let u = [self.f64()?, self.f64()?];
@@ -498,7 +499,7 @@ impl<R: Read> Reader<R> {
                 let k = self.count("cell count")?;
                 let population = (0..k).map(|_| self.u32()).collect::<io::Result<Vec<_>>>()?;
                 let n = self.count("robot count")?;
-                let mut robots = Vec::with_capacity(n);
+                let mut robots = Vec::new();
                 for _ in 0..n {
                     let pos = [self.f64()?, self.f64()?];
                     let mode = self.mode()?;

@@ -60,11 +60,14 @@ impl Tap {
     /// Samples between two writes.
     pub const FLUSH_TICKS: u32 = 64;
 
-    /// A new trace file at `path` (it must not exist).
+    /// The trace file at `path`: new, or appended to (a process of the same robot with the
+    /// same pid, as after a restart that got its old pid back).
     pub fn create(path: &std::path::Path) -> std::io::Result<Tap> {
         use std::io::Write;
-        let mut out = std::fs::OpenOptions::new().write(true).create_new(true).open(path)?;
-        out.write_all(&crate::trace::MAGIC)?;
+        let mut out = std::fs::OpenOptions::new().append(true).create(true).open(path)?;
+        if out.metadata()?.len() == 0 {
+            out.write_all(&crate::trace::MAGIC)?;
+        }
         Ok(Tap { out, buf: Vec::with_capacity(4096), samples: 0, failed: None })
     }
 
@@ -77,12 +80,11 @@ impl Tap {
             if now == 0 {
                 now = now_ns();
             }
-            let at = if matches!(t, crate::trace::Trace::Sample(_)) {
+            // A tick is a sample or the world's idle answer.
+            if matches!(t, crate::trace::Trace::Sample(_) | crate::trace::Trace::Idle { .. }) {
                 self.samples += 1;
-                received_ns
-            } else {
-                now
-            };
+            }
+            let at = if matches!(t, crate::trace::Trace::Sample(_)) { received_ns } else { now };
             crate::trace::encode(robot, at, sent_ns, &t, &mut self.buf);
         }
         if self.samples >= Tap::FLUSH_TICKS {

@@ -40,7 +40,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
                 signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))?;
             }
-            replay::replay_program(&run, robot, &program.0, &stop)?
+            match replay::replay_program(&run, robot, &program.0, &stop) {
+                Ok(found) => found,
+                Err(_) if stop.load(std::sync::atomic::Ordering::Relaxed) => {
+                    eprintln!("harness: replay interrupted");
+                    return Ok(ExitCode::from(crate::exit::INTERRUPTED));
+                }
+                Err(e) => return Err(e),
+            }
         }
         _ => replay::replay(&run, args.robot.map(|r| vec![r]).as_deref(), !args.check)?,
     };

@@ -236,8 +236,8 @@ fn print_summary(s: &Summary, mode: &str, cols: Option<u32>, dir: &std::path::Pa
 /// `--pace X`: a positive number.
 fn pace(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
-        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-        _ => Err(format!("`{text}`: give the pace as a positive number of simulated time units per wall second, e.g. 10")),
+        Ok(x) if (1e-3..=1e9).contains(&x) => Ok(x),
+        _ => Err(format!("`{text}`: give the pace in simulated time units per wall second, from 0.001 to 1e9, e.g. 10")),
     }
 }
 

@@ -32,8 +32,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let span = frames.last().map_or(0.0, |f| f.t) - frames.first().map_or(0.0, |f| f.t);
     let pace = match args.pace {
-        Some(p) if p.is_finite() && p > 0.0 => p,
-        Some(p) => anyhow::bail!("--pace {p}: give a positive number of simulated time units per wall second"),
+        Some(p) if (1e-3..=1e9).contains(&p) => p,
+        Some(p) => anyhow::bail!("--pace {p}: give the pace in simulated time units per wall second, from 0.001 to 1e9"),
         None => (span / 20.0).max(1e-3),
     };
     let stop = Arc::new(AtomicBool::new(false));

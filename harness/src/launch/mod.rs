@@ -159,11 +159,8 @@ fn namespace(opts: &Options, robots: u32, cells: u32) -> anyhow::Result<RunNames
 /// What every robot process knows before the run, with `[controller]`'s settings: what
 /// `agent.json` holds (a table's spec differs in its controller alone).
 fn spec(s: &scenario::Scenario, setup: &scenario::Setup, ns: &RunNamespace, opts: &Options) -> anyhow::Result<AgentSpec> {
-    Ok(AgentSpec {
-        profile: opts.profile,
-        record: opts.record.then(|| ns.root().join("record")),
-        ..agent_spec(s, setup, ns, opts.deadline)?
-    })
+    let out = std::path::absolute(&opts.out).unwrap_or_else(|_| opts.out.clone());
+    Ok(AgentSpec { profile: opts.profile, record: opts.record.then(|| out.join("record")), ..agent_spec(s, setup, ns, opts.deadline)? })
 }
 
 /// `agent.json` of scenario `s` in namespace `ns`, a robot's command due within `deadline`:
@@ -309,17 +306,14 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let setup = s.setup()?;
     let ns = namespace(opts, s.robots, setup.map.len() as u32)?;
     let root = ns.create_root()?;
-    if opts.record {
-        let dir = root.join("record");
-        std::fs::create_dir(&dir).with_context(|| format!("cannot create `{}` for the robots' recordings", dir.display()))?;
-    }
+    // From here on the swarm's `Drop` removes the namespace, however the run ends.
+    let mut swarm = Swarm::new(ns.clone(), Some(opts.out.clone()));
     // Who owns the namespace, so `harness clean` never touches a live run, and whose results
     // it is for (`harness inspect RUN_DIR`).
     crate::clean::write_owner(&root).with_context(|| format!("cannot write the owner of `{}`", root.display()))?;
     let out_abs = std::path::absolute(&opts.out).unwrap_or_else(|_| opts.out.clone());
     std::fs::write(root.join("run_dir"), out_abs.as_os_str().as_encoded_bytes())
         .with_context(|| format!("cannot write `{}`", root.join("run_dir").display()))?;
-    let mut swarm = Swarm::new(ns.clone(), Some(opts.out.clone()));
     swarm.hosts = (0..placement.hosts())
         .map(|h| {
             let r = placement.robots_on(h);
@@ -379,8 +373,10 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
         .arg(opts.deadline.as_millis().to_string())
         .arg("--hung-after")
         .arg(opts.hung_after.to_string());
-    if opts.record || opts.world_record {
+    if opts.record {
         world_cmd.arg("--record");
+    } else if opts.world_record {
+        world_cmd.arg("--record-states");
     }
     if across {
         world_cmd.arg("--run-id").arg(&run_id);
@@ -474,9 +470,6 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
     let followed = match followed {
         Ok(followed) => followed,
         Err(Broken::WorldEnded(failure)) => {
-            if opts.record {
-                keep_recordings(&swarm, opts);
-            }
             swarm.write_processes(Ending { ended: &failure, startup: Some(startup), misses: 0, ticks: None });
             files::mark_failed(&opts.out, &failure);
             bail!("{failure}");
@@ -486,9 +479,6 @@ pub fn run(resolved: &Resolved, opts: &Options, stop: &AtomicBool) -> anyhow::Re
             // take SIGTERM): its results so far are on disk.
             spawn::signal(world_pid, Signal::KILL);
             swarm.end_all(Duration::from_secs(2));
-            if opts.record {
-                keep_recordings(&swarm, opts);
-            }
             swarm.write_processes(Ending { ended: &failure, startup: Some(startup), misses: 0, ticks: None });
             files::mark_failed(&opts.out, &failure);
             bail!("{failure}; every process was ended");
@@ -539,9 +529,6 @@ fn finish(
     {
         tracing::warn!(error = %e, "cannot add the robots' hops to latency.json");
     }
-    if opts.record {
-        keep_recordings(&swarm, opts);
-    }
     let summary = files::read_summary(&opts.out)?;
     // Robots that did not end cleanly: the world found those that died during the run
     // (`summary.lost`); one that failed only at the end is reported here.
@@ -558,27 +545,6 @@ fn finish(
     }
     drop(swarm);
     Ok(Outcome { summary, startup, misses: done.misses, ticks: done.ticks, world_rss_kib, agent_rss_kib })
-}
-
-/// Move the robots' recordings from the namespace (which goes with the swarm) into the run
-/// directory's `record/`, beside the world's, for `record::write_mcap`.
-fn keep_recordings(swarm: &Swarm, opts: &Options) {
-    let from = swarm.ns.root().join("record");
-    let to = opts.out.join("record");
-    let kept = std::fs::create_dir_all(&to).and_then(|()| {
-        for entry in std::fs::read_dir(&from)? {
-            let path = entry?.path();
-            if let Some(name) = path.file_name() {
-                // tmpfs to disk: a copy, not a rename.
-                std::fs::copy(&path, to.join(name))?;
-                std::fs::remove_file(&path)?;
-            }
-        }
-        Ok(())
-    });
-    if let Err(e) = kept {
-        tracing::warn!(from = %from.display(), to = %to.display(), error = %e, "cannot keep the robots' recordings");
-    }
 }
 
 fn interrupted_before_start(mut swarm: Swarm) -> anyhow::Result<Outcome> {

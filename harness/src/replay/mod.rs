@@ -30,10 +30,15 @@ pub const DIFFERS: u8 = 3;
 
 #[derive(Debug, Deserialize)]
 struct SampleIn {
+    #[serde(deserialize_with = "number")]
     t: f64,
+    #[serde(deserialize_with = "number")]
     x: f64,
+    #[serde(deserialize_with = "number")]
     y: f64,
+    #[serde(deserialize_with = "number")]
     flow_x: f64,
+    #[serde(deserialize_with = "number")]
     flow_y: f64,
     idle: bool,
 }
@@ -41,6 +46,7 @@ struct SampleIn {
 #[derive(Debug, Deserialize)]
 struct SetBidIn {
     robot: u32,
+    #[serde(deserialize_with = "number")]
     distance: f64,
 }
 
@@ -58,6 +64,7 @@ struct BidIn {
     cell: u32,
     round: u64,
     bid_tick: u64,
+    #[serde(deserialize_with = "number")]
     distance: f64,
     fate: String,
 }
@@ -66,10 +73,24 @@ struct BidIn {
 struct CommandIn {
     robot: u32,
     mode: String,
+    #[serde(deserialize_with = "number")]
     ux: f64,
+    #[serde(deserialize_with = "number")]
     uy: f64,
     fate: String,
     from: String,
+}
+
+/// A recorded number: JSON has no NaN or infinity, which `run.mcap` writes as `null`; read
+/// back as NaN.
+fn number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// Two recorded numbers are the same: the same bits, or both not finite (what the recording
+/// keeps of them).
+fn same(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits() || (!a.is_finite() && !b.is_finite())
 }
 
 /// What one robot got and did at one tick, as recorded.
@@ -82,10 +103,25 @@ struct Tick {
 }
 
 /// A bid or a command as compared: what the run did, or the replay.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 enum Out {
     Bid { bid_tick: u64, cell: u32, round: u64, distance: f64, fate: String },
     Command { mode: String, u: [f64; 2], fate: String },
+}
+
+impl PartialEq for Out {
+    fn eq(&self, other: &Out) -> bool {
+        match (self, other) {
+            (
+                Out::Bid { bid_tick: a, cell: b, round: c, distance: d, fate: e },
+                Out::Bid { bid_tick: a2, cell: b2, round: c2, distance: d2, fate: e2 },
+            ) => a == a2 && b == b2 && c == c2 && same(*d, *d2) && e == e2,
+            (Out::Command { mode, u, fate }, Out::Command { mode: m2, u: u2, fate: f2 }) => {
+                mode == m2 && same(u[0], u2[0]) && same(u[1], u2[1]) && fate == f2
+            }
+            _ => false,
+        }
+    }
 }
 
 impl std::fmt::Display for Out {
@@ -247,8 +283,9 @@ impl Replay<'_> {
             if entry.done {
                 continue;
             }
-            if let Some(pos) = entry.restarts.iter().position(|&at| at <= tick) {
-                entry.restarts.remove(pos);
+            // Every restart since its last sample: one new side.
+            if entry.restarts.iter().any(|&at| at <= tick) {
+                entry.restarts.retain(|&at| at > tick);
                 entry.side = self.makers.side(RobotId(robot))?.tracing();
             }
             self.found.robot_ticks += 1;
@@ -274,6 +311,9 @@ impl Replay<'_> {
 pub struct Recorded {
     pub dir: std::path::PathBuf,
     pub scenario: scenario::Scenario,
+    /// The run's control period, in ns (a `--set` may change the scenario's, not the
+    /// recording's ticks).
+    dt_ns: f64,
     pub summary: scenario::record::Summary,
     bytes: Vec<u8>,
 }
@@ -299,7 +339,9 @@ impl Recorded {
         let scenario_path = run_dir.join("scenario.toml");
         let text = std::fs::read_to_string(&scenario_path).with_context(|| format!("cannot read `{}`", scenario_path.display()))?;
         let overrides = scenario::Overrides { set: set.to_vec(), ..Default::default() };
-        let scenario = scenario::parse(&scenario_path.display().to_string(), &text, &overrides)?;
+        let name = scenario_path.display().to_string();
+        let dt_ns = scenario::parse(&name, &text, &scenario::Overrides::default())?.physics.control_dt() * 1e9;
+        let scenario = scenario::parse(&name, &text, &overrides)?;
         scenario::validate(&scenario_path.display().to_string(), &scenario)?;
         let summary_path = run_dir.join("summary.json");
         let summary = serde_json::from_str(
@@ -307,7 +349,7 @@ impl Recorded {
         )
         .with_context(|| format!("cannot read `{}`", summary_path.display()))?;
         let bytes = std::fs::read(&mcap_path).with_context(|| format!("cannot read `{}`", mcap_path.display()))?;
-        Ok(Recorded { dir: run_dir.to_path_buf(), scenario, summary, bytes })
+        Ok(Recorded { dir: run_dir.to_path_buf(), scenario, dt_ns, summary, bytes })
     }
 
     /// The ticks at which each robot was restarted by a fault.
@@ -332,7 +374,7 @@ impl Recorded {
         let path = self.dir.join("run.mcap");
         let stream = mcap::MessageStream::new(&self.bytes).with_context(|| format!("`{}` is no MCAP file", path.display()))?;
         let read_err = |topic: &str| format!("`{}`: a message on {topic} is not what this build writes", path.display());
-        let dt_ns = self.scenario.physics.control_dt() * 1e9;
+        let dt_ns = self.dt_ns;
         let mut from_world = std::collections::BTreeSet::new();
         let mut current: Option<u64> = None;
         let mut ticks: BTreeMap<u32, Tick> = BTreeMap::new();

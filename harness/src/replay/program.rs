@@ -249,7 +249,7 @@ fn tick_of(link: &mut Link<'_>, robot: u32, tick: u64, t: &Tick, bids: &mut Vec<
             // Missed the barrier in the run: nothing more at this tick.
             Some(Some(ToWorld::Ready { .. })) => break,
             Some(Some(ToWorld::Command(c))) => {
-                let fate = if c.tick + 1 == tick { "dropped" } else { "sent" };
+                let fate = if tick.checked_sub(1) == Some(c.tick) { "dropped" } else { "sent" };
                 outs.push(Out::Command { mode: c.mode.name().to_string(), u: c.u, fate: fate.into() });
                 break;
             }

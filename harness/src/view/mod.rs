@@ -242,30 +242,47 @@ fn follow(path: &Path, shared: &Mutex<Shared>, stop: &AtomicBool, started: Insta
                 let mut reader = Reader::after_magic(std::io::Cursor::new(&buf[..]));
                 let mut consumed = 0;
                 let mut records = Vec::new();
-                while let Ok(Some(record)) = reader.next_record() {
-                    consumed = reader.get_ref().position() as usize;
-                    records.push(record);
+                let mut reader_failed = false;
+                loop {
+                    match reader.next_record() {
+                        Ok(Some(record)) => {
+                            consumed = reader.get_ref().position() as usize;
+                            records.push(record);
+                        }
+                        Ok(None) => break,
+                        Err(_) => {
+                            reader_failed = true;
+                            break;
+                        }
+                    }
                 }
                 buf.drain(..consumed);
                 let wall_s = started.elapsed().as_secs_f64();
                 let Ok(mut s) = shared.lock() else { return };
                 for record in records {
                     match record {
-                        Record::World(WorldEntry::State(w)) => s.frames.push(Frame {
-                            tick: w.tick,
-                            t: w.t,
-                            rmse: w.rmse,
-                            quarantined: w.robots.iter().filter(|r| r.2).count() as u32,
-                            population: w.population,
-                            outside: w.outside,
-                            wall_s,
-                            x: w.robots.iter().map(|r| r.0[0]).collect(),
-                            y: w.robots.iter().map(|r| r.0[1]).collect(),
-                            mode: w.robots.iter().map(|r| mode_index(r.1, r.2)).collect(),
-                        }),
+                        Record::World(WorldEntry::State(w)) => push(
+                            &mut s.frames,
+                            Frame {
+                                tick: w.tick,
+                                t: w.t,
+                                rmse: w.rmse,
+                                quarantined: w.robots.iter().filter(|r| r.2).count() as u32,
+                                population: w.population,
+                                outside: w.outside,
+                                wall_s,
+                                x: w.robots.iter().map(|r| r.0[0]).collect(),
+                                y: w.robots.iter().map(|r| r.0[1]).collect(),
+                                mode: w.robots.iter().map(|r| mode_index(r.1, r.2)).collect(),
+                            },
+                        ),
                         Record::World(WorldEntry::Note { tick, level, text }) => s.notes.push(Note { tick, level, text }),
                         _ => {}
                     }
+                }
+                if reader_failed {
+                    tracing::warn!(path = %path.display(), "the world's recording holds a record this build cannot read: the view stops following it");
+                    return;
                 }
             }
         }
@@ -276,12 +293,22 @@ fn follow(path: &Path, shared: &Mutex<Shared>, stop: &AtomicBool, started: Insta
     }
 }
 
+/// Add `frame`; only the latest frame keeps its robots' positions (the page draws those).
+fn push(frames: &mut Vec<Frame>, frame: Frame) {
+    if let Some(last) = frames.last_mut() {
+        last.x = Vec::new();
+        last.y = Vec::new();
+        last.mode = Vec::new();
+    }
+    frames.push(frame);
+}
+
 fn play(frames: Vec<Frame>, notes: Vec<Note>, pace: f64, shared: &Mutex<Shared>, stop: &AtomicBool, started: Instant) {
     let t0 = frames.first().map_or(0.0, |f| f.t);
     let begun = Instant::now();
     let mut notes = notes.into_iter().peekable();
     for mut f in frames {
-        let due = Duration::from_secs_f64(((f.t - t0) / pace).max(0.0));
+        let due = Duration::try_from_secs_f64(((f.t - t0) / pace).max(0.0)).unwrap_or(Duration::MAX);
         while begun.elapsed() < due {
             if stop.load(Ordering::Relaxed) {
                 return;
@@ -293,7 +320,7 @@ fn play(frames: Vec<Frame>, notes: Vec<Note>, pace: f64, shared: &Mutex<Shared>,
         while let Some(n) = notes.next_if(|n| n.tick <= f.tick) {
             s.notes.push(n);
         }
-        s.frames.push(f);
+        push(&mut s.frames, f);
     }
     if let Ok(mut s) = shared.lock() {
         s.notes.extend(notes);
@@ -347,23 +374,42 @@ struct Updates<'a> {
     ended: bool,
 }
 
-fn serve(listener: &TcpListener, meta: &str, flow: &dyn world::Flow, shared: &Mutex<Shared>, stop: &AtomicBool) {
+/// Connections answered at once, at most (a browser opens a few).
+const CONNECTIONS: usize = 16;
+
+fn serve(listener: &TcpListener, meta: &str, flow: &(dyn world::Flow + 'static), shared: &Arc<Mutex<Shared>>, stop: &AtomicBool) {
     let bounds = flow.bounds();
-    while !stop.load(Ordering::Relaxed) {
-        match listener.accept() {
-            Ok((stream, _)) => {
-                if let Err(e) = answer(stream, meta, flow, bounds, shared) {
-                    tracing::debug!(error = %e, "a view request failed");
+    let open = std::sync::atomic::AtomicUsize::new(0);
+    let flow: &(dyn world::Flow + 'static) = flow;
+    std::thread::scope(|scope| {
+        while !stop.load(Ordering::Relaxed) {
+            match listener.accept() {
+                // Each on a thread of its own, so a slow client holds up no other.
+                Ok((stream, _)) if open.load(Ordering::Relaxed) < CONNECTIONS => {
+                    open.fetch_add(1, Ordering::Relaxed);
+                    let open = &open;
+                    scope.spawn(move || {
+                        if let Err(e) = answer(stream, meta, flow, bounds, shared) {
+                            tracing::debug!(error = %e, "a view request failed");
+                        }
+                        open.fetch_sub(1, Ordering::Relaxed);
+                    });
+                }
+                Ok(_) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::thread::sleep(Duration::from_millis(10)),
+                Err(e) => {
+                    tracing::warn!(error = %e, "the view cannot take connections");
+                    std::thread::sleep(Duration::from_millis(100));
                 }
             }
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::thread::sleep(Duration::from_millis(10)),
-            Err(e) => {
-                tracing::warn!(error = %e, "the view cannot take connections");
-                std::thread::sleep(Duration::from_millis(100));
-            }
         }
-    }
+    });
 }
+
+/// The most a request may be: its line and headers.
+const REQUEST_BYTES: u64 = 16 << 10;
+/// The longest a request may take to arrive.
+const REQUEST_TIME: Duration = Duration::from_secs(3);
 
 /// The value of `key` in a query string.
 fn query(q: &str, key: &str) -> Option<usize> {
@@ -371,14 +417,19 @@ fn query(q: &str, key: &str) -> Option<usize> {
 }
 
 fn answer(stream: TcpStream, meta: &str, flow: &dyn world::Flow, bounds: cellmap::Rect, shared: &Mutex<Shared>) -> anyhow::Result<()> {
+    use std::io::Read;
     stream.set_nonblocking(false)?;
-    stream.set_read_timeout(Some(Duration::from_secs(2)))?;
+    stream.set_read_timeout(Some(Duration::from_millis(500)))?;
     stream.set_write_timeout(Some(Duration::from_secs(5)))?;
-    let mut reader = BufReader::new(stream.try_clone()?);
+    let arrived_by = Instant::now() + REQUEST_TIME;
+    let mut reader = BufReader::new(stream.try_clone()?.take(REQUEST_BYTES));
     let mut line = String::new();
     reader.read_line(&mut line)?;
     // The headers: read and ignored.
     loop {
+        if Instant::now() > arrived_by {
+            bail!("a request took longer than {} s to arrive", REQUEST_TIME.as_secs());
+        }
         let mut h = String::new();
         if reader.read_line(&mut h)? == 0 || h == "\r\n" || h == "\n" {
             break;

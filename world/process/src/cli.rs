@@ -51,6 +51,9 @@ struct Args {
     /// Record the commands taken and the world's state into `<out>/record/world.rec`.
     #[arg(long, conflicts_with = "run_id")]
     record: bool,
+    /// Write only the world's state and notes there (what the live view reads).
+    #[arg(long, conflicts_with_all = ["run_id", "record"])]
+    record_states: bool,
     /// A run across machines: the run's id, which every key of its traffic carries.
     #[arg(long, requires = "hosts")]
     run_id: Option<String>,
@@ -114,7 +117,10 @@ fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // Faults: the harness carries them out and answers `go <index>` on stdin.
     let mut harness = Pipes { answers: read_lines(std::io::stdin()), last_said: Instant::now() };
     let ran = match &args.run_id {
-        None => crate::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, args.record, &stop, &mut harness),
+        None => {
+            let record = if args.record { Some(true) } else { args.record_states.then_some(false) };
+            crate::driver::run_world(&scenario, &args.source, &args.out, &ns, deadlines, record, &stop, &mut harness)
+        }
         Some(run_id) => across(&scenario, args, run_id, &ns, deadlines, &stop, &mut harness)?,
     };
     let (summary, _stats) = ran.with_context(|| format!("run of `{}` into `{}` failed", args.source, args.out.display()))?;

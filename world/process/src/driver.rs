@@ -134,8 +134,11 @@ pub struct Run<'a> {
     /// Where a process run writes `timeline.csv` and `latency.json` (None in-process, where
     /// a tick has no transport to time).
     pub profile_dir: Option<&'a Path>,
-    /// Where the world writes its half of the run's recording (`tap`), when recording.
+    /// Where the world writes its half of the run's recording (`tap`), when recording, and
+    /// whether with every tick's commands (a full recording) or only its states and notes
+    /// (for the live view).
     pub record_dir: Option<&'a Path>,
+    pub record_commands: bool,
 }
 
 /// Run the world of `run` over `transport`, writing results to `sink`; `host` hears how it
@@ -199,7 +202,10 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     let _span = tracing::info_span!("world", scenario = %scenario.name, seed = scenario.seed, robots = scenario.robots).entered();
     tracing::info!(ticks, control_dt, "the run starts");
     let mut rec = Recorder::start(scenario, run.source, desired.to_vec(), schedule, &world, sink)?;
-    let mut tap = run.record_dir.map(|dir| crate::tap::WorldTap::create(dir, scenario.record_every_ticks(), ticks)).transpose()?;
+    let mut tap = run
+        .record_dir
+        .map(|dir| crate::tap::WorldTap::create(dir, scenario.record_every_ticks(), ticks, run.record_commands))
+        .transpose()?;
     let mut noted = crate::tap::Noted::default();
     if let Some(t) = tap.as_mut() {
         t.state(&world, &vec![None; n], rec.rmse(), true);
@@ -461,7 +467,10 @@ pub fn run<T: WorldTransport, H: Host<T>>(
     if let Some(t) = tap.as_mut() {
         // A run stopped between record ticks ends with its last state too.
         let between = !world.tick().is_multiple_of(scenario.record_every_ticks().max(1));
-        t.state(&world, &commands, rec.rmse(), status == Status::Interrupted && between);
+        // (A completed run's last state, or one on a record tick, is written already.)
+        if status == Status::Interrupted && between {
+            t.state(&world, &commands, rec.rmse(), true);
+        }
         t.note_new(&mut noted, &rec, &world);
         t.finish();
     }
@@ -511,7 +520,8 @@ fn host_fault_ends(faults: &[Fault], control_dt: f64, t_end: f64, when: impl Fn(
 
 /// Run `scenario` as the world process of the run in `ns`, with the robots in their own
 /// processes: the run directory `out` gets the results and `timeline.csv` and `latency.json`,
-/// and with `record` the world's recording in `out/record` (which the harness made).
+/// and with `record` the world's recording in `out/record` (with `Some(true)` every tick's
+/// commands too, with `Some(false)` only the states and notes the live view reads).
 #[allow(clippy::too_many_arguments)]
 pub fn run_world<H: Host<WorldLink>>(
     scenario: &Scenario,
@@ -519,20 +529,27 @@ pub fn run_world<H: Host<WorldLink>>(
     out: &Path,
     ns: &RunNamespace,
     deadlines: Deadlines,
-    record: bool,
+    record: Option<bool>,
     stop: &AtomicBool,
     host: &mut H,
 ) -> Result<(Summary, LinkStats), SwarmError> {
     let scenario::Setup { map, desired, world } = scenario.setup()?;
     let mut sink = RunDir::create(out, scenario, map.len())?;
-    let record_dir = record.then(|| out.join("record"));
+    let record_dir = record.map(|_| out.join("record"));
     if let Some(dir) = &record_dir {
         std::fs::create_dir(dir)?;
     }
     // Ready once the tick clock exists: the robots start while the world makes their links.
     let mut link =
         WorldLink::create(ns, || host.report(Report::Ready)).map_err(|e| SwarmError::Transport(TransportError::Failed(Box::new(e))))?;
-    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out), record_dir: record_dir.as_deref() };
+    let run_of = Run {
+        scenario,
+        source,
+        deadlines,
+        profile_dir: Some(out),
+        record_dir: record_dir.as_deref(),
+        record_commands: record == Some(true),
+    };
     run(&run_of, world, &desired, &mut link, &mut sink, stop, host)
 }
 
@@ -563,7 +580,7 @@ pub fn run_world_across<H: Host<hosts::split::Split<WorldLink, hosts::zenoh_carr
         .map_err(|e| failed(Box::new(e)))?;
     let local = WorldLink::create_for(ns, placement.robots_on(0), true, || host.report(Report::Ready)).map_err(|e| failed(Box::new(e)))?;
     let mut split = hosts::split::Split::new(local, placement, carrier).gather_within(deadlines.command);
-    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out), record_dir: None };
+    let run_of = Run { scenario, source, deadlines, profile_dir: Some(out), record_dir: None, record_commands: false };
     let ran = run(&run_of, world, &desired, &mut split, &mut sink, stop, host);
     if let Err(e) = split.finish() {
         tracing::warn!(error = %e, "cannot tell the other hosts that the run is over; their daemons end it when this harness goes");

@@ -41,19 +41,26 @@ pub struct WorldTap {
     /// Ticks between two states, and the run's last tick (which has one too).
     every: u64,
     last: u64,
+    /// Whether the commands are recorded (a run's recording) or only the states and notes
+    /// (what the live view reads).
+    commands: bool,
 }
 
 impl WorldTap {
-    /// `<dir>/world.rec`, new, for a run of `last` ticks with a state every `every`.
-    pub fn create(dir: &Path, every: u64, last: u64) -> std::io::Result<WorldTap> {
+    /// `<dir>/world.rec`, new, for a run of `last` ticks with a state every `every`; with
+    /// `commands`, every tick's commands too.
+    pub fn create(dir: &Path, every: u64, last: u64, commands: bool) -> std::io::Result<WorldTap> {
         let path = dir.join("world.rec");
         let mut out = BufWriter::with_capacity(1 << 20, File::create_new(&path)?);
         out.write_all(&MAGIC)?;
-        Ok(WorldTap { path, out: Some(out), buf: Vec::new(), every: every.max(1), last })
+        Ok(WorldTap { path, out: Some(out), buf: Vec::new(), every: every.max(1), last, commands })
     }
 
     /// The commands taken at `tick` (None: none in time).
     pub fn commands(&mut self, tick: u64, commands: &[Option<Order>]) {
+        if !self.commands {
+            return;
+        }
         encode_world(&WorldEntry::Commands { tick, orders: commands.to_vec() }, &mut self.buf);
         self.write(false);
     }

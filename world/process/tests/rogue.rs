@@ -116,7 +116,7 @@ fn a_rogue_robot_costs_only_its_own_ticks_and_never_stalls_or_crashes_the_world(
         });
         let world = scope.spawn(|| {
             let deadlines = Deadlines { connect: Duration::from_secs(20), command: Duration::from_millis(100), hung_after: 0 };
-            let out = run_world(&scenario, "ring", &dir.path().join("r"), &ns, deadlines, false, &stop, &mut Quiet);
+            let out = run_world(&scenario, "ring", &dir.path().join("r"), &ns, deadlines, None, &stop, &mut Quiet);
             stop.store(true, Ordering::Relaxed);
             out
         });
@@ -154,7 +154,7 @@ fn a_robot_of_another_protocol_version_is_refused_naming_both_versions() {
         let world = scope.spawn(|| {
             // The connect deadline is a watchdog: the old robot says hello at once.
             let deadlines = Deadlines { connect: Duration::from_secs(60), command: Duration::from_millis(100), hung_after: 0 };
-            run_world(&resolved.scenario, "ring", &dir.path().join("r"), &ns, deadlines, false, &stop, &mut Quiet)
+            run_world(&resolved.scenario, "ring", &dir.path().join("r"), &ns, deadlines, None, &stop, &mut Quiet)
         });
         std::thread::sleep(Duration::from_millis(300));
         let mut link = RobotLink::open(&ns, RobotId(0)).expect("link");
