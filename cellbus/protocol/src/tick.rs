@@ -209,6 +209,12 @@ impl<C: Decide> RobotSide<C> {
         self
     }
 
+    /// Whether the side noted anything since the last `drain_trace`.
+    #[inline]
+    pub fn traced(&self) -> bool {
+        self.trace.as_ref().is_some_and(|t| !t.is_empty())
+    }
+
     /// What the side noted since the last call (nothing when not tracing).
     pub fn drain_trace(&mut self) -> impl Iterator<Item = Trace> + '_ {
         self.trace.iter_mut().flat_map(|t| t.drain(..))

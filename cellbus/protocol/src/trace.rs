@@ -231,27 +231,67 @@ fn mode_code(m: Option<Mode>) -> u8 {
     m.map_or(NO_MODE, |m| m as u8)
 }
 
+/// A record of fixed size built on the stack and appended at once (a robot writes two of
+/// them every tick: its sample and its command).
+struct Fixed {
+    b: [u8; 96],
+    n: usize,
+}
+
+impl Fixed {
+    #[inline(always)]
+    fn new(kind: u8, robot: RobotId, at_ns: u64) -> Fixed {
+        let mut f = Fixed { b: [0; 96], n: 0 };
+        f.bytes(&[kind]);
+        f.bytes(&robot.0.to_le_bytes());
+        f.bytes(&at_ns.to_le_bytes());
+        f
+    }
+    #[inline(always)]
+    fn bytes(&mut self, v: &[u8]) {
+        self.b[self.n..self.n + v.len()].copy_from_slice(v);
+        self.n += v.len();
+    }
+    #[inline(always)]
+    fn u64(&mut self, v: u64) {
+        self.bytes(&v.to_le_bytes());
+    }
+    #[inline(always)]
+    fn f64(&mut self, v: f64) {
+        self.bytes(&v.to_bits().to_le_bytes());
+    }
+    #[inline(always)]
+    fn bid(&mut self, b: &Bid) {
+        self.bytes(&b.robot.0.to_le_bytes());
+        self.bytes(&b.cell.0.to_le_bytes());
+        self.u64(b.tick);
+        self.u64(b.round);
+        self.f64(b.distance);
+    }
+    #[inline(always)]
+    fn done(&self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.b[..self.n]);
+    }
+}
+
 /// Append robot `robot`'s `trace`, stamped `at_ns` (and `sent_ns` for a sample), to `out`.
 pub fn encode(robot: RobotId, at_ns: u64, sent_ns: u64, trace: &Trace, out: &mut Vec<u8>) {
-    let head = |out: &mut Vec<u8>, kind| {
-        out.push(kind);
-        put_u32(out, robot.0);
-        put_u64(out, at_ns);
-    };
     match trace {
         Trace::Sample(s) => {
-            head(out, SAMPLE);
-            put_u64(out, sent_ns);
-            put_u64(out, s.tick);
-            put_f64(out, s.t);
-            s.pos.iter().chain(&s.flow).for_each(|&v| put_f64(out, v));
+            let mut f = Fixed::new(SAMPLE, robot, at_ns);
+            f.u64(sent_ns);
+            f.u64(s.tick);
+            f.f64(s.t);
+            s.pos.iter().chain(&s.flow).for_each(|&v| f.f64(v));
+            f.done(out);
         }
         Trace::Idle { tick } => {
-            head(out, IDLE);
-            put_u64(out, *tick);
+            let mut f = Fixed::new(IDLE, robot, at_ns);
+            f.u64(*tick);
+            f.done(out);
         }
         Trace::Set { tick, cell, round, bids } => {
-            head(out, SET);
+            Fixed::new(SET, robot, at_ns).done(out);
             put_u64(out, *tick);
             put_u32(out, cell.0);
             put_u64(out, *round);
@@ -261,21 +301,23 @@ pub fn encode(robot: RobotId, at_ns: u64, sent_ns: u64, trace: &Trace, out: &mut
             bids.iter().for_each(|b| put_bid(out, b));
         }
         Trace::Bid { tick, bid, fate } => {
-            head(out, BID);
-            put_u64(out, *tick);
+            let mut f = Fixed::new(BID, robot, at_ns);
+            f.u64(*tick);
             let (code, k) = fate.code();
-            out.push(code);
-            put_u64(out, k);
-            put_bid(out, bid);
+            f.bytes(&[code]);
+            f.u64(k);
+            f.bid(bid);
+            f.done(out);
         }
         Trace::Command { command, fate } => {
-            head(out, COMMAND);
-            put_u64(out, command.tick);
+            let mut f = Fixed::new(COMMAND, robot, at_ns);
+            f.u64(command.tick);
             let (code, ms) = fate.code();
-            out.push(code);
-            put_u64(out, ms);
-            out.push(command.mode as u8);
-            command.u.iter().for_each(|&v| put_f64(out, v));
+            f.bytes(&[code]);
+            f.u64(ms);
+            f.bytes(&[command.mode as u8]);
+            command.u.iter().for_each(|&v| f.f64(v));
+            f.done(out);
         }
     }
 }

@@ -68,12 +68,20 @@ impl Tap {
         if out.metadata()?.len() == 0 {
             out.write_all(&crate::trace::MAGIC)?;
         }
-        Ok(Tap { out, buf: Vec::with_capacity(4096), samples: 0, failed: None })
+        Ok(Tap { out, buf: Vec::with_capacity(8192), samples: 0, failed: None })
     }
 
     /// Write what `side` noted, stamped now; a sample with `received_ns` and the world's
     /// `sent_ns`.
+    #[inline]
     fn take<C: Decide>(&mut self, side: &mut RobotSide<C>, sent_ns: u64, received_ns: u64) {
+        if !side.traced() {
+            return;
+        }
+        self.write(side, sent_ns, received_ns);
+    }
+
+    fn write<C: Decide>(&mut self, side: &mut RobotSide<C>, sent_ns: u64, received_ns: u64) {
         let robot = side.robot();
         let mut now = 0;
         for t in side.drain_trace() {
