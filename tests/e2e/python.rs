@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use gyreswarm_tests::{Namespace, Sandbox, code, stderr};
+use gyreswarm_tests::{MESSAGE_FAULTS as FAULTS, Namespace, Sandbox, code, stderr};
 
 const DEADLINE: Duration = Duration::from_secs(300);
 
@@ -22,17 +22,6 @@ fn the_python_agents_own_tests_pass() {
     assert_eq!(code(&done.status), Some(0), "{report}");
     assert!(report.contains("OK") && report.contains("test_every_decision_is_the_rust_ones_bit_for_bit"), "{report}");
 }
-
-/// Message faults of every kind the robots play, early in the run.
-const FAULTS: &[&str] = &[
-    "drop-bids:at=5:until=25:fraction=0.3:p=0.5",
-    "delay-bids:at=5:until=30:fraction=0.2:ticks=2",
-    "duplicate-bids:at=10:until=30:fraction=0.3",
-    "reorder-bids:at=10:until=30:fraction=0.3",
-    "drop-commands:at=3:until=30:fraction=0.2:p=0.3",
-    "delay-commands:at=12:until=14:fraction=0.1:ms=5",
-    "partition:at=15:until=25:cell=5",
-];
 
 fn half_in_python(robots: &str, t_end: &str, faults: bool) {
     let python = gyreswarm_tests::python_agent();

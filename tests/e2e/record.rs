@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use gyreswarm_tests::{Namespace, Sandbox, code, stderr};
+use gyreswarm_tests::{MESSAGE_FAULTS as FAULTS, Namespace, Sandbox, code, stderr};
 use serde_json::Value;
 
 const DEADLINE: Duration = Duration::from_secs(300);
@@ -116,17 +116,6 @@ fn replay(sb: &Sandbox, args: &[&str]) -> (std::process::Output, String) {
     let out = gyreswarm_tests::stdout(&done);
     (done, out)
 }
-
-/// Message faults of every kind, early in the run.
-const FAULTS: &[&str] = &[
-    "drop-bids:at=5:until=25:fraction=0.3:p=0.5",
-    "delay-bids:at=5:until=30:fraction=0.2:ticks=2",
-    "duplicate-bids:at=10:until=30:fraction=0.3",
-    "reorder-bids:at=10:until=30:fraction=0.3",
-    "drop-commands:at=3:until=30:fraction=0.2:p=0.3",
-    "delay-commands:at=12:until=14:fraction=0.1:ms=5",
-    "partition:at=15:until=25:cell=5",
-];
 
 #[test]
 fn a_recording_says_what_the_message_faults_did_to_each_message_in_both_modes() {

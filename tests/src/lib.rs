@@ -367,3 +367,14 @@ fn find_chromium() -> Result<PathBuf, String> {
     }
     if path.exists() { Ok(path) } else { Err("apt-get installed chromium, but /usr/bin/chromium is not there".into()) }
 }
+
+/// Message faults of every kind the robots play, early in the run.
+pub const MESSAGE_FAULTS: &[&str] = &[
+    "drop-bids:at=5:until=25:fraction=0.3:p=0.5",
+    "delay-bids:at=5:until=30:fraction=0.2:ticks=2",
+    "duplicate-bids:at=10:until=30:fraction=0.3",
+    "reorder-bids:at=10:until=30:fraction=0.3",
+    "drop-commands:at=3:until=30:fraction=0.2:p=0.3",
+    "delay-commands:at=12:until=14:fraction=0.1:ms=5",
+    "partition:at=15:until=25:cell=5",
+];
