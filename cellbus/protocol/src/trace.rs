@@ -322,19 +322,23 @@ pub fn encode(robot: RobotId, at_ns: u64, sent_ns: u64, trace: &Trace, out: &mut
     }
 }
 
+/// Append the world's commands of `tick` to `out` (`WorldEntry::Commands`, from the world's
+/// own array: no copy of it every tick).
+pub fn encode_commands(tick: u64, orders: &[Option<Order>], out: &mut Vec<u8>) {
+    out.push(COMMANDS);
+    put_u64(out, tick);
+    put_u32(out, orders.len() as u32);
+    for o in orders {
+        out.push(mode_code(o.map(|o| o.mode)));
+        let u = o.map_or([0.0; 2], |o| o.u);
+        u.iter().for_each(|&v| put_f64(out, v));
+    }
+}
+
 /// Append the world's `entry` to `out`.
 pub fn encode_world(entry: &WorldEntry, out: &mut Vec<u8>) {
     match entry {
-        WorldEntry::Commands { tick, orders } => {
-            out.push(COMMANDS);
-            put_u64(out, *tick);
-            put_u32(out, orders.len() as u32);
-            for o in orders {
-                out.push(mode_code(o.map(|o| o.mode)));
-                let u = o.map_or([0.0; 2], |o| o.u);
-                u.iter().for_each(|&v| put_f64(out, v));
-            }
-        }
+        WorldEntry::Commands { tick, orders } => encode_commands(*tick, orders, out),
         WorldEntry::State(s) => {
             out.push(STATE);
             put_u64(out, s.tick);

@@ -21,6 +21,7 @@ use std::path::Path;
 use agent::Controller;
 use anyhow::{Context, bail};
 use cellbus::protocol::{Action, Event, ToRobot, ToWorld};
+use cellbus::relay::RoundSet;
 use cellbus::trace::Trace;
 use cellbus::{Bid, CellId, RobotId, RobotSide, Sample};
 use serde::Deserialize;
@@ -100,6 +101,41 @@ struct Tick {
     sets: Vec<BidSetIn>,
     bids: Vec<BidIn>,
     command: Option<CommandIn>,
+}
+
+impl Tick {
+    /// What the world said first at `tick` to robot `robot`: its sample, or idle (None: the
+    /// robot had no sample recorded then).
+    fn first(&self, robot: u32, tick: u64) -> Option<ToRobot> {
+        let s = self.sample.as_ref()?;
+        Some(match s.idle {
+            true => ToRobot::Idle { tick },
+            false => ToRobot::Sample(Sample { robot: RobotId(robot), tick, t: s.t, pos: [s.x, s.y], flow: [s.flow_x, s.flow_y] }),
+        })
+    }
+
+    /// Whether the robot went past the barrier in the run: it decided at this tick (one that
+    /// missed it decided nothing).
+    fn went_on(&self) -> bool {
+        self.command.as_ref().is_some_and(|c| c.from == "robot") || !self.bids.is_empty()
+    }
+
+    /// The sets delivered to the robot at this tick.
+    fn delivered(&self) -> Vec<RoundSet> {
+        self.sets
+            .iter()
+            .filter(|s| s.delivered)
+            .map(|set| RoundSet {
+                cell: CellId(set.cell),
+                round: set.round,
+                bids: set
+                    .bids
+                    .iter()
+                    .map(|b| Bid { robot: RobotId(b.robot), cell: CellId(set.cell), tick: 0, round: set.round, distance: b.distance })
+                    .collect(),
+            })
+            .collect()
+    }
 }
 
 /// A bid or a command as compared: what the run did, or the replay.
@@ -216,40 +252,23 @@ enum Next {
 /// Step `side` through robot `robot`'s recorded tick `tick`: the sample (or idle), the sets
 /// it asks for, `Go` if the robot went past the barrier in the run; what it decided.
 fn step(side: &mut RobotSide<Controller>, robot: u32, tick: u64, t: &Tick) -> Result<Vec<Out>, String> {
-    let Some(s) = &t.sample else { return Ok(Vec::new()) };
-    let first = match s.idle {
-        true => ToRobot::Idle { tick },
-        false => ToRobot::Sample(Sample { robot: RobotId(robot), tick, t: s.t, pos: [s.x, s.y], flow: [s.flow_x, s.flow_y] }),
-    };
-    // A robot that missed the barrier in the run decided nothing at this tick.
-    let went_on = t.command.as_ref().is_some_and(|c| c.from == "robot") || !t.bids.is_empty();
-    let sets: Vec<(CellId, u64, Vec<Bid>)> = t
-        .sets
-        .iter()
-        .filter(|s| s.delivered)
-        .map(|set| {
-            let bids = set
-                .bids
-                .iter()
-                .map(|b| Bid { robot: RobotId(b.robot), cell: CellId(set.cell), tick: 0, round: set.round, distance: b.distance })
-                .collect();
-            (CellId(set.cell), set.round, bids)
-        })
-        .collect();
+    let Some(first) = t.first(robot, tick) else { return Ok(Vec::new()) };
+    let went_on = t.went_on();
+    let sets = t.delivered();
     let mut event = Event::World(first);
     loop {
         let actions = side.handle(event).map_err(|e| e.to_string())?;
         let mut next = None;
         for a in actions {
             match *a {
-                Action::FetchSet { cell, round } => next = Some(Next::Set(sets.iter().position(|(c, r, _)| *c == cell && *r == round))),
+                Action::FetchSet { cell, round } => next = Some(Next::Set(sets.iter().position(|s| s.cell == cell && s.round == round))),
                 Action::Send(ToWorld::Ready { .. }) if went_on => next = Some(Next::Go),
                 _ => {}
             }
         }
         event = match next {
             Some(Next::Go) => Event::World(ToRobot::Go { tick }),
-            Some(Next::Set(found)) => Event::Set(found.map(|i| &sets[i].2[..])),
+            Some(Next::Set(found)) => Event::Set(found.map(|i| &sets[i].bids[..])),
             None => break,
         };
     }

@@ -22,8 +22,8 @@ use agent::spec::AgentSpec;
 use anyhow::{Context, bail};
 use cellbus::ipc::{RunNamespace, WorldLink};
 use cellbus::protocol::{ToRobot, ToWorld, TransportError, WorldTransport};
-use cellbus::relay::{BidRelay, RoundSet};
-use cellbus::{Bid, CellId, PROTOCOL_VERSION, RobotId, Sample};
+use cellbus::relay::BidRelay;
+use cellbus::{Bid, PROTOCOL_VERSION};
 use rustix::process::Signal;
 
 use super::{Difference, Out, Recorded, Replayed, Tick, describe, outs_recorded};
@@ -218,30 +218,13 @@ fn comparable(outs: Vec<Out>) -> Vec<Out> {
 /// Play one recorded tick to the program: the sets it is to get, its sample, `Go` where it
 /// went on in the run; what it sent, as `comparable` gives it.
 fn tick_of(link: &mut Link<'_>, robot: u32, tick: u64, t: &Tick, bids: &mut Vec<Bid>) -> anyhow::Result<Vec<Out>> {
-    let Some(s) = &t.sample else { return Ok(Vec::new()) };
-    let sets: Vec<RoundSet> = t
-        .sets
-        .iter()
-        .filter(|s| s.delivered)
-        .map(|set| RoundSet {
-            cell: CellId(set.cell),
-            round: set.round,
-            bids: set
-                .bids
-                .iter()
-                .map(|b| Bid { robot: RobotId(b.robot), cell: CellId(set.cell), tick: 0, round: set.round, distance: b.distance })
-                .collect(),
-        })
-        .collect();
+    let Some(first) = t.first(robot, tick) else { return Ok(Vec::new()) };
+    let sets = t.delivered();
     if !sets.is_empty() {
         link.link.publish_sets(&sets).map_err(failed)?;
     }
-    let first = match s.idle {
-        true => ToRobot::Idle { tick },
-        false => ToRobot::Sample(Sample { robot: RobotId(robot), tick, t: s.t, pos: [s.x, s.y], flow: [s.flow_x, s.flow_y] }),
-    };
     link.answer(first)?;
-    let went_on = t.command.as_ref().is_some_and(|c| c.from == "robot") || !t.bids.is_empty();
+    let went_on = t.went_on();
     let mut outs = Vec::new();
     loop {
         match link.next(ANSWER)? {

@@ -8,7 +8,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use cellbus::Order;
-use cellbus::trace::{MAGIC, WorldEntry, WorldState, encode_world};
+use cellbus::trace::{MAGIC, WorldEntry, WorldState, encode_commands, encode_world};
 use world::metrics::Population;
 use world::world::{RobotStatus, World};
 
@@ -61,7 +61,7 @@ impl WorldTap {
         if !self.commands {
             return;
         }
-        encode_world(&WorldEntry::Commands { tick, orders: commands.to_vec() }, &mut self.buf);
+        encode_commands(tick, commands, &mut self.buf);
         self.write(false);
     }
 
